@@ -1,0 +1,79 @@
+"""The env contract shared by every task, in the shape of MuJoCo Playground's `mjx_env`.
+
+An Env is a set of pure functions over a `State` pytree: `reset(rng) -> State` and
+`step(state, action) -> State` work under `jax.jit`, `jax.vmap` and `lax.scan`. Observations are a
+dict: `"pixels/view_0"` (uint8 [H, W, 3], present when the env renders) and `"state"` (float32 [n]).
+`done` is a float; truncation goes in `info["truncation"]`; reward terms in `metrics["reward/<name>"]`.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import mujoco
+from flax import struct
+
+Observation = dict[str, jax.Array]
+
+
+@struct.dataclass
+class State:
+    """One world's state. `data` is the MJX `Data`; the rest follows MuJoCo Playground."""
+
+    data: Any
+    obs: Observation
+    reward: jax.Array
+    done: jax.Array
+    metrics: dict[str, jax.Array]
+    info: dict[str, Any]
+
+
+class Env(abc.ABC):
+    """Base class of our tasks. Subclasses set `_mj_model`, `_mjx_model` and implement reset/step."""
+
+    _mj_model: mujoco.MjModel
+
+    @abc.abstractmethod
+    def reset(self, rng: jax.Array) -> State: ...
+
+    @abc.abstractmethod
+    def step(self, state: State, action: jax.Array) -> State: ...
+
+    @property
+    @abc.abstractmethod
+    def action_size(self) -> int: ...
+
+    @property
+    @abc.abstractmethod
+    def episode_length(self) -> int: ...
+
+    @property
+    def mj_model(self) -> mujoco.MjModel:
+        return self._mj_model
+
+    @property
+    def observation_size(self) -> dict[str, tuple[int, ...]]:
+        """Shape of each observation entry, derived by tracing reset (no FLOPs spent)."""
+        obs = jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs
+        return {k: tuple(v.shape) for k, v in obs.items()}
+
+
+_REGISTRY: dict[str, Callable[..., Env]] = {}
+
+
+def register(name: str, factory: Callable[..., Env]) -> None:
+    _REGISTRY[name] = factory
+
+
+def make(name: str, **overrides: Any) -> Env:
+    """Build a registered env by name; keyword overrides go to its constructor."""
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown env {name!r}; registered: {sorted(_REGISTRY)}")
+    return _REGISTRY[name](**overrides)
+
+
+def registered() -> tuple[str, ...]:
+    return tuple(sorted(_REGISTRY))
