@@ -1,0 +1,74 @@
+import dataclasses
+
+import pytest
+
+from cmc_jax import config as C
+
+
+def test_paper_preset_has_every_hyperparameter_of_the_paper():
+    c = C.paper()
+    a, m = c.agent, c.cmc
+    assert (a.tau, a.lambda_rec, a.lambda_critic, a.gamma) == (1e-3, 0.1, 1.0, 0.99)
+    assert (a.lr_critic, a.lr_actor, a.batch_size) == (1e-3, 1e-4, 256)
+    assert (a.updates_per_step, a.replay_capacity, a.latent_dim) == (15, 100_000, 32)
+    assert (m.model_hidden, m.lr_model, m.model_updates_per_step) == (64, 1e-3, 10)
+    assert (m.decay, m.sigma, m.window, m.horizon, m.plan_iters) == (0.1, 40, 20, 3, 10)
+    assert (c.env.max_step_deg, c.env.episode_length) == (20.0, 50)
+    assert (c.train.episodes, c.train.seeds) == (10_000, 5)
+    # 7 conv layers over encoder + decoder (3 + 3 + the output conv), stride 1 as in the paper.
+    assert len(a.conv_features) + len(a.decoder_features) + 1 == 7
+    assert set(a.conv_strides) == {1}
+
+
+def test_fast_and_ci_keep_the_method():
+    for c in (C.fast(), C.ci()):
+        assert c.agent.algo == "cacla+cmc" and c.agent.uses_cmc
+        assert c.cmc.window < c.cmc.sigma and c.cmc.lp_init < 0
+        assert c.agent.updates_per_step >= 1 and c.cmc.model_updates_per_step >= 1
+
+
+@pytest.mark.parametrize(
+    ("section", "field", "value", "match"),
+    [
+        ("cmc", "horizon", -1, "horizon H"),
+        ("cmc", "horizon", 0, "horizon H"),
+        ("cmc", "window", 40, "W < sigma"),
+        ("cmc", "window", 41, "W < sigma"),
+        ("cmc", "lp_init", 0.0, "lp_init"),
+        ("env", "task", "push", "unknown task"),
+        ("env", "reward", "shaped", "unknown reward"),
+        ("agent", "algo", "sac", "unknown algo"),
+        ("agent", "replay_capacity", 10, "must hold one batch"),
+        ("train", "episodes", 0, "episodes"),
+    ],
+)
+def test_invalid_values_raise_at_construction(section, field, value, match):
+    with pytest.raises(C.ConfigError, match=match):
+        C.replace(C.paper(), **{section: {field: value}})
+
+
+def test_valid_edge_values_are_accepted():
+    c = C.replace(C.paper(), cmc={"window": 39, "plan_iters": 0, "horizon": 1})
+    assert (c.cmc.window, c.cmc.plan_iters, c.cmc.horizon) == (39, 0, 1)
+
+
+def test_configs_are_frozen_and_replace_does_not_mutate():
+    c = C.paper()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        c.agent.tau = 0.5  # type: ignore[misc]
+    d = C.replace(c, agent={"tau": 0.5})
+    assert c.agent.tau == 1e-3 and d.agent.tau == 0.5
+
+
+def test_unknown_preset_and_section():
+    with pytest.raises(C.ConfigError, match="unknown preset"):
+        C.preset("huge")
+    with pytest.raises(C.ConfigError, match="unknown config section"):
+        C.replace(C.paper(), model={"x": 1})
+
+
+def test_derived_values():
+    assert C.image_shape(C.EnvConfig(task="reach")) == (84, 84)
+    assert C.image_shape(C.EnvConfig(task="grasp")) == (32, 64)
+    assert C.AgentConfig(algo="ddpg+cmc").actor_rule == "ddpg"
+    assert C.AgentConfig(algo="cacla").actor_rule == "cacla" and not C.AgentConfig(algo="cacla").uses_cmc
