@@ -68,9 +68,9 @@ class AgentConfig:
     tau: float = 1e-3
     """tau: soft target-network update rate, theta' <- tau theta + (1 - tau) theta'."""
     lambda_rec: float = 0.1
-    """lambda_rec: weight of the reconstruction loss L_rec in L_combined (eq. 9)."""
+    """lambda_rec: weight of the reconstruction loss L_rec in L_combined (eq. 8)."""
     lambda_critic: float = 1.0
-    """lambda_critic: weight of the critic loss L_critic in L_combined (eq. 9)."""
+    """lambda_critic: weight of the critic loss L_critic in L_combined (eq. 8)."""
     lr_critic: float = 1e-3
     """Adam learning rate of the critic and the shared autoencoder (omega, omega~, theta^Q)."""
     lr_actor: float = 1e-4
