@@ -1,0 +1,68 @@
+"""Off-policy CACLA's actor (Van Hasselt; paper Sec. III-C): move mu toward a_t where A_hat_t > 0.
+
+The critic, autoencoder and targets are shared (common.py); only the actor's loss lives here.
+
+A_hat_t = r_t + gamma d_t Q(s_{t+1}, mu(s_{t+1}) | theta^Q) - Q(s_t, mu(s_t) | theta^Q), with the
+current (not target) encoder, critic and actor, as the paper writes it; d_t = 0 after a success
+termination, like the critic's target. The per-sample rule
+    if A_hat_t > 0: theta^mu <- theta^mu + alpha (a_t - mu(s_t)) grad mu(s_t)
+is the gradient of 1/2 ||a_t - mu(s_t)||^2 on those samples. Over a minibatch we average over all
+n samples, zeros included (not over the positive ones): each positive sample then moves the actor
+by the same amount whatever the share of positives, and a batch with a single positive sample
+does not take a full-size step toward one noisy action.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import chex
+import jax
+import jax.numpy as jnp
+
+from cmc_jax.agents.common import ActorBatch, ActorRule, Agent, build_agent
+from cmc_jax.config import AgentConfig
+from cmc_jax.networks import Networks
+
+
+def cacla_advantage(
+    r_t: jax.Array,
+    discount_t: jax.Array,
+    q_t: jax.Array,
+    q_tm1: jax.Array,
+    gamma: float | jax.Array,
+) -> jax.Array:
+    """A_hat_t = r_t + gamma d_t Q(s_{t+1}, mu(s_{t+1})) - Q(s_t, mu(s_t)), gradients stopped."""
+    chex.assert_rank([r_t, discount_t, q_t, q_tm1], 1)
+    return jax.lax.stop_gradient(r_t + gamma * discount_t * q_t - q_tm1)
+
+
+def cacla_actor_loss(mu_tm1: jax.Array, a_tm1: jax.Array, advantage: jax.Array) -> jax.Array:
+    """1/n sum_i [A_hat_i > 0] 1/2 ||a_i - mu(s_i)||^2 (normalised by n: module docstring)."""
+    chex.assert_rank([mu_tm1, a_tm1, advantage], [2, 2, 1])
+    chex.assert_equal_shape([mu_tm1, a_tm1])
+    mask = (jax.lax.stop_gradient(advantage) > 0).astype(mu_tm1.dtype)
+    sq = 0.5 * jnp.sum(jnp.square(jax.lax.stop_gradient(a_tm1) - mu_tm1), axis=-1)
+    return jnp.mean(mask * sq)
+
+
+def make_actor_rule(nets: Networks, cfg: AgentConfig) -> ActorRule:
+    """A_hat by the current critic on phi_s, phi_{s'} (online encoder), then the masked loss."""
+
+    def loss(actor_params: Any, critic_params: Any, b: ActorBatch) -> jax.Array:
+        mu_tm1 = nets.actor.apply(actor_params, b.phi_tm1)
+        mu_t = nets.actor.apply(actor_params, b.phi_t)
+        q_tm1 = nets.critic.apply(critic_params, b.phi_tm1, mu_tm1)
+        q_t = nets.critic.apply(critic_params, b.phi_t, mu_t)
+        advantage = cacla_advantage(b.r_t, b.discount_t, q_t, q_tm1, cfg.gamma)
+        return cacla_actor_loss(mu_tm1, b.a_tm1, advantage)
+
+    return ActorRule(loss=loss, needs_next_latent=True)
+
+
+def make_agent(
+    cfg: AgentConfig, obs_shape: Sequence[int], obs_dtype: jnp.dtype, action_size: int
+) -> Agent:
+    """Off-policy CACLA with the shared conv autoencoder (paper Fig. 3)."""
+    return build_agent(cfg, obs_shape, obs_dtype, action_size, make_actor_rule)

@@ -1,0 +1,88 @@
+"""Shapes and layer structure of f, g, Q, mu (paper Fig. 3)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cmc_jax import config
+from cmc_jax.config import ConfigError
+from cmc_jax.networks import (
+    ConvEncoder,
+    StateEncoder,
+    conv_output_sizes,
+    decoder_strides,
+    make_networks,
+    param_count,
+)
+
+KEY = jax.random.PRNGKey(0)
+
+
+def _abstract_autoencoder(cfg, hw):
+    nets = make_networks(cfg, (*hw, 3), action_size=3)
+    obs = jax.ShapeDtypeStruct((2, *hw, 3), jnp.uint8)
+    enc = jax.eval_shape(nets.encoder.init, KEY, obs)
+    phi = jax.eval_shape(nets.encoder.apply, enc, obs)
+    dec = jax.eval_shape(nets.decoder.init, KEY, phi)
+    recon = jax.eval_shape(nets.decoder.apply, dec, phi)
+    return enc, dec, phi, recon
+
+
+@pytest.mark.parametrize("preset", ["paper", "fast", "ci"])
+@pytest.mark.parametrize("hw", [(84, 84), (32, 64), (21, 13)])
+def test_reconstruction_has_the_image_shape(preset, hw):
+    cfg = config.preset(preset).agent
+    _, _, phi, recon = _abstract_autoencoder(cfg, hw)
+    assert phi.shape == (2, cfg.latent_dim)
+    assert recon.shape == (2, *hw, 3)
+    assert recon.dtype == jnp.float32
+
+
+def test_paper_autoencoder_has_7_conv_and_2_dense_layers():
+    enc, dec, _, _ = _abstract_autoencoder(config.paper().agent, (84, 84))
+    layers = [name for p in (enc, dec) for name in p["params"]]
+    convs = [n for n in layers if n.startswith("Conv")]
+    dense = [n for n in layers if n.startswith("Dense")]
+    assert (len(convs), len(dense)) == (7, 2)
+
+
+def test_decoder_strides_mirror_the_encoder():
+    assert decoder_strides((2, 2), 2) == (2, 2)
+    assert decoder_strides((2, 1, 3), 4) == (3, 1, 2, 1)
+    assert conv_output_sizes(84, (2, 2, 2)) == (84, 42, 21, 11)
+    with pytest.raises(ConfigError):
+        decoder_strides((2, 2, 2), 2)
+
+
+def test_encoder_scales_uint8_once():
+    enc = ConvEncoder((4,), (2,), 3, 8)
+    img = jax.random.randint(KEY, (2, 6, 6, 3), 0, 256).astype(jnp.uint8)
+    params = enc.init(KEY, img)
+    from_uint8 = enc.apply(params, img)
+    from_unit_float = enc.apply(params, img.astype(jnp.float32) / 255.0)
+    np.testing.assert_allclose(from_uint8, from_unit_float, rtol=1e-6, atol=1e-6)
+    assert float(from_uint8.min()) >= 0.0  # the latent dense layer is ReLU (Experiments section)
+
+
+def test_heads_shapes_and_ranges():
+    nets = make_networks(config.ci().agent, (16, 16, 3), action_size=2)
+    phi = 100.0 * jax.random.normal(KEY, (5, nets.latent_dim))
+    a = jnp.zeros((5, 2))
+    actor = nets.actor.init(KEY, phi)
+    mu = nets.actor.apply(actor, phi)
+    assert mu.shape == (5, 2)
+    assert float(jnp.abs(mu).max()) <= 1.0
+    q = nets.critic.apply(nets.critic.init(KEY, phi, a), phi, a)
+    assert q.shape == (5,)
+    assert float(jnp.abs(q).max()) > 1.0  # linear output: not squashed
+
+
+def test_state_mode_has_dense_encoder_and_no_decoder():
+    cfg = config.ci().agent
+    nets = make_networks(cfg, (7,), action_size=3)
+    assert isinstance(nets.encoder, StateEncoder)
+    assert nets.decoder is None
+    params = nets.encoder.init(KEY, jnp.zeros((1, 7)))
+    assert nets.encoder.apply(params, jnp.ones((4, 7))).shape == (4, cfg.latent_dim)
+    assert param_count(params) == (7 + 1) * cfg.state_hidden + (cfg.state_hidden + 1) * 8
