@@ -42,7 +42,7 @@ class EnvConfig:
     reward: str = "sparse"
     """Reward setting: 'dense' (+1 success else -||c^t - c^g||) or 'sparse' (+1 success else 0)."""
     obs: str = "pixels"
-    """'pixels' (the paper: RGB image s_t) or 'state' (low-dimensional state, for sanity baselines)."""
+    """'pixels' (the paper: RGB image s_t) or 'state' (low-dimensional state, for baselines)."""
     episode_length: int = 50
     """T: maximum steps per episode (the paper runs 50 steps per episode)."""
     max_step_deg: float = 20.0
@@ -54,7 +54,9 @@ class EnvConfig:
         _check(self.task in TASKS, f"unknown task {self.task!r}; choose one of {TASKS}")
         _check(self.reward in REWARDS, f"unknown reward {self.reward!r}; choose one of {REWARDS}")
         _check(self.obs in OBS_MODES, f"unknown obs {self.obs!r}; choose one of {OBS_MODES}")
-        _check(self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}")
+        _check(
+            self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}"
+        )
         _check(self.max_step_deg > 0, f"max_step_deg must be > 0, got {self.max_step_deg}")
         _check(self.render_quality in ("fast", "high"), "render_quality must be 'fast' or 'high'")
 
@@ -167,7 +169,9 @@ class CMCConfig:
             f"window W must satisfy 1 <= W < sigma (got W={self.window}, sigma={self.sigma})",
         )
         _check(self.decay >= 0.0, f"decay D must be >= 0, got {self.decay}")
-        _check(self.lp_init < 0.0, f"lp_init l must be < 0 (Algorithm 1 line 7), got {self.lp_init}")
+        _check(
+            self.lp_init < 0.0, f"lp_init l must be < 0 (Algorithm 1 line 7), got {self.lp_init}"
+        )
         _check(
             self.decay_clock in ("episode_step", "global_step"),
             "decay_clock must be 'episode_step' or 'global_step'",
@@ -212,7 +216,7 @@ def image_shape(env: EnvConfig) -> tuple[int, int]:
 
 
 def replace(cfg: Config, **sections: dict) -> Config:
-    """Return a copy of cfg with fields of its sections replaced, e.g. replace(c, env={"task": "grasp"})."""
+    """A copy of cfg with fields of its sections replaced: replace(c, env={"task": "grasp"})."""
     for name in sections:
         _check(name in ("env", "agent", "cmc", "train"), f"unknown config section {name!r}")
     return dataclasses.replace(
@@ -227,7 +231,7 @@ def paper() -> Config:
 
 def fast() -> Config:
     """The same method, cheaper: stride-2 convs, 20K replay, 4 actor-critic and 3 model updates per
-    step, batch 128, 2000 episodes. Every part of Algorithm 1 stays (switch, LP, intrinsic reward)."""
+    step, batch 128, 2000 episodes. All of Algorithm 1 stays (switch, LP, intrinsic reward)."""
     return Config(
         agent=AgentConfig(
             batch_size=128,

@@ -1,4 +1,4 @@
-"""Test-suite set-up: EGL rendering and JAX's persistent compilation cache (repeat runs stay fast)."""
+"""Test set-up: EGL rendering and JAX's persistent compilation cache (repeat runs stay fast)."""
 
 import os
 

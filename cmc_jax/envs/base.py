@@ -3,7 +3,8 @@
 An Env is a set of pure functions over a `State` pytree: `reset(rng) -> State` and
 `step(state, action) -> State` work under `jax.jit`, `jax.vmap` and `lax.scan`. Observations are a
 dict: `"pixels/view_0"` (uint8 [H, W, 3], present when the env renders) and `"state"` (float32 [n]).
-`done` is a float; truncation goes in `info["truncation"]`; reward terms in `metrics["reward/<name>"]`.
+`done` is a float; truncation goes in `info["truncation"]`; reward terms in
+`metrics["reward/<name>"]`.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ class State:
 
 
 class Env(abc.ABC):
-    """Base class of our tasks. Subclasses set `_mj_model`, `_mjx_model` and implement reset/step."""
+    """Base class of our tasks. Subclasses set `_mj_model` and implement reset/step."""
 
     _mj_model: mujoco.MjModel
 

@@ -1,0 +1,91 @@
+"""Learning curves in the style of the paper's Figs. 5 and 8 (reward) and Fig. 9 (model error)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from collections.abc import Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def load_run(run_dir: str) -> dict:
+    """metrics.csv of a run as arrays [episodes, seeds] per column, plus its label."""
+    with open(os.path.join(run_dir, "metrics.csv"), newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ValueError(f"{run_dir}/metrics.csv has no rows yet")
+    episodes = sorted({int(r["episode"]) for r in rows})
+    seeds = sorted({int(r["seed"]) for r in rows})
+    ei = {e: i for i, e in enumerate(episodes)}
+    cols = [k for k in rows[0] if k not in ("episode", "seed")]
+    data = {k: np.full((len(episodes), len(seeds)), np.nan) for k in cols}
+    for r in rows:
+        for k in cols:
+            data[k][ei[int(r["episode"])], int(r["seed"])] = float(r[k])
+    label = os.path.basename(os.path.normpath(run_dir))
+    cfg_path = os.path.join(run_dir, "config.json")
+    uses_cmc = False
+    if os.path.exists(cfg_path):
+        with open(cfg_path) as f:
+            cfg = json.load(f)
+        label = cfg["agent"]["algo"].upper()
+        uses_cmc = cfg["agent"]["algo"].endswith("+cmc")
+    return {"episodes": np.array(episodes), "data": data, "label": label, "cmc": uses_cmc}
+
+
+def smooth(x: np.ndarray, window: int) -> np.ndarray:
+    """Trailing moving average along axis 0 (the first window-1 points average what exists)."""
+    if window <= 1:
+        return x
+    c = np.cumsum(np.nan_to_num(x), axis=0)
+    c = np.concatenate([np.zeros_like(c[:1]), c], axis=0)
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(n - window, 0)
+    counts = (n - lo)[:, None] if x.ndim == 2 else n - lo
+    return (c[n] - c[lo]) / counts
+
+
+def _band(ax, episodes, values, label, window):
+    """Mean over seeds with a shaded +-1 std band, both smoothed over episodes."""
+    sm = smooth(values, window)
+    mean, std = sm.mean(axis=1), sm.std(axis=1)
+    (line,) = ax.plot(episodes, mean, label=label, lw=1.6)
+    ax.fill_between(episodes, mean - std, mean + std, color=line.get_color(), alpha=0.2, lw=0)
+
+
+def learning_curves(run_dirs: Sequence[str], out_png: str, window: int | None = None) -> str:
+    """Episode extrinsic reward and success rate per algo (mean +- std over seeds), and the
+    normalised latent-model error (Fig. 9) of the runs that used CMC."""
+    runs = [load_run(d) for d in run_dirs]
+    any_cmc = any(r["cmc"] for r in runs)
+    ncols = 3 if any_cmc else 2
+    fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.6), constrained_layout=True)
+    for r in runs:
+        n = len(r["episodes"])
+        w = window or max(1, n // 25)
+        _band(axes[0], r["episodes"], r["data"]["return_ext"], r["label"], w)
+        _band(axes[1], r["episodes"], r["data"]["success"], r["label"], w)
+        if r["cmc"]:
+            err = r["data"]["model_error"]
+            lo, hi = np.nanmin(err), np.nanmax(err)
+            _band(axes[2], r["episodes"], (err - lo) / max(hi - lo, 1e-12), r["label"], w)
+    seeds = runs[0]["data"]["return_ext"].shape[1]
+    axes[0].set(
+        xlabel="episode", ylabel="episode extrinsic reward", title=f"reward ({seeds} seeds)"
+    )
+    axes[1].set(xlabel="episode", ylabel="success rate", title="success", ylim=(-0.05, 1.05))
+    if any_cmc:
+        axes[2].set(xlabel="episode", ylabel="normalised error", title="latent model error")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+    return out_png

@@ -1,0 +1,264 @@
+"""The host loop: runs the jitted episode program chunk by chunk, logs, checkpoints, plots.
+
+Note that this module is NOT pure: it owns files, the progress bar and the wall clock. Everything
+it calls on the device is the pure program of `cmc_jax.train`.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from cmc_jax import train
+from cmc_jax.checkpoint import Checkpointer
+from cmc_jax.config import (
+    AgentConfig,
+    CMCConfig,
+    Config,
+    EnvConfig,
+    TrainConfig,
+)
+
+CSV_COLUMNS = ("episode", "seed", *train.METRIC_NAMES, "wall_s")
+LOSSES = ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error")
+
+
+class RunError(RuntimeError):
+    """A run that cannot start or must stop (non-empty output dir, NaN in a loss, ...)."""
+
+
+def config_to_dict(cfg: Config) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def config_from_dict(d: dict) -> Config:
+    def build(cls, values):
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in fields}
+        return cls(**kw)
+
+    return Config(
+        env=build(EnvConfig, d["env"]),
+        agent=build(AgentConfig, d["agent"]),
+        cmc=build(CMCConfig, d["cmc"]),
+        train=build(TrainConfig, d["train"]),
+    )
+
+
+def _read_rows(path: str) -> list[dict]:
+    if not os.path.exists(path):
+        return []
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+class _Loggers:
+    """metrics.csv always; TensorBoard scalars when asked for and tensorboardX is installed."""
+
+    def __init__(self, out: str, rows_kept: list[dict], logger: str):
+        self.path = os.path.join(out, "metrics.csv")
+        with open(self.path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
+            w.writeheader()
+            w.writerows(rows_kept)
+        self.tb = None
+        if logger == "tensorboard":
+            try:
+                from tensorboardX import SummaryWriter
+            except ImportError as e:
+                raise RunError(
+                    "--logger tensorboard needs tensorboardX: pip install -e '.[tensorboard]'"
+                ) from e
+            self.tb = SummaryWriter(os.path.join(out, "tb"))
+
+    def write(self, rows: list[dict]) -> None:
+        with open(self.path, "a", newline="") as f:
+            csv.DictWriter(f, fieldnames=CSV_COLUMNS).writerows(rows)
+            f.flush()
+            os.fsync(f.fileno())
+        if self.tb is not None:
+            for row in rows:
+                if int(row["seed"]) != 0:
+                    continue
+                for k in train.METRIC_NAMES:
+                    self.tb.add_scalar(f"seed0/{k}", float(row[k]), int(row["episode"]))
+            self.tb.flush()
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+
+
+def _check_finite(metrics: dict[str, np.ndarray], first_episode: int) -> None:
+    """Stop on the first NaN/inf loss, naming the loss, the episode and the seed."""
+    for name in LOSSES:
+        vals = metrics[name]  # [episodes, seeds]
+        bad = ~np.isfinite(vals)
+        if bad.any():
+            ep, seed = np.argwhere(bad)[0]
+            raise RunError(
+                f"non-finite {name} ({vals[ep, seed]}) at episode {first_episode + ep + 1}, "
+                f"seed {seed}; the last good checkpoint is kept — resume with --resume after "
+                "fixing the cause (e.g. lower learning rates)"
+            )
+
+
+def prepare_out_dir(out: str, resume: bool, overwrite: bool) -> None:
+    if os.path.isdir(out) and os.listdir(out) and not resume:
+        if not overwrite:
+            raise RunError(
+                f"output directory {out!r} is not empty; pass --resume to continue the run in it, "
+                "--overwrite to replace it, or choose another --out"
+            )
+        shutil.rmtree(out)
+    os.makedirs(os.path.join(out, "plots"), exist_ok=True)
+
+
+def run(
+    cfg: Config,
+    out: str,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    logger: str = "csv",
+    progress: bool = True,
+    plot: bool = True,
+) -> dict[str, Any]:
+    """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary."""
+    prepare_out_dir(out, resume, overwrite)
+    cfg_path = os.path.join(out, "config.json")
+    if resume and os.path.exists(cfg_path):
+        with open(cfg_path) as f:
+            saved = config_from_dict(json.load(f))
+        # The run's total may grow on resume; everything else must be what the run started with.
+        cfg = dataclasses.replace(
+            saved, train=dataclasses.replace(saved.train, episodes=cfg.train.episodes)
+        )
+    with open(cfg_path, "w") as f:
+        json.dump(config_to_dict(cfg), f, indent=2)
+
+    program = train.make_program(cfg)
+    episode_fn = program.compiled
+    tc = cfg.train
+    state = program.init_seeds(tc.seed, tc.seeds)
+    ckpt = Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
+
+    done, wall0 = 0, 0.0
+    rows_kept: list[dict] = []
+    if resume:
+        latest = ckpt.latest()
+        if latest is not None:
+            state = ckpt.restore(latest, state)
+            done = latest
+        rows_kept = [
+            r for r in _read_rows(os.path.join(out, "metrics.csv")) if int(r["episode"]) <= done
+        ]
+        if rows_kept:
+            wall0 = float(rows_kept[-1]["wall_s"])
+    loggers = _Loggers(out, rows_kept, logger)
+
+    t_start = time.perf_counter()
+    bar = tqdm(total=tc.episodes, initial=done, disable=not progress, unit="ep", dynamic_ncols=True)
+    steps_total, last_ckpt = 0.0, done
+    try:
+        while done < tc.episodes:
+            n = min(tc.episodes_per_chunk, tc.episodes - done)
+            chunk = []
+            for _ in range(n):
+                state, m = episode_fn(state)
+                chunk.append(m)
+            chunk = jax.device_get(chunk)
+            metrics = {k: np.stack([c[k] for c in chunk]) for k in train.METRIC_NAMES}
+            _check_finite(metrics, done)
+            wall = wall0 + time.perf_counter() - t_start
+            rows = [
+                {
+                    "episode": done + e + 1,
+                    "seed": s,
+                    **{k: float(metrics[k][e, s]) for k in train.METRIC_NAMES},
+                    "wall_s": round(wall, 3),
+                }
+                for e in range(n)
+                for s in range(tc.seeds)
+            ]
+            loggers.write(rows)
+            done += n
+            steps_total += float(metrics["env_steps"].sum())
+            bar.update(n)
+            bar.set_postfix(
+                steps_s=f"{steps_total / max(time.perf_counter() - t_start, 1e-9):.0f}",
+                success=f"{metrics['success'][-min(n, 10) :].mean():.2f}",
+                ret=f"{metrics['return_ext'][-1].mean():.2f}",
+            )
+            if done - last_ckpt >= tc.checkpoint_every or done == tc.episodes:
+                ckpt.save(done, state)
+                last_ckpt = done
+    finally:
+        bar.close()
+        loggers.close()
+        ckpt.close()
+
+    summary = {"episodes": done, "wall_s": wall0 + time.perf_counter() - t_start, "out": out}
+    if plot:
+        from cmc_jax import plotting
+
+        plotting.learning_curves([out], os.path.join(out, "plots", "learning_curve.png"))
+    return summary
+
+
+def rollout_video(cfg: Config, out: str, path: str, seed_index: int = 0, fps: int = 8) -> str:
+    """Roll out one seed's trained actor (no exploration noise) and save the frames as a GIF."""
+    import imageio.v2 as imageio
+
+    program = train.make_program(cfg)
+    ckpt = Checkpointer(os.path.join(out, "checkpoints"))
+    latest = ckpt.latest()
+    if latest is None:
+        raise RunError(f"no checkpoint in {out!r} to make a video from")
+    like = program.init_seeds(cfg.train.seed, cfg.train.seeds)
+    state = ckpt.restore(latest, like)
+    ckpt.close()
+    params = jax.tree.map(lambda x: x[seed_index], state.agent.params)
+    view_env = train.make_env(cfg, pixels=True)
+
+    @jax.jit
+    def rollout(key):
+        env_state = view_env.reset(key)
+
+        def step(s, _):
+            obs = s.obs[program.obs_key]
+            phi = program.agent.encode(params, obs[None])
+            a = program.agent.act(params, phi)[0]
+            nxt = view_env.step(s, a)
+            nxt = train._select(s.done < 0.5, nxt, s)
+            return nxt, nxt.obs[train.PIXELS]
+
+        _, frames = jax.lax.scan(step, env_state, None, length=cfg.env.episode_length)
+        return jnp.concatenate([env_state.obs[train.PIXELS][None], frames])
+
+    frames = np.asarray(rollout(jax.random.PRNGKey(10_000 + seed_index)))
+    scale = max(1, math.ceil(256 / frames.shape[2]))
+    frames = frames.repeat(scale, axis=1).repeat(scale, axis=2)
+    imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
+    return path
+
+
+def run_all(cfg: Config, out: str, algos: Sequence[str], **kw) -> list[dict]:
+    """`--algo all`: each variant one after another into out/<algo>/."""
+    summaries = []
+    for algo in algos:
+        c = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, algo=algo))
+        summaries.append(run(c, os.path.join(out, algo), **kw))
+    return summaries

@@ -1,0 +1,303 @@
+"""The jitted training program: one episode of Algorithm 1 as a `lax.scan`, vmapped over seeds.
+
+`make_program(cfg)` builds the pieces (env, agent, latent model, planner) once and returns a
+`Program` whose `init(key) -> TrainState` and `run_episode(state) -> (state, metrics)` are pure
+functions of ONE seed. A sweep is `jax.jit(jax.vmap(program.run_episode), donate_argnums=0)`;
+`Program.compiled` is exactly that, so a whole run compiles the episode once.
+
+Each of the T steps of an episode (Algorithm 1, lines 11-26):
+  phi_t = f(s_t); a_t = planner if LP_{t-1} >= 0 else mu(phi_t)     (CMC switch, line 12)
+  a_t += N(0, noise)  -> env step (physics + rendering) -> r^ext_t, s_{t+1}
+  e^prd_t, LP_t, r^int_t = -LP_t (scaled), r_t = r^ext_t + r^int_t / (1 + D t)   (eqs. 10, 11)
+  store (s_t, a_t, r_t, r^ext_t, s_{t+1}); `updates_per_step` actor-critic updates and
+  `model_updates_per_step` latent-model updates on minibatches from the replay.
+Steps after the episode ended (success / topple) are masked: the env, replay, curiosity and
+learners keep their state, so an episode that ends at step k gives the learners exactly k steps
+of updates (the masked steps are still computed: under vmap a branch would be a select anyway).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from cmc_jax import agents, envs, replay
+from cmc_jax.cmc import curiosity, model, planner
+from cmc_jax.config import Config
+
+PIXELS = "pixels/view_0"
+
+# Per-episode metrics, in the column order of metrics.csv.
+METRIC_NAMES = (
+    "env_steps",
+    "return_ext",
+    "success",
+    "planner_fraction",
+    "model_error",
+    "lp",
+    "r_int",
+    "critic_loss",
+    "actor_loss",
+    "rec_loss",
+    "model_loss",
+)
+
+
+@struct.dataclass
+class TrainState:
+    """Everything one seed needs to continue training; checkpointed whole."""
+
+    agent: Any
+    model: Any
+    curiosity: Any
+    replay: Any
+    rng: jax.Array
+    episode: jax.Array
+    global_step: jax.Array
+
+
+def _select(pred: jax.Array, new: Any, old: Any) -> Any:
+    """Per-leaf where(pred, new, old): how masked steps keep their state inside a scan."""
+    return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
+
+
+def make_env(cfg: Config, pixels: bool | None = None) -> envs.Env:
+    """The task of cfg.env; renders only when pixels are observed (or asked for, e.g. a video)."""
+    e = cfg.env
+    return envs.make(
+        e.task,
+        reward=e.reward,
+        pixels=(e.obs == "pixels") if pixels is None else pixels,
+        episode_length=e.episode_length,
+        max_step_deg=e.max_step_deg,
+        render_quality=e.render_quality,
+    )
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Program:
+    cfg: Config
+    env: envs.Env
+    agent: agents.Agent
+    latent_model: model.LatentModel
+    obs_key: str
+
+    # -- construction --------------------------------------------------------------------------
+    def init(self, key: jax.Array) -> TrainState:
+        k_agent, k_model, k_rng = jax.random.split(key, 3)
+        obs_spec = jax.eval_shape(self.env.reset, k_rng).obs[self.obs_key]
+        a = self.cfg.agent
+        return TrainState(
+            agent=self.agent.init(k_agent),
+            model=model.init_state(self.latent_model, self.cfg.cmc, k_model),
+            curiosity=curiosity.init(self.cfg.cmc),
+            replay=replay.init(
+                a.replay_capacity, obs_spec.shape, obs_spec.dtype, self.env.action_size
+            ),
+            rng=k_rng,
+            episode=jnp.zeros((), jnp.int32),
+            global_step=jnp.zeros((), jnp.int32),
+        )
+
+    # -- one step's pieces ---------------------------------------------------------------------
+    def _encode1(self, params: Any, obs: jax.Array) -> jax.Array:
+        return self.agent.encode(params, obs[None])[0]
+
+    def _choose_action(self, state: TrainState, phi: jax.Array, key: jax.Array):
+        """Algorithm 1 lines 12-19: the CMC switch, then exploration noise (in action units)."""
+        params = state.agent.params
+        actor_action = self.agent.act(params, phi[None])[0]
+        if self.cfg.agent.uses_cmc:
+            c = self.cfg.cmc
+            plan_action, info = planner.plan(
+                self.latent_model,
+                state.model.params,
+                lambda p: self.agent.act(params, p[None])[0],
+                phi,
+                horizon=c.horizon,
+                iters=c.plan_iters,
+                lr=c.plan_lr,
+                r_star=c.r_star,
+            )
+            use_plan = state.curiosity.lp >= 0.0
+            action = curiosity.select_action(state.curiosity.lp, plan_action, actor_action)
+        else:
+            use_plan = jnp.zeros((), bool)
+            action = actor_action
+        # Noise is N(0, noise_std) degrees; actions are in units of the max step.
+        std = self.cfg.agent.noise_std / self.cfg.env.max_step_deg
+        noise = std * jax.random.normal(key, action.shape)
+        return jnp.clip(action + noise, -1.0, 1.0), use_plan
+
+    def _learn(self, state: TrainState, key: jax.Array) -> tuple[TrainState, dict]:
+        """The step's actor-critic and latent-model updates, each an inner scan."""
+        a, c = self.cfg.agent, self.cfg.cmc
+        k_ac, k_m = jax.random.split(key)
+
+        def ac_step(agent_state, k):
+            batch = replay.sample(state.replay, k, a.batch_size)
+            return self.agent.update(agent_state, batch)
+
+        agent_state, ac_metrics = jax.lax.scan(
+            ac_step, state.agent, jax.random.split(k_ac, a.updates_per_step)
+        )
+        losses = {k: jnp.mean(v) for k, v in ac_metrics.items()}
+        new = state.replace(agent=agent_state)
+        if a.uses_cmc and c.model_updates_per_step > 0:
+            update_model = model.make_model_update(self.latent_model, c)
+
+            def model_step(model_state, k):
+                batch = replay.sample(state.replay, k, a.batch_size)
+                # Latents from the current encoder, gradients stopped (DESIGN: stored phi go stale).
+                phi = jax.lax.stop_gradient(self.agent.encode(agent_state.params, batch.obs))
+                phi_next = jax.lax.stop_gradient(
+                    self.agent.encode(agent_state.params, batch.next_obs)
+                )
+                return update_model(model_state, phi, batch.action, phi_next, batch.reward_ext)
+
+            model_state, model_losses = jax.lax.scan(
+                model_step, state.model, jax.random.split(k_m, c.model_updates_per_step)
+            )
+            new = new.replace(model=model_state)
+            losses["model_loss"] = jnp.mean(model_losses)
+        else:
+            losses["model_loss"] = jnp.zeros(())
+        return new, losses
+
+    # -- the episode ---------------------------------------------------------------------------
+    def run_episode(self, state: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
+        """One episode of Algorithm 1 for one seed: reset, then a scan over T steps."""
+        cfg = self.cfg
+        rng, k_reset, k_steps = jax.random.split(state.rng, 3)
+        env_state = self.env.reset(k_reset)
+        state = state.replace(
+            rng=rng, replay=replay.start_episode(state.replay, env_state.obs[self.obs_key])
+        )
+        lp_init = jnp.asarray(cfg.cmc.lp_init, jnp.float32)
+
+        def step(carry, xs):
+            state, env_state, alive = carry
+            t, key = xs
+            k_act, k_learn = jax.random.split(key)
+            obs = env_state.obs[self.obs_key]
+            phi = self._encode1(state.agent.params, obs)
+            action, use_plan = self._choose_action(state, phi, k_act)
+            next_env = self.env.step(env_state, action)
+            next_obs = next_env.obs[self.obs_key]
+            r_ext = next_env.reward
+            # Terminal (no bootstrap) on success or topple; a time-limit truncation bootstraps.
+            truncated = next_env.info.get("truncation", jnp.zeros(()))
+            discount = 1.0 - next_env.done * (1.0 - truncated)
+
+            if cfg.agent.uses_cmc:
+                phi_next = self._encode1(state.agent.params, next_obs)
+                e_prd = model.prediction_error(
+                    self.latent_model, state.model.params, phi, action, phi_next, r_ext
+                )
+                cur, lp, r_int = curiosity.update(state.curiosity, e_prd, cfg.cmc)
+                t_decay = curiosity.decay_time(t + 1, state.global_step + 1, cfg.cmc)
+                reward = curiosity.total_reward(r_ext, r_int, t_decay, cfg.cmc.decay)
+            else:
+                cur, lp, e_prd = state.curiosity, lp_init, jnp.zeros(())
+                r_int, reward = jnp.zeros(()), r_ext
+
+            # The replay is masked slot by slot inside `add`; a where() over the whole state
+            # would copy the ring (GBs at paper size) every step.
+            stored = state.replace(
+                curiosity=_select(alive, cur, state.curiosity),
+                replay=replay.add(
+                    state.replay, next_obs, action, reward, r_ext, discount, mask=alive
+                ),
+                global_step=state.global_step + alive.astype(jnp.int32),
+            )
+            ready = alive & (replay.num_transitions(stored.replay) >= cfg.agent.warmup_steps)
+            learned, losses = self._learn(stored, k_learn)
+            new_state = stored.replace(
+                agent=_select(ready, learned.agent, stored.agent),
+                model=_select(ready, learned.model, stored.model),
+            )
+            losses = {k: jnp.where(ready, v, 0.0) for k, v in losses.items()}
+            new_env = _select(alive, next_env, env_state)
+            out = {
+                "alive": alive,
+                "learned": ready,
+                "r_ext": r_ext,
+                "success": next_env.metrics["success"],
+                "planner": use_plan,
+                "model_error": e_prd,
+                "lp": lp,
+                "r_int": r_int,
+                **losses,
+            }
+            return (new_state, new_env, alive & (next_env.done < 0.5)), out
+
+        ts = jnp.arange(cfg.env.episode_length)
+        keys = jax.random.split(k_steps, cfg.env.episode_length)
+        (state, _, _), per_step = jax.lax.scan(
+            step, (state, env_state, jnp.ones((), bool)), (ts, keys)
+        )
+        state = state.replace(episode=state.episode + 1)
+        return state, _episode_metrics(per_step)
+
+    @functools.cached_property
+    def compiled(self) -> Callable[[TrainState], tuple[TrainState, dict]]:
+        """jit(vmap(run_episode)) over a leading seed axis, donating the state (no copy a call).
+
+        One jitted function per Program, so a Program reused (see `make_program`) compiles once.
+        """
+        return jax.jit(jax.vmap(self.run_episode), donate_argnums=0)
+
+    def init_seeds(self, seed: int, num_seeds: int) -> TrainState:
+        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
+            jnp.arange(num_seeds)
+        )
+        return jax.jit(jax.vmap(self.init))(keys)
+
+
+def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    """Mean over masked-in steps; a NaN there propagates (the host's NaN guard reports it)."""
+    return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
+
+
+def _episode_metrics(s: dict[str, jax.Array]) -> dict[str, jax.Array]:
+    alive = s["alive"]
+    steps = jnp.sum(alive)
+    losses = ("critic_loss", "actor_loss", "rec_loss", "model_loss")
+    out = {
+        "env_steps": steps.astype(jnp.float32),
+        "return_ext": jnp.sum(jnp.where(alive, s["r_ext"], 0.0)),
+        "success": jnp.max(jnp.where(alive, s["success"], 0.0)),
+        "planner_fraction": jnp.sum(alive & s["planner"]) / jnp.maximum(steps, 1),
+        "model_error": _masked_mean(s["model_error"], alive),
+        "lp": _masked_mean(s["lp"], alive),
+        "r_int": _masked_mean(s["r_int"], alive),
+    }
+    for k in losses:
+        out[k] = _masked_mean(s[k], s["learned"])
+    return out
+
+
+def make_program(cfg: Config) -> Program:
+    """The program of cfg. Only env, agent and cmc settings shape it, so runs that differ in their
+    train settings (episodes, seeds, ...) share one Program and its compiled episode."""
+    return _make_program(cfg.env, cfg.agent, cfg.cmc)
+
+
+@functools.lru_cache(maxsize=8)
+def _make_program(env_cfg, agent_cfg, cmc_cfg) -> Program:
+    cfg = Config(env=env_cfg, agent=agent_cfg, cmc=cmc_cfg)
+    env = make_env(cfg)
+    obs_key = PIXELS if cfg.env.obs == "pixels" else "state"
+    obs_spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[obs_key]
+    agent = agents.make_agent(cfg.agent, tuple(obs_spec.shape), obs_spec.dtype, env.action_size)
+    latent = model.make_model(cfg.cmc, cfg.agent.latent_dim, env.action_size)
+    return Program(cfg=cfg, env=env, agent=agent, latent_model=latent, obs_key=obs_key)
+
+
+clear_program_cache = _make_program.cache_clear

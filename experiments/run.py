@@ -1,0 +1,102 @@
+"""Train: `python -m experiments.run --task reach --algo cacla+cmc --reward sparse --preset fast`.
+
+The flags are generated from the config dataclasses by tyro: the shortcuts below set the common
+fields, and every field of the preset's config can be overridden as `--config.<section>.<field>`
+(e.g. `--config.cmc.horizon 5`). `--help` lists them all with their docstrings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import tyro
+
+from cmc_jax import config as C
+from cmc_jax import runner
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    config: C.Config
+    """The full config; its defaults come from --preset."""
+    preset: str = "fast"
+    """paper | fast | ci: the config every other flag starts from."""
+    task: str | None = None
+    """reach | grasp (default: the preset's, reach)."""
+    algo: str | None = None
+    """ddpg | cacla | ddpg+cmc | cacla+cmc | all (the four one after another, into OUT/<algo>)."""
+    reward: str | None = None
+    """dense | sparse (default: the preset's, sparse)."""
+    obs: str | None = None
+    """pixels | state (default: the preset's, pixels)."""
+    seeds: int | None = None
+    """Seeds, vmapped in one program (default: the preset's)."""
+    episodes: int | None = None
+    """Total episodes of the run; with --resume a larger value extends a finished run."""
+    out: str = "runs/default"
+    """Output directory: config.json, metrics.csv, checkpoints/, plots/."""
+    resume: bool = False
+    """Continue from the latest checkpoint in --out."""
+    overwrite: bool = False
+    """Delete a non-empty --out first (without it such a directory is refused)."""
+    logger: str = "csv"
+    """csv (always written) | tensorboard (also TensorBoard scalars, needs tensorboardX)."""
+    video: str | None = None
+    """After training, save a GIF of the trained policy (seed 0) to this path."""
+    progress: bool = True
+    """Show the progress bar."""
+
+
+def resolve(args: Args) -> C.Config:
+    """Apply the shortcut flags on top of the (possibly overridden) preset config."""
+    env, agent, train = {}, {}, {}
+    if args.task is not None:
+        env["task"] = args.task
+    if args.reward is not None:
+        env["reward"] = args.reward
+    if args.obs is not None:
+        env["obs"] = args.obs
+    if args.algo is not None and args.algo != "all":
+        agent["algo"] = args.algo
+    if args.seeds is not None:
+        train["seeds"] = args.seeds
+    if args.episodes is not None:
+        train["episodes"] = args.episodes
+    return C.replace(args.config, env=env, agent=agent, train=train)
+
+
+def parse(argv: list[str]) -> Args:
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--preset", default="fast")
+    known, _ = pre.parse_known_args(argv)
+    try:
+        base = C.preset(known.preset)
+    except C.ConfigError as e:
+        raise SystemExit(f"error: {e}") from None
+    return tyro.cli(Args, args=argv, default=Args(config=base, preset=known.preset))
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = resolve(args)
+        kw = dict(
+            resume=args.resume, overwrite=args.overwrite, logger=args.logger, progress=args.progress
+        )
+        if args.algo == "all":
+            runner.run_all(cfg, args.out, C.ALGOS, **kw)
+        else:
+            summary = runner.run(cfg, args.out, **kw)
+            print(
+                f"done: {summary['episodes']} episodes in {summary['wall_s']:.1f} s -> {args.out}"
+            )
+            if args.video:
+                print("video:", runner.rollout_video(cfg, args.out, args.video))
+    except (C.ConfigError, runner.RunError) as e:
+        raise SystemExit(f"error: {e}") from None
+
+
+if __name__ == "__main__":
+    main()
