@@ -64,41 +64,76 @@ def _read_rows(path: str) -> list[dict]:
         return list(csv.DictReader(f))
 
 
+LOGGERS = ("csv", "tensorboard", "wandb")
+
+
 class _Loggers:
-    """metrics.csv always; TensorBoard scalars when asked for and tensorboardX is installed."""
+    """metrics.csv always; with logger="tensorboard" or "wandb" also seed 0's metrics, per episode.
+
+    TensorBoard event files go to out/tb (tensorboardX). Weights & Biases runs offline, so that a
+    run never needs a network: it writes out/wandb/offline-run-*, which `wandb sync` uploads later.
+    Both come with the ecosystem extra.
+    """
 
     def __init__(self, out: str, rows_kept: list[dict], logger: str):
+        if logger not in LOGGERS:
+            raise RunError(f"unknown logger {logger!r}; choose one of {LOGGERS}")
         self.path = os.path.join(out, "metrics.csv")
         with open(self.path, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
             w.writeheader()
             w.writerows(rows_kept)
-        self.tb = None
+        self.tb = self.wandb = None
         if logger == "tensorboard":
             try:
                 from tensorboardX import SummaryWriter
             except ImportError as e:
                 raise RunError(
-                    "--logger tensorboard needs tensorboardX: pip install -e '.[tensorboard]'"
+                    "--logger tensorboard needs tensorboardX: pip install -e '.[ecosystem]'"
                 ) from e
             self.tb = SummaryWriter(os.path.join(out, "tb"))
+        elif logger == "wandb":
+            try:
+                import wandb
+            except ImportError as e:
+                raise RunError("--logger wandb needs wandb: pip install -e '.[ecosystem]'") from e
+            # run() has just written the resolved config there: the run records exactly that.
+            with open(os.path.join(out, "config.json")) as f:
+                config = json.load(f)
+            self.wandb = wandb.init(
+                mode="offline",
+                dir=out,
+                project="cmc_jax",
+                name=os.path.basename(os.path.normpath(out)),
+                config=config,
+                # No console capture: it would wrap the progress bar's output, and metrics.csv
+                # already holds everything printed.
+                settings=wandb.Settings(silent=True, console="off"),
+            )
 
     def write(self, rows: list[dict]) -> None:
         with open(self.path, "a", newline="") as f:
             csv.DictWriter(f, fieldnames=CSV_COLUMNS).writerows(rows)
             f.flush()
             os.fsync(f.fileno())
+        for row in rows:
+            if int(row["seed"]) != 0:
+                continue
+            episode = int(row["episode"])
+            scalars = {f"seed0/{k}": float(row[k]) for k in train.METRIC_NAMES}
+            if self.tb is not None:
+                for k, v in scalars.items():
+                    self.tb.add_scalar(k, v, episode)
+            if self.wandb is not None:
+                self.wandb.log(scalars, step=episode)
         if self.tb is not None:
-            for row in rows:
-                if int(row["seed"]) != 0:
-                    continue
-                for k in train.METRIC_NAMES:
-                    self.tb.add_scalar(f"seed0/{k}", float(row[k]), int(row["episode"]))
             self.tb.flush()
 
     def close(self) -> None:
         if self.tb is not None:
             self.tb.close()
+        if self.wandb is not None:
+            self.wandb.finish()
 
 
 def _check_finite(metrics: dict[str, np.ndarray], first_episode: int) -> None:
@@ -113,6 +148,18 @@ def _check_finite(metrics: dict[str, np.ndarray], first_episode: int) -> None:
                 f"seed {seed}; the last good checkpoint is kept — resume with --resume after "
                 "fixing the cause (e.g. lower learning rates)"
             )
+
+
+def num_devices(seeds: int, requested: int | None) -> int:
+    """How many local devices a run of `seeds` seeds is split over."""
+    available = jax.local_device_count()
+    if requested is None:
+        return math.gcd(seeds, available)
+    if not 1 <= requested <= available:
+        raise RunError(f"--devices {requested}: this machine has {available} local device(s)")
+    if seeds % requested:
+        raise RunError(f"--devices {requested} must divide --seeds {seeds}")
+    return requested
 
 
 def prepare_out_dir(out: str, resume: bool, overwrite: bool) -> None:
@@ -135,8 +182,12 @@ def run(
     logger: str = "csv",
     progress: bool = True,
     plot: bool = True,
+    devices: int | None = None,
 ) -> dict[str, Any]:
-    """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary."""
+    """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary.
+
+    `devices`: local devices the seed axis is split over (None: as many as divide the seeds).
+    """
     prepare_out_dir(out, resume, overwrite)
     cfg_path = os.path.join(out, "config.json")
     if resume and os.path.exists(cfg_path):
@@ -150,9 +201,10 @@ def run(
         json.dump(config_to_dict(cfg), f, indent=2)
 
     program = train.make_program(cfg)
-    episode_fn = program.compiled
     tc = cfg.train
-    state = program.init_seeds(tc.seed, tc.seeds)
+    n_dev = num_devices(tc.seeds, devices)
+    episode_fn = program.sharded(n_dev)
+    state = program.place(program.init_seeds(tc.seed, tc.seeds), n_dev)
     ckpt = Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
 
     done, wall0 = 0, 0.0

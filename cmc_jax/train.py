@@ -253,6 +253,31 @@ class Program:
         """
         return jax.jit(jax.vmap(self.run_episode), donate_argnums=0)
 
+    @functools.lru_cache(maxsize=4)  # noqa: B019 -- Programs are few and live for the run
+    def sharded(self, num_devices: int) -> Callable[[TrainState], tuple[TrainState, dict]]:
+        """The same episode program with the seed axis split over `num_devices` local devices.
+
+        `shard_map` gives each device its own slice of seeds, so each device runs the unchanged
+        vmapped episode and its own render callbacks (a jit over sharded inputs would gather
+        every world's positions to one device for the host callback).
+        """
+        if num_devices == 1:
+            return self.compiled
+        mesh = jax.make_mesh((num_devices,), ("seed",), devices=jax.local_devices()[:num_devices])
+        spec = jax.sharding.PartitionSpec("seed")
+        fn = jax.shard_map(
+            jax.vmap(self.run_episode), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False
+        )
+        return jax.jit(fn, donate_argnums=0)
+
+    def place(self, state: TrainState, num_devices: int) -> TrainState:
+        """Put a seed-leading state onto `num_devices` devices, split along the seed axis."""
+        if num_devices == 1:
+            return state
+        mesh = jax.make_mesh((num_devices,), ("seed",), devices=jax.local_devices()[:num_devices])
+        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seed"))
+        return jax.device_put(state, sharding)
+
     def init_seeds(self, seed: int, num_seeds: int) -> TrainState:
         keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
             jnp.arange(num_seeds)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
+from typing import Literal
 
 import tyro
 
@@ -24,7 +25,8 @@ class Args:
     preset: str = "fast"
     """paper | fast | ci: the config every other flag starts from."""
     task: str | None = None
-    """reach | grasp (default: the preset's, reach)."""
+    """reach | grasp | playground:<EnvName>, a MuJoCo Playground env with --obs state (default: the
+    preset's, reach)."""
     algo: str | None = None
     """ddpg | cacla | ddpg+cmc | cacla+cmc | all (the four one after another, into OUT/<algo>)."""
     reward: str | None = None
@@ -41,12 +43,16 @@ class Args:
     """Continue from the latest checkpoint in --out."""
     overwrite: bool = False
     """Delete a non-empty --out first (without it such a directory is refused)."""
-    logger: str = "csv"
-    """csv (always written) | tensorboard (also TensorBoard scalars, needs tensorboardX)."""
+    logger: Literal["csv", "tensorboard", "wandb"] = "csv"
+    """metrics.csv is always written; tensorboard adds event files in OUT/tb, wandb an offline
+    Weights & Biases run in OUT/wandb (upload it later with `wandb sync`). Both need the
+    ecosystem extra."""
     video: str | None = None
     """After training, save a GIF of the trained policy (seed 0) to this path."""
     progress: bool = True
     """Show the progress bar."""
+    devices: int | None = None
+    """Local devices to split the seeds over (default: all that divide --seeds)."""
 
 
 def resolve(args: Args) -> C.Config:
@@ -83,7 +89,11 @@ def main(argv: list[str] | None = None) -> None:
     try:
         cfg = resolve(args)
         kw = dict(
-            resume=args.resume, overwrite=args.overwrite, logger=args.logger, progress=args.progress
+            resume=args.resume,
+            overwrite=args.overwrite,
+            logger=args.logger,
+            progress=args.progress,
+            devices=args.devices,
         )
         if args.algo == "all":
             runner.run_all(cfg, args.out, C.ALGOS, **kw)
