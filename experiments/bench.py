@@ -1,0 +1,359 @@
+"""Benchmarks: `python -m experiments.bench --suite {cpu,gpu} [--quick] --out FILE.json`.
+
+Every figure is the median of repeated runs after a warm-up call, with `block_until_ready`; the
+compile time of each program is reported separately. The JSON names the machine and the device.
+Sections (see BENCHMARKS.md for the latest table):
+  env       env steps/s with and without rendering at several batch sizes; ms per rendered frame
+  updates   actor-critic and model updates/s (paper, fast) at batch 256; FLOPs (XLA cost analysis)
+            and the achieved fraction of the device's measured matmul rate (MFU)
+  planner   planner latency per call (H = 3, K = 10), single and vmapped
+  train     env steps/s of the whole episode program for 1 and 5 vmapped seeds, per preset
+  memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
+  compile   compile time of the episode program
+  peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from cmc_jax import agents, envs, replay, train
+from cmc_jax import config as C
+from cmc_jax.cmc import model as latent_model
+from cmc_jax.cmc import planner
+
+RESULT: dict = {}
+OUT_PATH: str | None = None
+
+
+def log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def record(section: str, row: dict) -> dict:
+    """Keep a figure and rewrite the JSON at once, so a run cut short keeps what it measured."""
+    RESULT.setdefault(section, []).append(row)
+    log(section, row)
+    save()
+    return row
+
+
+def save() -> None:
+    if OUT_PATH:
+        os.makedirs(os.path.dirname(os.path.abspath(OUT_PATH)), exist_ok=True)
+        with open(OUT_PATH, "w") as f:
+            json.dump(RESULT, f, indent=2, default=float)
+
+
+def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float]:
+    """(compile seconds, median run seconds) of a jitted fn on args, after one warm-up call."""
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    compile_s = time.perf_counter() - t0
+    jax.block_until_ready(compiled(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(compiled(*args))
+        times.append(time.perf_counter() - t0)
+    return compile_s, statistics.median(times)
+
+
+def flops_of(fn: Callable, *args) -> float:
+    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+    if isinstance(cost, list):
+        cost = cost[0]
+    return float(cost.get("flops", float("nan"))) if cost else float("nan")
+
+
+def device_info() -> dict:
+    d = jax.devices()[0]
+    return {
+        "platform": d.platform,
+        "device": getattr(d, "device_kind", str(d)),
+        "host": platform.node(),
+        "cpu_count": os.cpu_count(),
+        "jax": jax.__version__,
+        "date": datetime.date.today().isoformat(),
+    }
+
+
+def matmul_rate(n: int, dtype) -> float:
+    """Measured FLOP/s of an n x n x n matmul: the ceiling MFU is reported against."""
+    a = jnp.ones((n, n), dtype)
+    _, s = timed(lambda x: x @ x, a, repeats=5)
+    return 2 * n**3 / s
+
+
+# -- 1. env throughput ------------------------------------------------------------------------
+def bench_env(batches, pixel_batches, steps) -> list[dict]:
+    out = []
+    for task in C.TASKS:
+        for pixels in (False, True):
+            env = envs.make(task, pixels=pixels, episode_length=10**6)
+            for b in pixel_batches if pixels else batches:
+
+                def rollout(keys, env=env):
+                    s = jax.vmap(env.reset)(keys)
+
+                    def body(s, k):
+                        a = jax.random.uniform(k, (keys.shape[0], env.action_size), minval=-1)
+                        return jax.vmap(env.step)(s, a), ()
+
+                    s, _ = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
+                    return s.reward
+
+                keys = jax.random.split(jax.random.PRNGKey(0), b)
+                c, t = timed(rollout, keys, repeats=3)
+                row = {
+                    "task": task,
+                    "pixels": pixels,
+                    "batch": b,
+                    "steps_per_s": b * steps / t,
+                    "ms_per_step": 1e3 * t / steps,
+                    "compile_s": c,
+                }
+                if pixels:
+                    # Rendering cost per frame: the difference to the same batch without pixels.
+                    base = next(r for r in out if r["task"] == task and r["batch"] == b)
+                    row["ms_per_frame"] = (row["ms_per_step"] - base["ms_per_step"]) / b
+                out.append(record("env", row))
+    return out
+
+
+# -- 2. update throughput ---------------------------------------------------------------------
+def _synthetic_batch(obs_shape, dtype, action_size, b, key):
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    if dtype == jnp.uint8:
+        obs = jax.random.randint(k1, (b, *obs_shape), 0, 256).astype(jnp.uint8)
+        nxt = jax.random.randint(k2, (b, *obs_shape), 0, 256).astype(jnp.uint8)
+    else:
+        obs = jax.random.normal(k1, (b, *obs_shape))
+        nxt = jax.random.normal(k2, (b, *obs_shape))
+    return replay.Transition(
+        obs=obs,
+        action=jax.random.uniform(k3, (b, action_size), minval=-1),
+        reward=jax.random.uniform(k4, (b,)),
+        reward_ext=jnp.zeros((b,)),
+        discount=jnp.ones((b,)),
+        next_obs=nxt,
+    )
+
+
+def bench_updates(presets, peak, dtype_name, with_peer) -> list[dict]:
+    out = []
+    for name in presets:
+        cfg = C.replace(C.preset(name), agent={"batch_size": 256})
+        obs_shape = (*C.image_shape(cfg.env), 3)
+        agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
+        state = agent.init(jax.random.PRNGKey(0))
+        batch = _synthetic_batch(obs_shape, jnp.uint8, 3, 256, jax.random.PRNGKey(1))
+        n = cfg.agent.updates_per_step or 1
+
+        def ac(state, batch, n=n, agent=agent):
+            def body(s, _):
+                s, m = agent.update(s, batch)
+                return s, m["critic_loss"]
+
+            return jax.lax.scan(body, state, None, length=n)
+
+        c, t = timed(ac, state, batch)
+        flops = flops_of(ac, state, batch) / n
+        row = {
+            "preset": name,
+            "what": "actor-critic update",
+            "batch": 256,
+            "updates_per_s": n / t,
+            "ms_per_update": 1e3 * t / n,
+            "gflop_per_update": flops / 1e9,
+            "achieved_tflops": flops * n / t / 1e12,
+            "mfu_vs_measured_matmul": flops * n / t / peak if peak else None,
+            "peak_is": dtype_name,
+            "compile_s": c,
+        }
+        out.append(record("updates", row))
+        ac_ms = row["ms_per_update"]
+
+        lm = latent_model.make_model(cfg.cmc, cfg.agent.latent_dim, 3)
+        ms = latent_model.init_state(lm, cfg.cmc, jax.random.PRNGKey(2))
+        upd = latent_model.make_model_update(lm, cfg.cmc)
+        nm = cfg.cmc.model_updates_per_step or 1
+
+        def model_steps(ms, state, batch, nm=nm, upd=upd, agent=agent):
+            # As in training: encode s and s' with the current encoder, then update the model.
+            def body(ms, _):
+                phi = agent.encode(state.params, batch.obs)
+                phi_n = agent.encode(state.params, batch.next_obs)
+                return upd(ms, phi, batch.action, phi_n, batch.reward_ext)
+
+            return jax.lax.scan(body, ms, None, length=nm)
+
+        c, t = timed(model_steps, ms, state, batch)
+        row = {
+            "preset": name,
+            "what": "model update (incl. encoding s, s')",
+            "batch": 256,
+            "updates_per_s": nm / t,
+            "ms_per_update": 1e3 * t / nm,
+            "compile_s": c,
+        }
+        out.append(record("updates", row))
+        if with_peer:
+            out.append(record("updates", {"preset": name, **bench_peer(cfg, obs_shape, n, ac_ms)}))
+    return out
+
+
+def bench_peer(cfg, obs_shape, n, ours_ms) -> dict:
+    try:
+        import torch
+
+        from experiments import torch_peer
+    except ImportError as e:
+        return {"what": "peer", "skipped": f"torch not importable: {e}"}
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    s = torch_peer.time_updates(cfg.agent, obs_shape, 3, updates=n, device=device)
+    row = {
+        "what": "peer: PyTorch pixel DDPG update (same shapes, batch 256)",
+        "torch": torch.__version__,
+        "device": device,
+        "ms_per_update": 1e3 * s,
+        "ours_ms_per_update": ours_ms,
+        "speedup_ours_vs_torch": 1e3 * s / ours_ms,
+    }
+    return row
+
+
+# -- 3. planner ---------------------------------------------------------------------------------
+def bench_planner(batches) -> list[dict]:
+    cfg = C.paper()
+    lm = latent_model.make_model(cfg.cmc, 32, 3)
+    mp = lm.init(jax.random.PRNGKey(0))
+    agent = agents.make_agent(cfg.agent, (84, 84, 3), jnp.uint8, 3)
+    params = agent.init(jax.random.PRNGKey(1)).params
+
+    def one(phi):
+        a, _ = planner.plan(
+            lm,
+            mp,
+            lambda p: agent.act(params, p[None])[0],
+            phi,
+            horizon=cfg.cmc.horizon,
+            iters=cfg.cmc.plan_iters,
+            lr=cfg.cmc.plan_lr,
+            r_star=cfg.cmc.r_star,
+        )
+        return a
+
+    out = []
+    for b in batches:
+        phi = jax.random.normal(jax.random.PRNGKey(2), (b, 32))
+        c, t = timed(jax.vmap(one), phi, repeats=20)
+        row = {"batch": b, "H": 3, "K": 10, "ms_per_call": 1e3 * t, "compile_s": c}
+        out.append(record("planner", row))
+    return out
+
+
+# -- 4-6. whole training, memory, compile --------------------------------------------------------
+def bench_train(runs, seeds_list, episodes) -> list[dict]:
+    out = []
+    for name, task in runs:
+        for seeds in seeds_list:
+            cfg = C.replace(C.preset(name), env={"task": task}, train={"seeds": seeds})
+            program = train.make_program(cfg)
+            fn = program.compiled
+            state = program.init_seeds(0, seeds)
+            t0 = time.perf_counter()
+            fn_c = fn.lower(state).compile()
+            compile_s = time.perf_counter() - t0
+            state, m = fn_c(state)
+            jax.block_until_ready(m)
+            times = []
+            for _ in range(episodes):
+                t0 = time.perf_counter()
+                state, m = fn_c(state)
+                jax.block_until_ready(m)
+                times.append(time.perf_counter() - t0)
+            t = statistics.median(times)
+            T = cfg.env.episode_length
+            row = {
+                "preset": name,
+                "task": task,
+                "seeds": seeds,
+                "s_per_episode": t,
+                "env_steps_per_s": seeds * T / t,
+                "compile_s": compile_s,
+                "replay_bytes_per_transition": _replay_bytes(state)
+                / seeds
+                / cfg.agent.replay_capacity,
+            }
+            stats = jax.devices()[0].memory_stats() or {}
+            if "peak_bytes_in_use" in stats:
+                row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30
+            out.append(record("train", row))
+            del state
+    return out
+
+
+def _replay_bytes(state) -> int:
+    return sum(x.nbytes for x in jax.tree.leaves(state.replay))
+
+
+def main(argv=None):
+    global OUT_PATH
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--suite", choices=("cpu", "gpu"), required=True)
+    p.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
+    p.add_argument("--out", required=True)
+    p.add_argument("--sections", default="updates,planner,env,train", help="comma-separated")
+    a = p.parse_args(argv)
+    OUT_PATH = a.out
+    gpu = a.suite == "gpu"
+    if gpu and jax.devices()[0].platform != "gpu":
+        raise SystemExit("--suite gpu needs a GPU; jax sees " + str(jax.devices()))
+    sections = a.sections.split(",")
+    RESULT.update({"suite": a.suite, "quick": a.quick, "machine": device_info()})
+    log(RESULT["machine"])
+    if gpu:
+        peak, peak_name = matmul_rate(8192, jnp.bfloat16), "bf16 8192^3 matmul"
+        RESULT["matmul_tflops_measured"] = {
+            "bf16": peak / 1e12,
+            "fp32": matmul_rate(8192, jnp.float32) / 1e12,
+        }
+    else:
+        peak, peak_name = matmul_rate(1024, jnp.float32), "fp32 1024^3 matmul"
+        RESULT["matmul_tflops_measured"] = {"fp32": peak / 1e12}
+    save()
+    for section in sections:
+        if section == "updates":
+            presets = ("fast", "paper") if (gpu or not a.quick) else ("fast",)
+            bench_updates(presets, peak, peak_name, with_peer=True)
+        elif section == "planner":
+            bench_planner((1, 5, 256))
+        elif section == "env":
+            if gpu:
+                bench_env((1, 16, 256, 1024), (1, 16, 256), steps=10 if a.quick else 20)
+            else:
+                bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
+        elif section == "train":
+            runs = [("ci", "reach"), ("fast", "reach"), ("fast", "grasp")]
+            if gpu:
+                runs.append(("paper", "reach"))
+            bench_train(runs, (1, 5), episodes=2 if a.quick else 3)
+        else:
+            raise SystemExit(f"unknown section {section!r}")
+    log("wrote", a.out)
+
+
+if __name__ == "__main__":
+    main()

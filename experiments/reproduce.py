@@ -1,0 +1,238 @@
+"""Reproduce the paper's experiments: `python -m experiments.reproduce --figure 5 --budget short`.
+
+Runs the sweeps a figure needs (the four algos, 5 vmapped seeds each), resuming any run already in
+`--root` (so a budget that does not fit one 10-minute GPU command continues in the next), then
+writes `results/figN.png` and updates `results/REPRODUCTION.md` with a table of the paper's value
+against ours for every claim of that figure.
+
+Figures: 5 (reach, dense and sparse), 8 (grasp, dense and sparse), 9 (the latent model's error in
+the sparse settings, from the CMC runs of 5 and 8), 10 (CACLA+CMC on sparse grasp for H = 1..5).
+Budgets: smoke (ci preset, a few episodes, CPU minutes), short (fast preset, the episodes that fit
+one device run per setting), full (the paper preset and protocol: 10K episodes x 5 seeds).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+
+import jax
+import numpy as np
+
+from cmc_jax import config as C
+from cmc_jax import plotting, runner
+
+BUDGETS = {
+    # preset, episodes, seeds
+    "smoke": ("ci", 6, 2),
+    "short": ("fast", 300, 5),
+    "full": ("paper", 10_000, 5),
+}
+
+# The paper's claims (Sec. V): (figure, task, reward, algo) -> (what the paper reports, a check
+# of our final reward that says whether we see the same thing, in words).
+CLAIMS = [
+    ("5", "reach", "dense", "ddpg", "converges to about -10"),
+    ("5", "reach", "dense", "cacla", "converges to about -4"),
+    ("5", "reach", "dense", "ddpg+cmc", "near-optimal"),
+    ("5", "reach", "dense", "cacla+cmc", "near-optimal, peak in < 4K episodes"),
+    ("5", "reach", "sparse", "ddpg", "no improvement"),
+    ("5", "reach", "sparse", "cacla", "below 0.5"),
+    ("5", "reach", "sparse", "ddpg+cmc", "0.69"),
+    ("5", "reach", "sparse", "cacla+cmc", "0.94"),
+    ("8", "grasp", "dense", "ddpg", "below 0.5 by 5K episodes"),
+    ("8", "grasp", "dense", "cacla", "below 0.5 by 5K episodes"),
+    ("8", "grasp", "dense", "ddpg+cmc", "below 0.5 by 5K episodes"),
+    ("8", "grasp", "dense", "cacla+cmc", "0.5 in < 5K episodes"),
+    ("8", "grasp", "sparse", "ddpg", "no improvement"),
+    ("8", "grasp", "sparse", "cacla", "below 0"),
+    ("8", "grasp", "sparse", "ddpg+cmc", "0.22"),
+    ("8", "grasp", "sparse", "cacla+cmc", "0.81"),
+]
+
+SETTINGS = {
+    "5": [("reach", "dense"), ("reach", "sparse")],
+    "8": [("grasp", "dense"), ("grasp", "sparse")],
+    "9": [("reach", "sparse"), ("grasp", "sparse")],
+    "10": [("grasp", "sparse")],
+}
+HORIZONS = (1, 2, 3, 4, 5)
+
+
+def run_dir(root: str, budget: str, task: str, reward: str, algo: str, horizon: int = 3) -> str:
+    name = algo if horizon == 3 else f"{algo}_H{horizon}"
+    return os.path.join(root, budget, f"{task}_{reward}", name)
+
+
+def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
+    preset, eps, seeds = BUDGETS[budget]
+    return C.replace(
+        C.preset(preset),
+        env={"task": task, "reward": reward},
+        agent={"algo": algo},
+        cmc={"horizon": horizon},
+        train={"episodes": episodes or eps, "seeds": seeds},
+    )
+
+
+def _run(cfg: C.Config, out: str, progress: bool) -> None:
+    done = os.path.exists(os.path.join(out, "metrics.csv"))
+    runner.run(cfg, out, resume=done, progress=progress, plot=False)
+
+
+def jobs(figure: str, budget: str, root: str):
+    """(config, out dir) of every run a figure needs."""
+    if figure == "10":
+        return [
+            (
+                _config(budget, "grasp", "sparse", "cacla+cmc", h),
+                run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h),
+            )
+            for h in HORIZONS
+        ]
+    algos = ("ddpg+cmc", "cacla+cmc") if figure == "9" else C.ALGOS
+    return [
+        (_config(budget, t, r, a), run_dir(root, budget, t, r, a))
+        for t, r in SETTINGS[figure]
+        for a in algos
+    ]
+
+
+def final_reward(out: str, frac: float = 0.1) -> tuple[float, float, int, float]:
+    """Mean +- std over seeds of the mean episode reward over the last `frac` of episodes."""
+    r = plotting.load_run(out)
+    x = r["data"]["return_ext"]
+    n = max(1, int(round(len(x) * frac)))
+    per_seed = np.nanmean(x[-n:], axis=0)
+    wall = float(np.nanmax(r["data"]["wall_s"]))
+    return float(per_seed.mean()), float(per_seed.std()), len(x), wall
+
+
+def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
+    import matplotlib.pyplot as plt
+
+    if figure == "10":
+        dirs = [run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h) for h in HORIZONS]
+        fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
+        for h, d in zip(HORIZONS, dirs, strict=True):
+            r = plotting.load_run(d)
+            plotting._band(
+                ax,
+                r["episodes"],
+                r["data"]["return_ext"],
+                f"H = {h}",
+                max(1, len(r["episodes"]) // 25),
+            )
+        ax.set(
+            xlabel="episode",
+            ylabel="episode extrinsic reward",
+            title="CACLA+CMC, grasp, sparse: planning horizon",
+        )
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.savefig(out_png, dpi=120)
+        plt.close(fig)
+        return out_png
+    panels = SETTINGS[figure]
+    fig, axes = plt.subplots(
+        1, len(panels), figsize=(5.5 * len(panels), 3.8), constrained_layout=True, squeeze=False
+    )
+    for ax, (task, reward) in zip(axes[0], panels, strict=True):
+        algos = ("ddpg+cmc", "cacla+cmc") if figure == "9" else C.ALGOS
+        for algo in algos:
+            r = plotting.load_run(run_dir(root, budget, task, reward, algo))
+            w = max(1, len(r["episodes"]) // 25)
+            if figure == "9":
+                err = r["data"]["model_error"]
+                lo, hi = np.nanmin(err), np.nanmax(err)
+                plotting._band(ax, r["episodes"], (err - lo) / max(hi - lo, 1e-12), r["label"], w)
+            else:
+                plotting._band(ax, r["episodes"], r["data"]["return_ext"], r["label"], w)
+        ylabel = "normalised model error" if figure == "9" else "episode extrinsic reward"
+        ax.set(xlabel="episode", ylabel=ylabel, title=f"{task}, {reward} reward")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+    return out_png
+
+
+def table(budget: str, root: str) -> str:
+    """Markdown table of every claim whose run exists under root/budget."""
+    device = jax.devices()[0]
+    card = getattr(device, "device_kind", device.platform)
+    lines = [
+        "| fig | task | reward | algo | paper | ours: last 10% of episodes, mean ± std over seeds "
+        "| episodes | wall s | device |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for fig, task, reward, algo, paper in CLAIMS:
+        d = run_dir(root, budget, task, reward, algo)
+        if not os.path.exists(os.path.join(d, "metrics.csv")):
+            continue
+        m, s, n, wall = final_reward(d)
+        with open(os.path.join(d, "config.json")) as f:
+            seeds = json.load(f)["train"]["seeds"]
+        lines.append(
+            f"| {fig} | {task} | {reward} | {algo} | {paper} | {m:.2f} ± {s:.2f} ({seeds} seeds) "
+            f"| {n} | {wall:.0f} | {card} |"
+        )
+    for h in HORIZONS:
+        d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
+        if h != 3 and os.path.exists(os.path.join(d, "metrics.csv")):
+            m, s, n, wall = final_reward(d)
+            lines.append(
+                f"| 10 | grasp | sparse | cacla+cmc H={h} | H=3 best, 4-5 close "
+                f"| {m:.2f} ± {s:.2f} | {n} | {wall:.0f} | {card} |"
+            )
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--figure", choices=("5", "8", "9", "10"), required=True)
+    p.add_argument("--budget", choices=tuple(BUDGETS), default="smoke")
+    p.add_argument("--root", default="results/runs", help="where the runs go (resumed if present)")
+    p.add_argument("--results", default="results", help="where figN.png and REPRODUCTION.md go")
+    p.add_argument("--only", default=None, help="comma-separated task_reward settings to run")
+    p.add_argument("--no-run", action="store_true", help="only plot and tabulate existing runs")
+    p.add_argument("--episodes", type=int, default=None, help="override the budget's episodes")
+    a = p.parse_args(argv)
+    os.makedirs(a.results, exist_ok=True)
+    if not a.no_run:
+        for cfg, out in jobs(a.figure, a.budget, a.root):
+            setting = f"{cfg.env.task}_{cfg.env.reward}"
+            if a.only and setting not in a.only.split(","):
+                continue
+            if a.episodes:
+                cfg = dataclasses.replace(
+                    cfg, train=dataclasses.replace(cfg.train, episodes=a.episodes)
+                )
+            print(f"== {setting} {cfg.agent.algo} H={cfg.cmc.horizon} -> {out}", flush=True)
+            _run(cfg, out, progress=True)
+    png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, f"fig{a.figure}.png"))
+    md = os.path.join(a.results, "REPRODUCTION.md")
+    write_table(md, a.budget, table(a.budget, a.root))
+    print(png, md)
+
+
+def write_table(md: str, budget: str, text: str) -> None:
+    """Replace this budget's table between its markers; hand-written findings around it stay."""
+    start, end = f"<!-- table:{budget} -->", f"<!-- /table:{budget} -->"
+    doc = "# Reproduction of the paper's claims\n"
+    if os.path.exists(md):
+        with open(md) as f:
+            doc = f.read()
+    block = f"{start}\n## Budget `{budget}`\n\n{text}\n{end}"
+    if start in doc and end in doc:
+        doc = doc[: doc.index(start)] + block + doc[doc.index(end) + len(end) :]
+    else:
+        doc = doc.rstrip("\n") + "\n\n" + block + "\n"
+    with open(md, "w") as f:
+        f.write(doc)
+
+
+if __name__ == "__main__":
+    main()
