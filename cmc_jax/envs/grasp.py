@@ -1,0 +1,341 @@
+"""Vision-based grasping (Hafez et al., "Curious Meta-Controller", Sec. V-B), simulated with MJX.
+
+A seated child-sized humanoid (`assets/mjcf/grasp.xml`) sweeps its right hand over a table with one
+shoulder hinge and closes two index fingers and a thumb around a red glass, seen in 64x32 RGB
+images (obs["pixels/view_0"], uint8 [32, 64, 3]) from behind and above its head.
+
+Task:
+  action[0] in [-1, 1]: shoulder target u_{t+1} = clip(u_t + action[0] * max_step, +-100 deg).
+  action[1] in [-1, 1]: > 0 closes the hand, <= 0 opens it. The three finger hinges are coupled:
+    one command sets the same target on their three position actuators, open -30 deg or closed
+    +40 deg (a sub-range of the paper's +-160 deg: beyond -30 the fingers only swing further from
+    the glass, and the glass stops a closing finger at ~10-16 deg, so +40 squeezes it).
+  Success check (the paper's): after an action with the hand closed, the shoulder moves
+    CHECK_DEG = 20 deg opposite to its last movement with the hand still closed, physics runs, and
+    ||c^t - c^h|| (glass centre to hand centre) is measured: below 0.04 m, with the glass upright,
+    is a success. Otherwise the hand opens and the shoulder returns to u_{t+1}, simulated too.
+  Toppled: the glass axis tilts more than 45 deg, or the glass centre leaves the table top.
+  Rewards: dense +1 success, -1 toppled, else -||c^t - c^h|| (metres, after the step); sparse +1,
+    -1, else 0. metrics["reward/dense"] and metrics["reward/sparse"] hold both, as in reach.
+  done = 1 on success, topple, or after T = episode_length steps (then info["truncation"] = 1).
+  Reset: shoulder at START_DEG = -70 deg, hand open, the glass upright on the hand's arc where the
+    hand centre is at a shoulder angle uniform in GOAL_RANGE_DEG = [-40, 30] deg: always ahead of
+    the open palm, hence reachable and graspable (`grasp_angle` inverts this for scripted policies).
+
+State that must survive an auto-reset lives in `data` (Brax's AutoResetWrapper swaps data and obs
+only): the targets are data.ctrl, and data.userdata = (steps taken, sign of the last shoulder move,
++1 before the first move: the way the hand approaches the glass).
+
+Observation "state" (float32 [13]): shoulder angle, shoulder target (rad); hand command (1 closed,
+0 open); finger angles index1, index2, thumb (rad); c^t - c^h (3, m); c^t (3, m, world); cos of
+the glass's tilt. metrics: "success", "toppled", "distance" (||c^t - c^h|| after the step),
+"grasped" (the hand closed with c^t within 0.04 m of c^h before the check), "reward/dense",
+"reward/sparse".
+
+Physics: timestep 10 ms; each phase (act, check, release) is `substeps` physics steps. The check
+and release phases sit in `lax.cond`s inside one `lax.scan` over the phases, so that mjx.step is
+traced and compiled once (with three separately traced phases, the first version compiled in
+85 s; this one in 20 s). Contacts: only 8 explicit pairs (7 hand capsules against the glass's
+capsule, the glass's cylinder against the table plane), all closed-form in MJX; pyramidal cones,
+Newton solver.
+
+Measured on the 2-core CPU, shared with other jobs (load average 3-4, so +-30%); a scripted policy
+moves the target to `grasp_angle` then closes. Solver settings, at batch 32 (32 resets, 8 steps of
+jit(vmap(scan)), pixels off; ms per world-step, 3 phases each under vmap):
+
+  iterations ls_iterations substeps | success toppled | ms/step/world
+      1           1           10     |  0.03    0.53   |   0.51  (the glass explodes: NaNs)
+      2           2           10     |  0.94    0.06   |   0.99
+      3           3           10     |  1.00    0.00   |   1.22
+      4           2           10     |  1.00    0.00   |   0.85  <- default
+      4           4           10     |  1.00    0.00   |   1.02
+      8           8           10     |  1.00    0.00   |   1.62
+      2           2           20     |  0.66    0.34   |   1.48
+      4           4           20     |  1.00    0.00   |   2.16
+The solver stops early once converged, so iterations is a cap and cost grows less than linearly.
+With the defaults a grasp stopped off the exact angle still succeeds from -4 to +4 degrees (16
+resets each; 75% at -6, 62% at +6); 8 degrees short, the closing fingertips knock the glass over.
+Uniform random actions: 6% success, 50% toppled within 50 steps.
+
+Speed (defaults, uniform random actions, 40-step jit(scan), median of 9 after warm-up):
+  one world, no vmap:  open-hand steps 0.60 ms, closed 1.8 ms, random 1.1 ms (~900 steps/s);
+                       with jnp.where instead of cond: 1.5 / 2.1 / 1.4 ms, hence the cond.
+  jit(vmap), batch 1:  1.7 ms/step (~600 steps/s), pixels on or off: a batched predicate turns
+                       the conds into selects, so every step pays 3 phases, as jnp.where would.
+  jit(vmap), batch 16: 11.7 ms/step without pixels (~1360 env steps/s), 12.5 ms with (~1290/s).
+Rendering a 64x32 frame costs ~0.05 ms. Compiling jit(vmap(step)) takes 15-30 s.
+
+After the glass topples (done) and the hand keeps hitting it, the physics can blow up (NaN qpos,
+seen once in 64 random 50-step episodes, never before done); episode masking or auto-reset
+discards those states.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from cmc_jax.config import REWARDS
+from cmc_jax.envs import base
+from cmc_jax.envs.render import Renderer
+
+XML_PATH = Path(__file__).resolve().parents[2] / "assets" / "mjcf" / "grasp.xml"
+
+IMAGE_HEIGHT, IMAGE_WIDTH = 32, 64
+"""The paper's 64x32 (width x height) vision sensor."""
+CAMERA = "view"
+SHOULDER_LIMIT_DEG = 100.0
+"""Range of the controlled shoulder joint, +-100 deg (Sec. V-B)."""
+START_DEG = -70.0
+"""Shoulder angle at every reset: the hand to the robot's right, open palm facing the table."""
+GOAL_RANGE_DEG = (-40.0, 30.0)
+"""Shoulder angles at which reset puts the glass in the hand: on the table, ahead of the palm."""
+FINGER_OPEN_DEG = -30.0
+FINGER_CLOSED_DEG = 40.0
+CHECK_DEG = 20.0
+"""The success check's shoulder move opposite to the last one (Sec. V-B)."""
+SUCCESS_DISTANCE = 0.04
+"""||c^t - c^h|| below which the checked grasp is a success (Sec. V-B), metres."""
+TOPPLE_TILT_DEG = 45.0
+STATE_SIZE = 13
+
+FINGERS = ("r_index1", "r_index2", "r_thumb")
+_STEP, _LAST_DIR = 0, 1  # userdata slots
+
+
+class GraspEnv(base.Env):
+    """Grasping a glass with a humanoid's right hand (Sec. V-B). See the module docstring."""
+
+    def __init__(
+        self,
+        reward: str = "sparse",
+        pixels: bool = True,
+        episode_length: int = 50,
+        max_step_deg: float = 20.0,
+        render_quality: str = "fast",
+        substeps: int = 10,
+        solver_iterations: int = 4,
+        ls_iterations: int = 2,
+    ) -> None:
+        """
+        Args:
+          reward: "sparse" (+1 success, -1 toppled, else 0) or "dense" (else -||c^t - c^h||).
+          pixels: render s_t into obs["pixels/view_0"]; False builds no renderer at all.
+          episode_length: T, steps before done with truncation.
+          max_step_deg: the largest shoulder-target change per step, in degrees, for |a| = 1.
+          render_quality: "fast" (no shadows) or "high" (shadow map).
+          substeps: physics steps (10 ms each) per phase of a step (act, check, release).
+          solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
+        """
+        if reward not in REWARDS:
+            raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
+        if episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
+        if max_step_deg <= 0:
+            raise ValueError(f"max_step_deg must be > 0, got {max_step_deg}")
+        if min(substeps, solver_iterations, ls_iterations) < 1:
+            raise ValueError("substeps, solver_iterations and ls_iterations must be >= 1")
+
+        m = mujoco.MjModel.from_xml_path(str(XML_PATH))
+        m.opt.iterations = solver_iterations
+        m.opt.ls_iterations = ls_iterations
+        self._mj_model = m
+        self._mjx_model = mjx.put_model(m, impl="jax")
+        self._reward_kind = reward
+        self._episode_length = int(episode_length)
+        self._max_step = math.radians(max_step_deg)
+        self._substeps = int(substeps)
+
+        self._shoulder = int(m.joint("r_shoulder").qposadr[0])
+        self._fingers = np.array([m.joint(n).qposadr[0] for n in FINGERS])
+        self._glass = int(m.joint("glass").qposadr[0])
+        # ctrl is [shoulder, fingers...]: the env writes it by position.
+        if list(m.actuator_trnid[:, 0]) != [m.joint(n).id for n in ("r_shoulder", *FINGERS)]:
+            raise ValueError(
+                f"{XML_PATH.name}: actuators must drive r_shoulder, {FINGERS} in order"
+            )
+
+        # c^h turns about the shoulder's vertical axis: c^h(q) = S + Rz(q) p. S and p come from
+        # the model, so that an edit of the MJCF cannot leave them stale.
+        d = mujoco.MjData(m)
+        mujoco.mj_kinematics(m, d)
+        self._shoulder_pos = np.array(d.body("r_upper_arm").xpos)
+        self._hand_offset = np.array(d.site("hand_center").xpos) - self._shoulder_pos
+        table = m.geom("table_top")
+        self._table_lo = np.array(table.pos[:2] - table.size[:2])
+        self._table_hi = np.array(table.pos[:2] + table.size[:2])
+        self._glass_z = float(table.pos[2] + m.geom("glass").size[1])
+        self._data0 = mjx.make_data(self._mjx_model)
+
+        self._renderer = (
+            Renderer(m, IMAGE_HEIGHT, IMAGE_WIDTH, camera=CAMERA, quality=render_quality)
+            if pixels
+            else None
+        )
+
+    # -- contract ------------------------------------------------------------------------------
+    @property
+    def action_size(self) -> int:
+        return 2
+
+    @property
+    def episode_length(self) -> int:
+        return self._episode_length
+
+    @property
+    def mjx_model(self) -> mjx.Model:
+        return self._mjx_model
+
+    @property
+    def dt(self) -> float:
+        """Seconds of simulated time of one phase (act, check or release) of a step."""
+        return float(self._mj_model.opt.timestep) * self._substeps
+
+    @property
+    def renderer(self) -> Renderer | None:
+        return self._renderer
+
+    def reset(self, rng: jax.Array) -> base.State:
+        lo, hi = np.radians(GOAL_RANGE_DEG)
+        goal = jax.random.uniform(rng, (), minval=lo, maxval=hi)
+        start = jnp.asarray(math.radians(START_DEG), jnp.float32)
+        glass = self.hand_center(goal).at[2].set(self._glass_z)
+        d = self._data0
+        qpos = d.qpos.at[self._shoulder].set(start)
+        qpos = qpos.at[self._fingers].set(math.radians(FINGER_OPEN_DEG))
+        qpos = qpos.at[self._glass : self._glass + 7].set(
+            jnp.concatenate([glass, jnp.array([1.0, 0.0, 0.0, 0.0])])
+        )
+        data = d.replace(
+            qpos=qpos,
+            ctrl=self._ctrl(start, jnp.zeros((), bool)),
+            userdata=jnp.array([0.0, 1.0]),
+        )
+        # Positions are all a reset needs (mjx.step recomputes the rest).
+        data = mjx.kinematics(self._mjx_model, data)
+        zero = jnp.zeros((), jnp.float32)
+        distance, _ = self._measure(data)
+        metrics = self._metrics(zero > 0, zero > 0, zero > 0, distance)
+        return base.State(data, self._observe(data), zero, zero, metrics, {"truncation": zero})
+
+    def step(self, state: base.State, action: jax.Array) -> base.State:
+        action = jnp.clip(action, -1.0, 1.0)
+        lim = math.radians(SHOULDER_LIMIT_DEG)
+        prev = state.data.ctrl[0]
+        target = jnp.clip(prev + action[0] * self._max_step, -lim, lim)
+        moved = target - prev
+        last_dir = jnp.where(jnp.abs(moved) > 1e-6, jnp.sign(moved), state.data.userdata[_LAST_DIR])
+        back = jnp.clip(target - last_dir * math.radians(CHECK_DEG), -lim, lim)
+        close = action[1] > 0.0
+        yes = jnp.ones((), bool)
+
+        # Phases: 0 act (target, command); 1 check (back, closed), only after a close;
+        # 2 release (target, open), only after a failed check.
+        def phase(carry, k):
+            data, success = carry
+            shoulder = jnp.stack([target, back, target])[k]
+            hand = jnp.stack([close, yes, ~yes])[k]
+            active = jnp.stack([yes, close, close & ~success])[k]
+            data = jax.lax.cond(
+                active, lambda d: self._simulate(d, shoulder, hand), lambda d: d, data
+            )
+            distance, toppled = self._measure(data)
+            checked = close & (distance < SUCCESS_DISTANCE) & ~toppled
+            return (data, jnp.where(k == 1, checked, success)), distance
+
+        (data, success), distances = jax.lax.scan(phase, (state.data, ~yes), jnp.arange(3))
+        steps = state.data.userdata[_STEP] + 1
+        data = data.replace(userdata=jnp.stack([steps, last_dir]))
+
+        distance, toppled = self._measure(data)
+        toppled = toppled & ~success
+        grasped = close & (distances[0] < SUCCESS_DISTANCE)
+        metrics = self._metrics(success, toppled, grasped, distance)
+        timeout = steps >= self._episode_length
+        terminal = success | toppled
+        return state.replace(
+            data=data,
+            obs=self._observe(data),
+            reward=metrics[f"reward/{self._reward_kind}"],
+            done=(terminal | timeout).astype(jnp.float32),
+            # Wrappers may have added keys (Brax's EvalWrapper: metrics["reward"]); keep them.
+            metrics={**state.metrics, **metrics},
+            info={**state.info, "truncation": (timeout & ~terminal).astype(jnp.float32)},
+        )
+
+    # -- geometry --------------------------------------------------------------------------------
+    def hand_center(self, shoulder: jax.Array) -> jax.Array:
+        """c^h (world, m) at a shoulder angle (rad)."""
+        c, s = jnp.cos(shoulder), jnp.sin(shoulder)
+        px, py, pz = self._hand_offset
+        offset = jnp.stack([c * px - s * py, s * px + c * py, jnp.full_like(c, pz)])
+        return jnp.asarray(self._shoulder_pos, jnp.float32) + offset
+
+    def grasp_angle(self, glass_xy: jax.Array) -> jax.Array:
+        """The shoulder angle (rad) that puts c^h over a glass at glass_xy [..., 2] (world, m)."""
+        rel = glass_xy - jnp.asarray(self._shoulder_pos[:2], jnp.float32)
+        px, py, _ = self._hand_offset
+        return jnp.arctan2(rel[..., 1], rel[..., 0]) - math.atan2(py, px)
+
+    # -- pieces ----------------------------------------------------------------------------------
+    def _ctrl(self, shoulder_target: jax.Array, close: jax.Array) -> jax.Array:
+        finger = jnp.where(close, math.radians(FINGER_CLOSED_DEG), math.radians(FINGER_OPEN_DEG))
+        return jnp.concatenate([shoulder_target[None], jnp.broadcast_to(finger, (len(FINGERS),))])
+
+    def _simulate(self, data: mjx.Data, shoulder_target: jax.Array, close: jax.Array) -> mjx.Data:
+        """One phase: hold the targets for `substeps` physics steps."""
+        data = data.replace(ctrl=self._ctrl(shoulder_target, close))
+        return jax.lax.fori_loop(0, self._substeps, lambda _, d: mjx.step(self._mjx_model, d), data)
+
+    def _cos_tilt(self, qpos: jax.Array) -> jax.Array:
+        """z-component of the glass's axis, from the free joint's quaternion (w, x, y, z)."""
+        x, y = qpos[self._glass + 4], qpos[self._glass + 5]
+        return 1.0 - 2.0 * (x * x + y * y)
+
+    def _measure(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
+        """(||c^t - c^h||, toppled) from qpos: exact after a phase, where xpos lags one substep."""
+        glass = data.qpos[self._glass : self._glass + 3]
+        distance = jnp.linalg.norm(glass - self.hand_center(data.qpos[self._shoulder]))
+        tilted = self._cos_tilt(data.qpos) < math.cos(math.radians(TOPPLE_TILT_DEG))
+        off_table = jnp.any(glass[:2] < self._table_lo) | jnp.any(glass[:2] > self._table_hi)
+        return distance, tilted | off_table
+
+    def _metrics(self, success, toppled, grasped, distance) -> dict[str, jax.Array]:
+        f32 = lambda x: jnp.asarray(x, jnp.float32)
+        sparse = jnp.where(success, 1.0, jnp.where(toppled, -1.0, 0.0))
+        dense = jnp.where(success | toppled, sparse, -distance)
+        return {
+            "success": f32(success),
+            "distance": f32(distance),
+            "toppled": f32(toppled),
+            "grasped": f32(grasped),
+            "reward/dense": f32(dense),
+            "reward/sparse": f32(sparse),
+        }
+
+    def _observe(self, data: mjx.Data) -> base.Observation:
+        qpos = data.qpos
+        shoulder = qpos[self._shoulder]
+        glass = qpos[self._glass : self._glass + 3]
+        state = jnp.concatenate(
+            [
+                jnp.stack([shoulder, data.ctrl[0], (data.ctrl[1] > 0).astype(qpos.dtype)]),
+                qpos[self._fingers],
+                glass - self.hand_center(shoulder),
+                glass,
+                self._cos_tilt(qpos)[None],
+            ]
+        ).astype(jnp.float32)
+        obs = {"state": state}
+        if self._renderer is not None:
+            obs["pixels/view_0"] = self._renderer.render(qpos, data.mocap_pos)
+        return obs
+
+
+base.register("grasp", GraspEnv)

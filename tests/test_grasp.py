@@ -1,0 +1,247 @@
+"""The grasp task (Sec. V-B): pixels, solvability by a scripted grasp, topple, rewards, purity.
+
+MJX compiles slowly on CPU, so every test shares two compiled programs: jit(vmap(step)) of a dense
+env with pixels at batch B, and of a sparse env without pixels at batch B_SPARSE.
+"""
+
+import math
+import os
+from types import SimpleNamespace
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from cmc_jax import envs  # noqa: E402
+from cmc_jax.envs import grasp  # noqa: E402
+
+B = 32
+B_SPARSE = 8
+MAX_STEP = math.radians(20.0)
+START = math.radians(grasp.START_DEG)
+
+
+def _compiled(env: grasp.GraspEnv) -> SimpleNamespace:
+    traces = []
+
+    def step(state, action):
+        traces.append(None)  # runs once per trace, never per call
+        return env.step(state, action)
+
+    return SimpleNamespace(
+        env=env, reset=jax.jit(jax.vmap(env.reset)), step=jax.jit(jax.vmap(step)), traces=traces
+    )
+
+
+@pytest.fixture(scope="module")
+def dense():
+    return _compiled(grasp.GraspEnv(reward="dense", pixels=True))
+
+
+@pytest.fixture(scope="module")
+def sparse():
+    return _compiled(grasp.GraspEnv(reward="sparse", pixels=False))
+
+
+def _keys(n, seed=0):
+    return jax.random.split(jax.random.PRNGKey(seed), n)
+
+
+def scripted(env, state, close_at=1e-4):
+    """Move the shoulder target onto the glass's grasp angle, then close the hand."""
+    obs = state.obs["state"]
+    err = env.grasp_angle(obs[:, 9:11]) - obs[:, 1]
+    close = jnp.where(jnp.abs(err) < close_at, 1.0, -1.0)
+    return jnp.stack([jnp.clip(err / MAX_STEP, -1.0, 1.0), close], axis=-1)
+
+
+def rollout(c, state, policy, steps):
+    """Steps every world; returns each world's fields at its first done (or at the last step)."""
+    first = None
+    ended = np.zeros(state.done.shape, bool)
+    for _ in range(steps):
+        state = c.step(state, policy(state))
+        fields = {
+            "reward": np.asarray(state.reward),
+            "done": np.asarray(state.done),
+            "truncation": np.asarray(state.info["truncation"]),
+            **{k: np.asarray(v) for k, v in state.metrics.items()},
+        }
+        if first is None:
+            first = fields
+        else:
+            for k, v in fields.items():
+                first[k] = np.where(ended, first[k], v)
+        ended |= fields["done"] > 0
+    return first, state
+
+
+def _with(state, qpos=None, ctrl=None, userdata=None):
+    data = state.data
+    data = data.replace(
+        qpos=data.qpos if qpos is None else qpos,
+        ctrl=data.ctrl if ctrl is None else ctrl,
+        userdata=data.userdata if userdata is None else userdata,
+    )
+    return state.replace(data=data)
+
+
+def _hand_center_mujoco(env, shoulder):
+    """c^h from MuJoCo's own kinematics (independent of the env's closed form)."""
+    m = env.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[m.joint("r_shoulder").qposadr[0]] = shoulder
+    mujoco.mj_kinematics(m, d)
+    return np.array(d.site("hand_center").xpos)
+
+
+# -- contract ----------------------------------------------------------------------------------
+
+
+def test_registry_and_sizes():
+    env = envs.make("grasp", pixels=False, episode_length=7)
+    assert isinstance(env, grasp.GraspEnv)
+    assert env.action_size == 2 and env.episode_length == 7
+    assert env.observation_size == {"state": (grasp.STATE_SIZE,)}
+    with pytest.raises(ValueError):
+        grasp.GraspEnv(reward="shaped", pixels=False)
+
+
+def test_pixels_under_jit_vmap(dense):
+    state = dense.reset(_keys(B))
+    assert dense.env.observation_size == {"pixels/view_0": (32, 64, 3), "state": (13,)}
+    state = dense.step(state, jnp.tile(jnp.array([0.5, -1.0]), (B, 1)))
+    px = np.asarray(state.obs["pixels/view_0"])
+    assert px.shape == (B, 32, 64, 3) and px.dtype == np.uint8
+    assert state.obs["state"].shape == (B, 13) and state.obs["state"].dtype == jnp.float32
+    # The red glass is in every frame (camera placement and colours).
+    red = (px[..., 0] > 150) & (px[..., 1] < 60) & (px[..., 2] < 60)
+    assert red.sum(axis=(1, 2)).min() >= 4
+    # action[0] = 0.5 moved the shoulder target by half the 20-degree max step.
+    np.testing.assert_allclose(state.obs["state"][:, 1], START + MAX_STEP / 2, atol=1e-6)
+    assert float(jnp.abs(state.obs["state"][:, 0] - state.obs["state"][:, 1]).max()) < 0.02
+
+
+# -- solvability and failure -------------------------------------------------------------------
+
+
+def test_scripted_grasp_succeeds(dense):
+    state = dense.reset(_keys(B, seed=1))
+    out, _ = rollout(dense, state, lambda s: scripted(dense.env, s), steps=8)
+    success = out["success"] > 0
+    assert success.mean() >= 0.7, f"scripted grasp succeeded in {success.mean():.0%} of resets"
+    np.testing.assert_array_equal(out["reward"][success], 1.0)
+    np.testing.assert_array_equal(out["done"][success], 1.0)
+    np.testing.assert_array_equal(out["truncation"][success], 0.0)
+    np.testing.assert_array_equal(out["grasped"][success], 1.0)
+    assert (out["distance"][success] < grasp.SUCCESS_DISTANCE).all()
+
+
+def test_sweep_through_glass_topples_it(sparse):
+    state = sparse.reset(_keys(B_SPARSE, seed=2))
+    assert set(state.obs) == {"state"}
+    for close in (-1.0, 1.0):  # open hand (palm pushes) and closed hand (checks, then knocks)
+        sweep = jnp.tile(jnp.array([1.0, close]), (B_SPARSE, 1))
+        out, _ = rollout(sparse, state, lambda s, a=sweep: a, steps=8)
+        np.testing.assert_array_equal(out["toppled"], 1.0)
+        np.testing.assert_array_equal(out["reward"], -1.0)
+        np.testing.assert_array_equal(out["reward/dense"], -1.0)
+        np.testing.assert_array_equal(out["done"], 1.0)
+        np.testing.assert_array_equal(out["truncation"], 0.0)
+        np.testing.assert_array_equal(out["success"], 0.0)
+
+
+# -- rewards on constructed states -------------------------------------------------------------
+
+
+def _constructed(c, n):
+    """n worlds in four groups: glass on its side, glass off the table, glass far away (open
+    hand), glass far away with a close command and the step limit reached."""
+    env, m = c.env, c.env.mj_model
+    state = c.reset(_keys(n, seed=3))
+    g = m.joint("glass").qposadr[0]
+    qpos = np.array(state.data.qpos)
+    far = np.array([0.45, 0.25, m.geom("table_top").pos[2] + m.geom("glass").size[1]])
+    side = math.sqrt(0.5)
+    group = np.arange(n) % 4
+    qpos[group == 0, g : g + 7] = [0.3, -0.1, 0.48, side, side, 0.0, 0.0]  # lying on the table
+    qpos[group == 1, g : g + 7] = [0.65, 0.25, far[2], 1.0, 0.0, 0.0, 0.0]  # beside the table
+    qpos[group >= 2, g : g + 7] = [*far, 1.0, 0.0, 0.0, 0.0]
+    userdata = np.array(state.data.userdata)
+    userdata[group == 3, 0] = env.episode_length - 1
+    action = np.tile([0.0, -1.0], (n, 1))
+    action[group == 3, 1] = 1.0
+    state = _with(state, qpos=jnp.asarray(qpos), userdata=jnp.asarray(userdata))
+    return c.step(state, jnp.asarray(action)), group, far
+
+
+def test_dense_reward_cases(dense):
+    state, group, far = _constructed(dense, B)
+    r, done, trunc = (np.asarray(x) for x in (state.reward, state.done, state.info["truncation"]))
+    expected = np.linalg.norm(far - _hand_center_mujoco(dense.env, START))
+    np.testing.assert_array_equal(r[group < 2], -1.0)
+    np.testing.assert_array_equal(done[group < 2], 1.0)
+    np.testing.assert_array_equal(trunc[group < 2], 0.0)
+    distance = np.asarray(state.metrics["distance"])
+    np.testing.assert_allclose(distance[group == 2], expected, atol=1e-4)
+    # After a failed check the shoulder is back within a fraction of a degree: c^h within 5 mm.
+    np.testing.assert_allclose(distance[group == 3], expected, atol=5e-3)
+    np.testing.assert_array_equal(r[group >= 2], -distance[group >= 2])
+    np.testing.assert_array_equal(done[group == 2], 0.0)
+    np.testing.assert_array_equal(done[group == 3], 1.0)
+    np.testing.assert_array_equal(trunc[group == 3], 1.0)
+    np.testing.assert_array_equal(np.asarray(state.metrics["reward/sparse"])[group >= 2], 0.0)
+    # The failed check (group 3) reopened the hand and brought the shoulder back to its target.
+    obs = np.asarray(state.obs["state"])
+    np.testing.assert_array_equal(obs[group == 3, 2], 0.0)
+    np.testing.assert_allclose(obs[group == 3, 0], START, atol=math.radians(1.0))
+    np.testing.assert_array_equal(np.asarray(state.metrics["success"]), 0.0)
+
+
+def test_sparse_reward_cases(sparse):
+    state, group, _ = _constructed(sparse, B_SPARSE)
+    r = np.asarray(state.reward)
+    np.testing.assert_array_equal(r[group < 2], -1.0)
+    np.testing.assert_array_equal(r[group >= 2], 0.0)
+    assert (np.asarray(state.metrics["reward/dense"])[group >= 2] < -0.1).all()
+
+
+def test_shoulder_target_is_clipped_to_range(sparse):
+    state = sparse.reset(_keys(B_SPARSE, seed=4))
+    near_limit = math.radians(95.0)
+    ctrl = state.data.ctrl.at[:, 0].set(near_limit)
+    shoulder = sparse.env.mj_model.joint("r_shoulder").qposadr[0]
+    qpos = state.data.qpos.at[:, shoulder].set(near_limit)
+    state = sparse.step(
+        _with(state, qpos=qpos, ctrl=ctrl), jnp.tile(jnp.array([1.0, -1.0]), (B_SPARSE, 1))
+    )
+    np.testing.assert_allclose(state.obs["state"][:, 1], math.radians(100.0), atol=1e-6)
+
+
+# -- purity ------------------------------------------------------------------------------------
+
+
+def test_determinism(dense):
+    a, b = dense.reset(_keys(B, seed=5)), dense.reset(_keys(B, seed=5))
+    jax.tree.map(np.testing.assert_array_equal, a, b)
+    other = dense.reset(_keys(B, seed=6))
+    assert not np.allclose(a.obs["state"][:, 9:12], other.obs["state"][:, 9:12])
+    action = jnp.tile(jnp.array([1.0, 1.0]), (B, 1))
+    s1, s2 = dense.step(a, action), dense.step(b, action)
+    jax.tree.map(np.testing.assert_array_equal, s1.obs, s2.obs)
+    np.testing.assert_array_equal(s1.data.qpos, s2.data.qpos)
+    np.testing.assert_array_equal(s1.reward, s2.reward)
+
+
+def test_no_retracing(dense):
+    state = dense.reset(_keys(B, seed=7))
+    action = jnp.zeros((B, 2))
+    after = dense.step(state, action)
+    dense.step(after, action)
+    avals = lambda s: jax.tree.map(lambda x: (x.shape, x.dtype, jax.typeof(x).weak_type), s)
+    assert avals(state) == avals(after)
+    assert len(dense.traces) == 1
