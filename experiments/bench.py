@@ -109,10 +109,12 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
 
                     def body(s, k):
                         a = jax.random.uniform(k, (keys.shape[0], env.action_size), minval=-1)
-                        return jax.vmap(env.step)(s, a), ()
+                        s = jax.vmap(env.step)(s, a)
+                        # Use every frame: XLA removes a pure callback whose result is unused.
+                        return s, sum(jnp.sum(v) for v in s.obs.values())
 
-                    s, _ = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
-                    return s.reward
+                    s, checksums = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
+                    return s.reward, checksums
 
                 keys = jax.random.split(jax.random.PRNGKey(0), b)
                 c, t = timed(rollout, keys, repeats=3)
@@ -315,7 +317,7 @@ def main(argv=None):
     p.add_argument("--suite", choices=("cpu", "gpu"), required=True)
     p.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
     p.add_argument("--out", required=True)
-    p.add_argument("--sections", default="updates,planner,env,train", help="comma-separated")
+    p.add_argument("--sections", default="updates,planner,train,env", help="comma-separated")
     a = p.parse_args(argv)
     OUT_PATH = a.out
     gpu = a.suite == "gpu"
@@ -341,15 +343,20 @@ def main(argv=None):
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "env":
-            if gpu:
-                bench_env((1, 16, 256, 1024), (1, 16, 256), steps=10 if a.quick else 20)
+            if gpu and a.quick:
+                bench_env((1, 1024), (1, 16), steps=10)
+            elif gpu:
+                bench_env((1, 16, 256, 1024), (1, 16, 256), steps=20)
             else:
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
         elif section == "train":
-            runs = [("ci", "reach"), ("fast", "reach"), ("fast", "grasp")]
-            if gpu:
-                runs.append(("paper", "reach"))
-            bench_train(runs, (1, 5), episodes=2 if a.quick else 3)
+            if gpu and a.quick:
+                bench_train([("fast", "reach")], (1, 5), episodes=2)
+                bench_train([("paper", "reach"), ("fast", "grasp")], (5,), episodes=2)
+            else:
+                runs = [("ci", "reach"), ("fast", "reach"), ("fast", "grasp")]
+                runs += [("paper", "reach")] if gpu else []
+                bench_train(runs, (1, 5), episodes=2 if a.quick else 3)
         else:
             raise SystemExit(f"unknown section {section!r}")
     log("wrote", a.out)

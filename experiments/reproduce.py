@@ -17,6 +17,8 @@ import argparse
 import dataclasses
 import json
 import os
+import subprocess
+import sys
 
 import jax
 import numpy as np
@@ -77,9 +79,30 @@ def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
     )
 
 
-def _run(cfg: C.Config, out: str, progress: bool) -> None:
+def _run(cfg: C.Config, out: str, progress: bool, time_limit: float | None) -> None:
     done = os.path.exists(os.path.join(out, "metrics.csv"))
-    runner.run(cfg, out, resume=done, progress=progress, plot=False)
+    runner.run(cfg, out, resume=done, progress=progress, plot=False, time_limit_s=time_limit)
+
+
+def _run_parallel(todo, time_limit: float | None) -> None:
+    """Each run in its own process on the same device: small episode programs leave the GPU
+    mostly idle (latency-bound physics, one render thread a process), so runs side by side
+    multiply throughput. Each process allocates GPU memory as it needs it."""
+    env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
+    procs = []
+    for cfg, out in todo:
+        os.makedirs(os.path.dirname(out), exist_ok=True)
+        args = [sys.executable, "-m", "experiments.reproduce", "--single", out]
+        if time_limit:
+            args += ["--time-limit", str(time_limit)]
+        # Beside the run's directory: a run refuses a non-empty directory it did not make.
+        with open(out + ".request.json", "w") as f:
+            json.dump(runner.config_to_dict(cfg), f)
+        log = open(out + ".log", "w")  # noqa: SIM115 -- open while the child runs
+        procs.append((out, subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT)))
+    failed = [out for out, p in procs if p.wait() != 0]
+    if failed:
+        raise SystemExit(f"runs failed (see their .log): {failed}")
 
 
 def jobs(figure: str, budget: str, root: str):
@@ -192,16 +215,27 @@ def table(budget: str, root: str) -> str:
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--figure", choices=("5", "8", "9", "10"), required=True)
+    p.add_argument(
+        "--figure", choices=("5", "8", "9", "10"), required="--single" not in (argv or sys.argv)
+    )
     p.add_argument("--budget", choices=tuple(BUDGETS), default="smoke")
     p.add_argument("--root", default="results/runs", help="where the runs go (resumed if present)")
     p.add_argument("--results", default="results", help="where figN.png and REPRODUCTION.md go")
     p.add_argument("--only", default=None, help="comma-separated task_reward settings to run")
     p.add_argument("--no-run", action="store_true", help="only plot and tabulate existing runs")
     p.add_argument("--episodes", type=int, default=None, help="override the budget's episodes")
+    p.add_argument("--parallel", action="store_true", help="all runs at once, one process each")
+    p.add_argument("--time-limit", type=float, default=None, help="seconds per run (resumable)")
+    p.add_argument("--single", default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
+    if a.single:  # one run of --parallel, in its own process
+        with open(a.single + ".request.json") as f:
+            cfg = runner.config_from_dict(json.load(f))
+        _run(cfg, a.single, progress=False, time_limit=a.time_limit)
+        return
     os.makedirs(a.results, exist_ok=True)
     if not a.no_run:
+        todo = []
         for cfg, out in jobs(a.figure, a.budget, a.root):
             setting = f"{cfg.env.task}_{cfg.env.reward}"
             if a.only and setting not in a.only.split(","):
@@ -210,8 +244,12 @@ def main(argv=None):
                 cfg = dataclasses.replace(
                     cfg, train=dataclasses.replace(cfg.train, episodes=a.episodes)
                 )
-            print(f"== {setting} {cfg.agent.algo} H={cfg.cmc.horizon} -> {out}", flush=True)
-            _run(cfg, out, progress=True)
+            todo.append((cfg, out))
+        if a.parallel:
+            _run_parallel(todo, a.time_limit)
+        for cfg, out in [] if a.parallel else todo:
+            print(f"== {cfg.env.task}_{cfg.env.reward} {cfg.agent.algo} -> {out}", flush=True)
+            _run(cfg, out, progress=True, time_limit=a.time_limit)
     png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, f"fig{a.figure}.png"))
     md = os.path.join(a.results, "REPRODUCTION.md")
     write_table(md, a.budget, table(a.budget, a.root))
