@@ -133,7 +133,13 @@ class _Loggers:
         if self.tb is not None:
             self.tb.close()
         if self.wandb is not None:
+            import wandb
+
             self.wandb.finish()
+            # finish() returns before wandb's service has flushed the run's record file (seen on
+            # a loaded CPU); teardown waits for the service to exit, so the offline run is
+            # complete on disk, ready for `wandb sync`, when run() returns.
+            wandb.teardown()
 
 
 def _check_finite(metrics: dict[str, np.ndarray], first_episode: int) -> None:
@@ -183,10 +189,13 @@ def run(
     progress: bool = True,
     plot: bool = True,
     devices: int | None = None,
+    time_limit_s: float | None = None,
 ) -> dict[str, Any]:
     """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary.
 
     `devices`: local devices the seed axis is split over (None: as many as divide the seeds).
+    `time_limit_s`: stop at the first chunk boundary after this many seconds, with a checkpoint,
+    so that `resume=True` continues (for machines lent by the command, as our GPU is).
     """
     prepare_out_dir(out, resume, overwrite)
     cfg_path = os.path.join(out, "config.json")
@@ -199,6 +208,10 @@ def run(
         )
     with open(cfg_path, "w") as f:
         json.dump(config_to_dict(cfg), f, indent=2)
+    device = jax.devices()[0]
+    with open(os.path.join(out, "run_info.json"), "w") as f:
+        info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+        json.dump(info, f)
 
     program = train.make_program(cfg)
     tc = cfg.train
@@ -254,9 +267,12 @@ def run(
                 success=f"{metrics['success'][-min(n, 10) :].mean():.2f}",
                 ret=f"{metrics['return_ext'][-1].mean():.2f}",
             )
-            if done - last_ckpt >= tc.checkpoint_every or done == tc.episodes:
+            out_of_time = time_limit_s is not None and time.perf_counter() - t_start > time_limit_s
+            if done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time:
                 ckpt.save(done, state)
                 last_ckpt = done
+            if out_of_time:
+                break
     finally:
         bar.close()
         loggers.close()

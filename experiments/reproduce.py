@@ -182,10 +182,17 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
     return out_png
 
 
+def _device_of(run: str) -> str:
+    """The device a run trained on, as its run_info.json recorded it."""
+    try:
+        with open(os.path.join(run, "run_info.json")) as f:
+            return json.load(f)["device"]
+    except FileNotFoundError:
+        return "?"
+
+
 def table(budget: str, root: str) -> str:
     """Markdown table of every claim whose run exists under root/budget."""
-    device = jax.devices()[0]
-    card = getattr(device, "device_kind", device.platform)
     lines = [
         "| fig | task | reward | algo | paper | ours: last 10% of episodes, mean ± std over seeds "
         "| episodes | wall s | device |",
@@ -198,6 +205,7 @@ def table(budget: str, root: str) -> str:
         m, s, n, wall = final_reward(d)
         with open(os.path.join(d, "config.json")) as f:
             seeds = json.load(f)["train"]["seeds"]
+        card = _device_of(d)
         lines.append(
             f"| {fig} | {task} | {reward} | {algo} | {paper} | {m:.2f} ± {s:.2f} ({seeds} seeds) "
             f"| {n} | {wall:.0f} | {card} |"
@@ -206,6 +214,7 @@ def table(budget: str, root: str) -> str:
         d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
         if h != 3 and os.path.exists(os.path.join(d, "metrics.csv")):
             m, s, n, wall = final_reward(d)
+            card = _device_of(d)
             lines.append(
                 f"| 10 | grasp | sparse | cacla+cmc H={h} | H=3 best, 4-5 close "
                 f"| {m:.2f} ± {s:.2f} | {n} | {wall:.0f} | {card} |"

@@ -25,8 +25,7 @@ class Args:
     preset: str = "fast"
     """paper | fast | ci: the config every other flag starts from."""
     task: str | None = None
-    """reach | grasp | playground:<EnvName>, a MuJoCo Playground env with --obs state (default: the
-    preset's, reach)."""
+    """reach | grasp | playground:<EnvName> (a Playground env, --obs state) (default: reach)."""
     algo: str | None = None
     """ddpg | cacla | ddpg+cmc | cacla+cmc | all (the four one after another, into OUT/<algo>)."""
     reward: str | None = None
@@ -44,15 +43,15 @@ class Args:
     overwrite: bool = False
     """Delete a non-empty --out first (without it such a directory is refused)."""
     logger: Literal["csv", "tensorboard", "wandb"] = "csv"
-    """metrics.csv is always written; tensorboard adds event files in OUT/tb, wandb an offline
-    Weights & Biases run in OUT/wandb (upload it later with `wandb sync`). Both need the
-    ecosystem extra."""
+    """csv (always written) | tensorboard (+ OUT/tb) | wandb (+ offline run in OUT/wandb)."""
     video: str | None = None
     """After training, save a GIF of the trained policy (seed 0) to this path."""
     progress: bool = True
     """Show the progress bar."""
     devices: int | None = None
     """Local devices to split the seeds over (default: all that divide --seeds)."""
+    time_limit: float | None = None
+    """Seconds after which the run stops at a chunk boundary, checkpointed (--resume goes on)."""
 
 
 def resolve(args: Args) -> C.Config:
@@ -94,6 +93,7 @@ def main(argv: list[str] | None = None) -> None:
             logger=args.logger,
             progress=args.progress,
             devices=args.devices,
+            time_limit_s=args.time_limit,
         )
         if args.algo == "all":
             runner.run_all(cfg, args.out, C.ALGOS, **kw)
