@@ -20,7 +20,7 @@ sysdeps:
 $(STAMP): pyproject.toml
 	python3 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -e '.[dev,ecosystem]'
 	touch $(STAMP)
 
 run: setup

@@ -17,6 +17,8 @@ import dataclasses
 from typing import Literal
 
 TASKS = ("reach", "grasp")
+PLAYGROUND_PREFIX = "playground:"
+"""Prefix of MuJoCo Playground task names, "playground:<EnvName>" (envs/playground_adapter.py)."""
 ALGOS = ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
 REWARDS = ("dense", "sparse")
 OBS_MODES = ("pixels", "state")
@@ -24,6 +26,10 @@ OBS_MODES = ("pixels", "state")
 # Image size (height, width) of each task's camera, as in the paper: 84x84 for reach, 64x32
 # (width 64, height 32) for grasp.
 TASK_IMAGE_SHAPE = {"reach": (84, 84), "grasp": (32, 64)}
+
+
+def is_playground_task(task: str) -> bool:
+    return task.startswith(PLAYGROUND_PREFIX) and len(task) > len(PLAYGROUND_PREFIX)
 
 
 class ConfigError(ValueError):
@@ -38,7 +44,7 @@ def _check(cond: bool, msg: str) -> None:
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     task: str = "reach"
-    """Task name: 'reach' (3-DoF arm, paper Sec. V-A) or 'grasp' (NICO-like hand, Sec. V-B)."""
+    """'reach' (3-DoF arm, Sec. V-A), 'grasp' (NICO-like hand, Sec. V-B), 'playground:<EnvName>'."""
     reward: str = "sparse"
     """Reward setting: 'dense' (+1 success else -||c^t - c^g||) or 'sparse' (+1 success else 0)."""
     obs: str = "pixels"
@@ -51,7 +57,17 @@ class EnvConfig:
     """'fast' (no shadows: ~10x cheaper under Mesa's CPU rasterizer) or 'high' (shadow map)."""
 
     def __post_init__(self) -> None:
-        _check(self.task in TASKS, f"unknown task {self.task!r}; choose one of {TASKS}")
+        # Playground names are checked against its registry when the env is built: importing it
+        # here would make every config pay for importing Brax and Playground.
+        _check(
+            self.task in TASKS or is_playground_task(self.task),
+            f"unknown task {self.task!r}; choose one of {TASKS} or "
+            f"'{PLAYGROUND_PREFIX}<EnvName>' (a MuJoCo Playground env)",
+        )
+        _check(
+            not (is_playground_task(self.task) and self.obs == "pixels"),
+            f"task {self.task!r} offers state observations only: pass --obs state",
+        )
         _check(self.reward in REWARDS, f"unknown reward {self.reward!r}; choose one of {REWARDS}")
         _check(self.obs in OBS_MODES, f"unknown obs {self.obs!r}; choose one of {OBS_MODES}")
         _check(
@@ -212,6 +228,7 @@ class Config:
 
 def image_shape(env: EnvConfig) -> tuple[int, int]:
     """(height, width) of the task's camera image."""
+    _check(env.task in TASK_IMAGE_SHAPE, f"task {env.task!r} has no camera image")
     return TASK_IMAGE_SHAPE[env.task]
 
 

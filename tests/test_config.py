@@ -71,4 +71,7 @@ def test_derived_values():
     assert C.image_shape(C.EnvConfig(task="reach")) == (84, 84)
     assert C.image_shape(C.EnvConfig(task="grasp")) == (32, 64)
     assert C.AgentConfig(algo="ddpg+cmc").actor_rule == "ddpg"
-    assert C.AgentConfig(algo="cacla").actor_rule == "cacla" and not C.AgentConfig(algo="cacla").uses_cmc
+    assert (
+        C.AgentConfig(algo="cacla").actor_rule == "cacla"
+        and not C.AgentConfig(algo="cacla").uses_cmc
+    )

@@ -4,7 +4,9 @@ An Env is a set of pure functions over a `State` pytree: `reset(rng) -> State` a
 `step(state, action) -> State` work under `jax.jit`, `jax.vmap` and `lax.scan`. Observations are a
 dict: `"pixels/view_0"` (uint8 [H, W, 3], present when the env renders) and `"state"` (float32 [n]).
 `done` is a float; truncation goes in `info["truncation"]`; reward terms in
-`metrics["reward/<name>"]`.
+`metrics["reward/<name>"]`. `step` returns every `metrics` and `info` key of the state it was given
+(it may add more): wrappers add their own (Brax's EvalWrapper adds metrics["reward"]) and carry
+the state through `lax.scan`, whose carry must keep one structure.
 """
 
 from __future__ import annotations

@@ -261,7 +261,9 @@ class ReachEnv(Env):
             obs=obs,
             reward=reward,
             done=done,
-            metrics=metrics,
+            # Keys a wrapper added (Brax's EvalWrapper adds "reward") must survive: wrappers carry
+            # the state through lax.scan, whose carry keeps one pytree structure.
+            metrics={**state.metrics, **metrics},
             info={**state.info, "truncation": truncation},
         )
 
