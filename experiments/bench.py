@@ -354,8 +354,9 @@ def main(argv=None):
                 bench_train([("fast", "reach")], (1, 5), episodes=2)
                 bench_train([("paper", "reach"), ("fast", "grasp")], (5,), episodes=2)
             else:
-                runs = [("ci", "reach"), ("fast", "reach"), ("fast", "grasp")]
-                runs += [("paper", "reach")] if gpu else []
+                # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
+                runs = [("ci", "reach"), ("ci", "grasp")]
+                runs += [("fast", "reach"), ("fast", "grasp"), ("paper", "reach")] if gpu else []
                 bench_train(runs, (1, 5), episodes=2 if a.quick else 3)
         else:
             raise SystemExit(f"unknown section {section!r}")
