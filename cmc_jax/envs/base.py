@@ -35,9 +35,12 @@ class State:
 
 
 class Env(abc.ABC):
-    """Base class of our tasks. Subclasses set `_mj_model` and implement reset/step."""
+    """Base class of our tasks. Subclasses set `_mj_model`, `_mjx_model`, `_episode_length` and
+    implement reset/step and action_size."""
 
     _mj_model: mujoco.MjModel
+    _mjx_model: Any
+    _episode_length: int
 
     @abc.abstractmethod
     def reset(self, rng: jax.Array) -> State: ...
@@ -50,12 +53,17 @@ class Env(abc.ABC):
     def action_size(self) -> int: ...
 
     @property
-    @abc.abstractmethod
-    def episode_length(self) -> int: ...
+    def episode_length(self) -> int:
+        """T: steps after which an episode is truncated."""
+        return self._episode_length
 
     @property
     def mj_model(self) -> mujoco.MjModel:
         return self._mj_model
+
+    @property
+    def mjx_model(self) -> Any:
+        return self._mjx_model
 
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:

@@ -185,14 +185,6 @@ class GraspEnv(base.Env):
         return 2
 
     @property
-    def episode_length(self) -> int:
-        return self._episode_length
-
-    @property
-    def mjx_model(self) -> mjx.Model:
-        return self._mjx_model
-
-    @property
     def dt(self) -> float:
         """Seconds of simulated time of one phase (act, check or release) of a step."""
         return float(self._mj_model.opt.timestep) * self._substeps

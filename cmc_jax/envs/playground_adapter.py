@@ -122,10 +122,6 @@ class PlaygroundEnv(Env):
         return self._env.action_size
 
     @property
-    def episode_length(self) -> int:
-        return self._episode_length
-
-    @property
     def dt(self) -> float:
         """Seconds of simulated time per env step (the task's control timestep)."""
         return float(self._env.dt)

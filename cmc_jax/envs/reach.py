@@ -190,14 +190,6 @@ class ReachEnv(Env):
         return self._mj_model.nu
 
     @property
-    def episode_length(self) -> int:
-        return self._episode_length
-
-    @property
-    def mjx_model(self) -> mjx.Model:
-        return self._mjx_model
-
-    @property
     def dt(self) -> float:
         """Seconds of simulated time per env step (timestep x N_SUBSTEPS)."""
         return self._dt

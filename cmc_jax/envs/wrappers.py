@@ -45,6 +45,10 @@ class Wrapper(Env):
         return self.env.mj_model
 
     @property
+    def mjx_model(self) -> Any:
+        return self.env.mjx_model
+
+    @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:
         """Per-world shapes, whatever the wrappers do to the batch."""
         return self.env.observation_size
