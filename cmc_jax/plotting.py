@@ -51,11 +51,11 @@ def smooth(x: np.ndarray, window: int) -> np.ndarray:
     return (c[n] - c[lo]) / counts
 
 
-def _band(ax, episodes, values, label, window):
+def _band(ax, episodes, values, label, window, color=None):
     """Mean over seeds with a shaded +-1 std band, both smoothed over episodes."""
     sm = smooth(values, window)
     mean, std = sm.mean(axis=1), sm.std(axis=1)
-    (line,) = ax.plot(episodes, mean, label=label, lw=1.6)
+    (line,) = ax.plot(episodes, mean, label=label, lw=1.6, color=color)
     ax.fill_between(episodes, mean - std, mean + std, color=line.get_color(), alpha=0.2, lw=0)
 
 
@@ -66,15 +66,16 @@ def learning_curves(run_dirs: Sequence[str], out_png: str, window: int | None = 
     any_cmc = any(r["cmc"] for r in runs)
     ncols = 3 if any_cmc else 2
     fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.6), constrained_layout=True)
-    for r in runs:
+    for i, r in enumerate(runs):
         n = len(r["episodes"])
         w = window or max(1, n // 25)
-        _band(axes[0], r["episodes"], r["data"]["return_ext"], r["label"], w)
-        _band(axes[1], r["episodes"], r["data"]["success"], r["label"], w)
+        color = f"C{i}"  # one colour per run in every panel
+        _band(axes[0], r["episodes"], r["data"]["return_ext"], r["label"], w, color)
+        _band(axes[1], r["episodes"], r["data"]["success"], r["label"], w, color)
         if r["cmc"]:
             err = r["data"]["model_error"]
             lo, hi = np.nanmin(err), np.nanmax(err)
-            _band(axes[2], r["episodes"], (err - lo) / max(hi - lo, 1e-12), r["label"], w)
+            _band(axes[2], r["episodes"], (err - lo) / max(hi - lo, 1e-12), r["label"], w, color)
     seeds = runs[0]["data"]["return_ext"].shape[1]
     axes[0].set(
         xlabel="episode", ylabel="episode extrinsic reward", title=f"reward ({seeds} seeds)"
