@@ -24,6 +24,7 @@ import statistics
 import sys
 import time
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -56,8 +57,9 @@ def save() -> None:
             json.dump(RESULT, f, indent=2, default=float)
 
 
-def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float]:
-    """(compile seconds, median run seconds) of a jitted fn on args, after one warm-up call."""
+def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float, Any]:
+    """(compile seconds, median run seconds, the compiled executable) of fn on args, timed after
+    one warm-up call. The executable is returned so that its cost analysis needs no recompile."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -67,11 +69,12 @@ def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float]:
         t0 = time.perf_counter()
         jax.block_until_ready(compiled(*args))
         times.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(times)
+    return compile_s, statistics.median(times), compiled
 
 
-def flops_of(fn: Callable, *args) -> float:
-    cost = jax.jit(fn).lower(*args).compile().cost_analysis()
+def flops_of(compiled) -> float:
+    """FLOPs of one call of a compiled executable, from XLA's cost analysis."""
+    cost = compiled.cost_analysis()
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", float("nan"))) if cost else float("nan")
@@ -92,7 +95,7 @@ def device_info() -> dict:
 def matmul_rate(n: int, dtype) -> float:
     """Measured FLOP/s of an n x n x n matmul: the ceiling MFU is reported against."""
     a = jnp.ones((n, n), dtype)
-    _, s = timed(lambda x: x @ x, a, repeats=5)
+    _, s, _ = timed(lambda x: x @ x, a, repeats=5)
     return 2 * n**3 / s
 
 
@@ -117,7 +120,7 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
                     return s.reward, checksums
 
                 keys = jax.random.split(jax.random.PRNGKey(0), b)
-                c, t = timed(rollout, keys, repeats=3)
+                c, t, _ = timed(rollout, keys, repeats=3)
                 row = {
                     "task": task,
                     "pixels": pixels,
@@ -126,9 +129,10 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
                     "ms_per_step": 1e3 * t / steps,
                     "compile_s": c,
                 }
-                if pixels:
+                same = (r for r in out if r["task"] == task and r["batch"] == b and not r["pixels"])
+                base = next(same, None)
+                if pixels and base is not None:
                     # Rendering cost per frame: the difference to the same batch without pixels.
-                    base = next(r for r in out if r["task"] == task and r["batch"] == b)
                     row["ms_per_frame"] = (row["ms_per_step"] - base["ms_per_step"]) / b
                 out.append(record("env", row))
     return out
@@ -170,8 +174,8 @@ def bench_updates(presets, peak, dtype_name, with_peer) -> list[dict]:
 
             return jax.lax.scan(body, state, None, length=n)
 
-        c, t = timed(ac, state, batch)
-        flops = flops_of(ac, state, batch) / n
+        c, t, compiled = timed(ac, state, batch)
+        flops = flops_of(compiled) / n
         row = {
             "preset": name,
             "what": "actor-critic update",
@@ -201,7 +205,7 @@ def bench_updates(presets, peak, dtype_name, with_peer) -> list[dict]:
 
             return jax.lax.scan(body, ms, None, length=nm)
 
-        c, t = timed(model_steps, ms, state, batch)
+        c, t, _ = timed(model_steps, ms, state, batch)
         row = {
             "preset": name,
             "what": "model update (incl. encoding s, s')",
@@ -260,7 +264,7 @@ def bench_planner(batches) -> list[dict]:
     out = []
     for b in batches:
         phi = jax.random.normal(jax.random.PRNGKey(2), (b, 32))
-        c, t = timed(jax.vmap(one), phi, repeats=20)
+        c, t, _ = timed(jax.vmap(one), phi, repeats=20)
         row = {"batch": b, "H": 3, "K": 10, "ms_per_call": 1e3 * t, "compile_s": c}
         out.append(record("planner", row))
     return out
@@ -344,7 +348,7 @@ def main(argv=None):
             bench_planner((1, 5, 256))
         elif section == "env":
             if gpu and a.quick:
-                bench_env((1, 1024), (1, 16), steps=10)
+                bench_env((1, 16, 1024), (1, 16), steps=10)
             elif gpu:
                 bench_env((1, 16, 256, 1024), (1, 16, 256), steps=20)
             else:
