@@ -162,3 +162,135 @@ def test_non_egl_backend_is_refused(model, monkeypatch):
     monkeypatch.setattr(render.mujoco, "GLContext", OSMesaContext)
     with pytest.raises(RuntimeError, match="MUJOCO_GL=egl"):
         render.Renderer(model, 16, 16)
+
+
+# -- tiled drawing ------------------------------------------------------------------------------
+
+
+def _frames(renderer, qpos, mocap_pos, draw):
+    """render_batch with renderer.draw = draw, restored afterwards (env renderers are shared)."""
+    before, renderer.draw = renderer.draw, draw
+    try:
+        return renderer.render_batch(qpos, mocap_pos)
+    finally:
+        renderer.draw = before
+
+
+def _random_poses(model, n, seed):
+    """n poses: hinges uniform in their range (else +-pi/2), free bodies nudged in xy, mocap
+    bodies moved up to 0.25 m in xy."""
+    rng = np.random.default_rng(seed)
+    qpos = np.tile(model.qpos0, (n, 1))
+    for j in range(model.njnt):
+        adr = model.jnt_qposadr[j]
+        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
+            lo, hi = model.jnt_range[j] if model.jnt_limited[j] else (-np.pi / 2, np.pi / 2)
+            qpos[:, adr] = rng.uniform(lo, hi, n)
+        elif model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
+            qpos[:, adr : adr + 2] += rng.uniform(-0.05, 0.05, (n, 2))
+    mocap = np.zeros((n, model.nmocap, 3))
+    for body in np.flatnonzero(model.body_mocapid >= 0):
+        shift = np.c_[rng.uniform(-0.25, 0.25, (n, 2)), np.zeros(n)]
+        mocap[:, model.body_mocapid[body]] = model.body_pos[body] + shift
+    return qpos, mocap
+
+
+@pytest.fixture(scope="module")
+def reach_env():
+    from cmc_jax import envs
+
+    return envs.make("reach", pixels=True, image_height=32, image_width=32)
+
+
+@pytest.fixture(scope="module")
+def grasp_env():
+    from cmc_jax import envs
+
+    return envs.make("grasp", pixels=True)  # its own 32 x 64 camera
+
+
+def test_grid_is_near_square_and_within_the_cap():
+    assert render._grid(1, 84, 84, 4096) == (1, 1)
+    assert render._grid(7, 84, 84, 4096) == (3, 3)
+    assert render._grid(256, 84, 84, 4096) == (16, 16)
+    assert render._grid(5000, 84, 84, 4096) == (48, 48)  # 2304 a pass, 3 passes
+    assert render._grid(7, 32, 32, 80) == (2, 2)
+    assert render._grid(10, 4096, 1, 4096) == (1, 10)  # tall images: one row
+    assert render._grid(5, 5000, 5000, 4096) == (1, 1)  # bigger than the cap: one at a time
+    for n in (2, 3, 17, 100, 999):
+        for h, w, side in ((32, 64, 200), (84, 84, 4096), (120, 30, 500)):
+            rows, cols = render._grid(n, h, w, side)
+            assert rows * cols >= min(n, (side // w) * (side // h))
+            assert cols * w <= side and rows * h <= side
+
+
+def test_tiled_reach_frames_equal_frame_by_frame(reach_env):
+    r = reach_env.renderer
+    assert r.draw == "tiled"  # the default
+    q, m = _random_poses(reach_env.mj_model, 7, seed=0)
+    tiled, frame = _frames(r, q, m, "tiled"), _frames(r, q, m, "frame")
+    assert tiled.shape == (7, 32, 32, 3)
+    # Drawn the same way at the same viewport and resolved the same way: bit-identical.
+    np.testing.assert_array_equal(tiled, frame)
+    assert tiled.max() > 150
+    assert all(not np.array_equal(tiled[i], tiled[j]) for i in range(7) for j in range(i))
+
+
+def test_tiled_grasp_frames_equal_frame_by_frame(grasp_env):
+    r = grasp_env.renderer
+    q, m = _random_poses(grasp_env.mj_model, 5, seed=1)
+    tiled, frame = _frames(r, q, m, "tiled"), _frames(r, q, m, "frame")
+    assert tiled.shape == (5, 32, 64, 3)
+    np.testing.assert_array_equal(tiled, frame)
+
+
+def test_tiled_with_shadows_equals_frame_by_frame(model):
+    # quality="high": mjr_render draws the shadow map into its own framebuffer mid-frame.
+    high = render.Renderer(model, 32, 32, camera="top", quality="high")
+    q, ball = np.array([[0.0], [0.7], [2.0]]), np.array([[[0.0, 0.3, 0.05]]] * 3)
+    np.testing.assert_array_equal(_frames(high, q, ball, "tiled"), _frames(high, q, ball, "frame"))
+
+
+def test_batches_of_several_passes_equal_frame_by_frame(reach_env, grasp_env, monkeypatch):
+    monkeypatch.setattr(render, "MAX_ATLAS_SIDE", 80)  # 2 x 2 tiles of 32 x 32: 4 + 3 worlds
+    q, m = _random_poses(reach_env.mj_model, 7, seed=2)
+    r = reach_env.renderer
+    np.testing.assert_array_equal(_frames(r, q, m, "tiled"), _frames(r, q, m, "frame"))
+    monkeypatch.setattr(render, "MAX_ATLAS_SIDE", 100)  # 3 x 1 tiles of 32 x 64: 3 + 3 + 1
+    assert render._grid(7, 32, 64, 100) == (3, 1)
+    q, m = _random_poses(grasp_env.mj_model, 7, seed=3)
+    r = grasp_env.renderer
+    np.testing.assert_array_equal(_frames(r, q, m, "tiled"), _frames(r, q, m, "frame"))
+    # Nested batch dims come back as they went in.
+    q6, m6 = q[:6].reshape(2, 3, -1), m[:6].reshape(2, 3, *m.shape[1:])
+    assert _frames(r, q6, m6, "tiled").shape == (2, 3, 32, 64, 3)
+
+
+def test_tiles_do_not_bleed_into_each_other(reach_env):
+    # A: the arm stretched along +x and the target on the far side; B: folded, target at right.
+    base = reach_env.mj_model.body_pos[reach_env.mj_model.body("target").id]
+    qa, ma = np.zeros(3), (base + [-0.3, 0.25, 0])[None]
+    qb, mb = np.array([1.5, 1.5, 1.5]), (base + [0.1, -0.25, 0])[None]
+    r = reach_env.renderer
+    a, b = r.render_batch(qa, ma), r.render_batch(qb, mb)  # one world: drawn frame by frame
+    assert (np.abs(a.astype(int) - b).max(-1) > 60).sum() > 40, "A and B should look different"
+    q, m = np.stack([qa, qb, qb, qa]), np.stack([ma, mb, mb, ma])
+    tiled = _frames(r, q, m, "tiled")
+    for got, want in zip(tiled, [a, b, b, a], strict=True):
+        np.testing.assert_array_equal(got, want)
+    # "viewport" draws each world straight into its tile: the tile offset moves window coordinates
+    # by up to one subpixel step, so a few edge pixels differ, by at most a fraction of the edge's
+    # contrast. A tile wiped or overdrawn by its neighbour would differ in hundreds of pixels.
+    viewport = _frames(r, q, m, "viewport")
+    for got, want in zip(viewport, [a, b, b, a], strict=True):
+        diff = np.abs(got.astype(int) - want).max(-1)
+        assert (diff > 0).sum() <= 10 and diff.max() <= 64
+
+
+def test_draw_mode_is_checked(model):
+    with pytest.raises(ValueError, match="draw"):
+        render.Renderer(model, 16, 16, draw="parallel")
+    r = render.Renderer(model, 16, 16)
+    r.draw = "parallel"
+    with pytest.raises(ValueError, match="draw"):
+        r.render_batch(np.zeros((2, 1)), np.zeros((2, 1, 3)))
