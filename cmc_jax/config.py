@@ -22,6 +22,7 @@ PLAYGROUND_PREFIX = "playground:"
 ALGOS = ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
 REWARDS = ("dense", "sparse")
 OBS_MODES = ("pixels", "state")
+COMPUTE_DTYPES = ("float32", "bfloat16")
 
 # Image size (height, width) of each task's camera, as in the paper: 84x84 for reach, 64x32
 # (width 64, height 32) for grasp.
@@ -119,6 +120,9 @@ class AgentConfig:
     """Hidden units of the state encoder used when obs='state' (replaces the conv encoder)."""
     noise_std: float = 1.0
     """Std of the exploration noise N(0, sigma^2), in degrees (Algorithm 1 line 19: N(0, 1))."""
+    compute_dtype: str = "float32"
+    """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
+    dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast)."""
 
     def __post_init__(self) -> None:
         _check(self.algo in ALGOS, f"unknown algo {self.algo!r}; choose one of {ALGOS}")
@@ -137,6 +141,10 @@ class AgentConfig:
         )
         _check(self.latent_dim >= 1, "latent_dim must be >= 1")
         _check(self.noise_std >= 0.0, "noise_std must be >= 0")
+        _check(
+            self.compute_dtype in COMPUTE_DTYPES,
+            f"unknown compute_dtype {self.compute_dtype!r}; choose one of {COMPUTE_DTYPES}",
+        )
 
     @property
     def uses_cmc(self) -> bool:

@@ -30,11 +30,11 @@ import jax.numpy as jnp
 from cmc_jax.config import AgentConfig, ConfigError
 
 
-def preprocess(obs: jax.Array) -> jax.Array:
-    """Image s in [0, 255] (uint8) -> float32 in [0, 1]; float observations pass unchanged."""
+def preprocess(obs: jax.Array, dtype: jnp.dtype = jnp.float32) -> jax.Array:
+    """Image s in [0, 255] (uint8) -> [0, 1] in `dtype`; float observations are only cast."""
     if jnp.issubdtype(obs.dtype, jnp.integer):
-        return obs.astype(jnp.float32) / 255.0
-    return obs.astype(jnp.float32)
+        return (obs.astype(jnp.float32) / 255.0).astype(dtype)
+    return obs.astype(dtype)
 
 
 def conv_output_sizes(size: int, strides: Sequence[int]) -> tuple[int, ...]:
@@ -63,21 +63,26 @@ def decoder_strides(encoder_strides: Sequence[int], num_decoder_convs: int) -> t
 
 
 class ConvEncoder(nn.Module):
-    """f(s | omega): convs (ReLU, SAME) -> flatten -> dense(dim(phi), ReLU). [B,H,W,C] -> [B,L]."""
+    """f(s | omega): convs (ReLU, SAME) -> flatten -> dense(dim(phi), ReLU). [B,H,W,C] -> [B,L].
+
+    `dtype` is the convs' arithmetic (bfloat16 halves their memory traffic and uses the tensor
+    cores' fast path); parameters stay float32 and phi is returned as float32.
+    """
 
     features: Sequence[int]
     strides: Sequence[int]
     kernel_size: int
     latent_dim: int
+    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
-        x = preprocess(obs)
+        x = preprocess(obs, self.dtype)
         k = (self.kernel_size, self.kernel_size)
         for f, s in zip(self.features, self.strides, strict=True):
-            x = nn.relu(nn.Conv(f, k, strides=(s, s), padding="SAME")(x))
+            x = nn.relu(nn.Conv(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x))
         x = x.reshape(x.shape[0], -1)
-        return nn.relu(nn.Dense(self.latent_dim)(x))
+        return nn.relu(nn.Dense(self.latent_dim, dtype=self.dtype)(x)).astype(jnp.float32)
 
 
 class StateEncoder(nn.Module):
@@ -105,6 +110,7 @@ class ConvDecoder(nn.Module):
     encoder_strides: Sequence[int]
     features: Sequence[int]
     kernel_size: int
+    dtype: jnp.dtype = jnp.float32
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
@@ -112,7 +118,7 @@ class ConvDecoder(nn.Module):
         heights = conv_output_sizes(h, self.encoder_strides)
         widths = conv_output_sizes(w, self.encoder_strides)
         c0 = self.encoder_features[-1] if self.encoder_features else c
-        x = nn.relu(nn.Dense(heights[-1] * widths[-1] * c0)(phi))
+        x = nn.relu(nn.Dense(heights[-1] * widths[-1] * c0, dtype=self.dtype)(phi))
         x = x.reshape(phi.shape[0], heights[-1], widths[-1], c0)
         out_features = tuple(self.features) + (c,)
         strides = decoder_strides(self.encoder_strides, len(out_features))
@@ -120,13 +126,13 @@ class ConvDecoder(nn.Module):
         k = (self.kernel_size, self.kernel_size)
         for j, (f, s) in enumerate(zip(out_features, strides, strict=True)):
             if s == 1:
-                x = nn.Conv(f, k, padding="SAME")(x)
+                x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
             else:
-                x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME")(x)
+                x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x)
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
             if j < len(out_features) - 1:
                 x = nn.relu(x)
-        return x
+        return x.astype(jnp.float32)
 
 
 class CriticHead(nn.Module):
@@ -170,13 +176,17 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
     """Build f, g, Q, mu. obs_shape (H, W, C) is an image, (n,) a state vector (no decoder)."""
     obs_shape = tuple(int(d) for d in obs_shape)
     if len(obs_shape) == 3:
-        encoder = ConvEncoder(cfg.conv_features, cfg.conv_strides, cfg.kernel_size, cfg.latent_dim)
+        dtype = jnp.dtype(cfg.compute_dtype)
+        encoder = ConvEncoder(
+            cfg.conv_features, cfg.conv_strides, cfg.kernel_size, cfg.latent_dim, dtype
+        )
         decoder = ConvDecoder(
             image_shape=obs_shape,
             encoder_features=cfg.conv_features,
             encoder_strides=cfg.conv_strides,
             features=cfg.decoder_features,
             kernel_size=cfg.kernel_size,
+            dtype=dtype,
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)

@@ -38,6 +38,7 @@ def test_fast_and_ci_keep_the_method():
         ("env", "task", "push", "unknown task"),
         ("env", "reward", "shaped", "unknown reward"),
         ("agent", "algo", "sac", "unknown algo"),
+        ("agent", "compute_dtype", "float16", "unknown compute_dtype"),
         ("agent", "replay_capacity", 10, "must hold one batch"),
         ("train", "episodes", 0, "episodes"),
     ],

@@ -86,3 +86,27 @@ def test_state_mode_has_dense_encoder_and_no_decoder():
     params = nets.encoder.init(KEY, jnp.zeros((1, 7)))
     assert nets.encoder.apply(params, jnp.ones((4, 7))).shape == (4, cfg.latent_dim)
     assert param_count(params) == (7 + 1) * cfg.state_hidden + (cfg.state_hidden + 1) * 8
+
+
+def test_bfloat16_convs_compute_in_bf16_and_stay_close_to_float32():
+    """Same parameters, two arithmetics: phi and the reconstruction come back float32, within
+    bf16 rounding of the float32 result, but not identical (the convs really ran in bf16)."""
+    cfg32 = config.ci().agent
+    cfg16 = config.replace(config.ci(), agent={"compute_dtype": "bfloat16"}).agent
+    n32, n16 = make_networks(cfg32, (32, 32, 3), 3), make_networks(cfg16, (32, 32, 3), 3)
+    obs = jax.random.randint(KEY, (4, 32, 32, 3), 0, 256).astype(jnp.uint8)
+    enc = n32.encoder.init(KEY, obs)
+    phi32, phi16 = n32.encoder.apply(enc, obs), n16.encoder.apply(enc, obs)
+    assert phi16.dtype == jnp.float32
+    assert jax.tree.leaves(n16.encoder.init(KEY, obs))[0].dtype == jnp.float32
+    scale = float(jnp.max(jnp.abs(phi32)))
+    assert scale > 0
+    err = float(jnp.max(jnp.abs(phi16 - phi32)))
+    assert 0 < err < 3e-2 * scale
+    dec = n32.decoder.init(KEY, phi32)
+    r32, r16 = n32.decoder.apply(dec, phi32), n16.decoder.apply(dec, phi32)
+    assert r16.dtype == jnp.float32
+    rerr = float(jnp.max(jnp.abs(r16 - r32)))
+    assert 0 < rerr < 3e-2 * float(jnp.max(jnp.abs(r32)))
+    text = jax.jit(n16.encoder.apply).lower(enc, obs).as_text()
+    assert "bf16" in text
