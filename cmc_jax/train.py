@@ -39,6 +39,8 @@ METRIC_NAMES = (
     "return_ext",
     "success",
     "planner_fraction",
+    "plan_shift",
+    "plan_gain",
     "model_error",
     "lp",
     "r_int",
@@ -110,7 +112,12 @@ class Program:
         return self.agent.encode(params, obs[None])[0]
 
     def _choose_action(self, state: TrainState, phi: jax.Array, key: jax.Array):
-        """Algorithm 1 lines 12-19: the CMC switch, then exploration noise (in action units)."""
+        """Algorithm 1 lines 12-19: the CMC switch, then exploration noise (in action units).
+
+        Returns (action, planner chosen?, diagnostics): `plan_shift` is |a_plan - mu(phi)|_2, how
+        far K gradient steps moved the actor's proposal; `plan_gain` is 1 - L_plan(a^(K)) /
+        L_plan(a^(0)), the fraction of the planning loss (eq. 4) they removed. Both are computed
+        whether or not the planner acts (zeros without CMC)."""
         params = state.agent.params
         actor_action = self.agent.act(params, phi[None])[0]
         if self.cfg.agent.uses_cmc:
@@ -127,13 +134,18 @@ class Program:
             )
             use_plan = state.curiosity.lp >= 0.0
             action = curiosity.select_action(state.curiosity.lp, plan_action, actor_action)
+            diag = {
+                "plan_shift": jnp.linalg.norm(plan_action - actor_action),
+                "plan_gain": 1.0 - info.loss_final / jnp.maximum(info.loss_init, 1e-12),
+            }
         else:
             use_plan = jnp.zeros((), bool)
             action = actor_action
+            diag = {"plan_shift": jnp.zeros(()), "plan_gain": jnp.zeros(())}
         # Noise is N(0, noise_std) degrees; actions are in units of the max step.
         std = self.cfg.agent.noise_std / self.cfg.env.max_step_deg
         noise = std * jax.random.normal(key, action.shape)
-        return jnp.clip(action + noise, -1.0, 1.0), use_plan
+        return jnp.clip(action + noise, -1.0, 1.0), use_plan, diag
 
     def _learn(self, state: TrainState, key: jax.Array) -> tuple[TrainState, dict]:
         """The step's actor-critic and latent-model updates, each an inner scan."""
@@ -187,7 +199,7 @@ class Program:
             k_act, k_learn = jax.random.split(key)
             obs = env_state.obs[self.obs_key]
             phi = self._encode1(state.agent.params, obs)
-            action, use_plan = self._choose_action(state, phi, k_act)
+            action, use_plan, plan_diag = self._choose_action(state, phi, k_act)
             next_env = self.env.step(env_state, action)
             next_obs = next_env.obs[self.obs_key]
             r_ext = next_env.reward
@@ -230,6 +242,7 @@ class Program:
                 "r_ext": r_ext,
                 "success": next_env.metrics["success"],
                 "planner": use_plan,
+                **plan_diag,
                 "model_error": e_prd,
                 "lp": lp,
                 "r_int": r_int,
@@ -299,6 +312,8 @@ def _episode_metrics(s: dict[str, jax.Array]) -> dict[str, jax.Array]:
         "return_ext": jnp.sum(jnp.where(alive, s["r_ext"], 0.0)),
         "success": jnp.max(jnp.where(alive, s["success"], 0.0)),
         "planner_fraction": jnp.sum(alive & s["planner"]) / jnp.maximum(steps, 1),
+        "plan_shift": _masked_mean(s["plan_shift"], alive),
+        "plan_gain": _masked_mean(s["plan_gain"], alive),
         "model_error": _masked_mean(s["model_error"], alive),
         "lp": _masked_mean(s["lp"], alive),
         "r_int": _masked_mean(s["r_int"], alive),

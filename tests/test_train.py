@@ -151,3 +151,19 @@ def test_plot_command_writes_a_png(tmp_path):
     plot.main([out, "--out", target])
     with open(target, "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_planner_diagnostics_measure_the_plans_change(tmp_path):
+    """K = 0 gradient steps return the actor's proposal: no shift, no gain. K > 0 moves it.
+    Model-free algos log zeros."""
+    rows = {}
+    for name, algo, iters in (("k0", "cacla+cmc", 0), ("k5", "cacla+cmc", 5), ("mf", "cacla", 5)):
+        cfg = C.replace(
+            C.ci(), agent={"algo": algo}, cmc={"plan_iters": iters}, train={"episodes": 2}
+        )
+        runner.run(cfg, str(tmp_path / name), progress=False, plot=False)
+        rows[name] = _rows(str(tmp_path / name))
+    for r in rows["k0"] + rows["mf"]:
+        assert float(r["plan_shift"]) == 0.0 and float(r["plan_gain"]) == 0.0
+    assert all(float(r["plan_shift"]) > 0.0 for r in rows["k5"])
+    assert all(float(r["plan_gain"]) <= 1.0 for r in rows["k5"])
