@@ -190,12 +190,15 @@ def run(
     plot: bool = True,
     devices: int | None = None,
     time_limit_s: float | None = None,
+    checkpoint: bool = True,
 ) -> dict[str, Any]:
     """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary.
 
     `devices`: local devices the seed axis is split over (None: as many as divide the seeds).
     `time_limit_s`: stop at the first chunk boundary after this many seconds, with a checkpoint,
     so that `resume=True` continues (for machines lent by the command, as our GPU is).
+    `checkpoint=False` writes none (metrics.csv still grows chunk by chunk): for a last run that
+    nothing will resume, where the replay would make each checkpoint gigabytes.
     """
     prepare_out_dir(out, resume, overwrite)
     cfg_path = os.path.join(out, "config.json")
@@ -268,7 +271,8 @@ def run(
                 ret=f"{metrics['return_ext'][-1].mean():.2f}",
             )
             out_of_time = time_limit_s is not None and time.perf_counter() - t_start > time_limit_s
-            if done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time:
+            due = done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time
+            if checkpoint and due:
                 ckpt.save(done, state)
                 last_ckpt = done
             if out_of_time:

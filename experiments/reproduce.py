@@ -26,9 +26,11 @@ from cmc_jax import config as C
 from cmc_jax import plotting, runner
 
 BUDGETS = {
-    # preset, episodes, seeds
+    # preset, episodes, seeds. `short` is bounded by time rather than episodes: on the GPU each run
+    # gets --time-limit seconds of one device command and stops there (the table says how many
+    # episodes that was); 2000 is only the cap.
     "smoke": ("ci", 6, 2),
-    "short": ("fast", 300, 5),
+    "short": ("fast", 2000, 5),
     "full": ("paper", 10_000, 5),
 }
 
@@ -69,21 +71,47 @@ def run_dir(root: str, budget: str, task: str, reward: str, algo: str, horizon: 
 
 def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
     preset, eps, seeds = BUDGETS[budget]
+    # Small chunks: a time-limited run stops at a chunk boundary, so a chunk bounds the overrun.
+    chunk = 5 if budget == "short" else C.preset(preset).train.episodes_per_chunk
     return C.replace(
         C.preset(preset),
         env={"task": task, "reward": reward},
         agent={"algo": algo},
         cmc={"horizon": horizon},
-        train={"episodes": episodes or eps, "seeds": seeds},
+        train={"episodes": episodes or eps, "seeds": seeds, "episodes_per_chunk": chunk},
     )
 
 
-def _run(cfg: C.Config, out: str, progress: bool, time_limit: float | None) -> None:
+def _has_run(d: str) -> bool:
+    return os.path.exists(os.path.join(d, "metrics.csv"))
+
+
+def _no_runs(ax, what: str) -> None:
+    ax.text(
+        0.5,
+        0.5,
+        f"{what}:\nnot run at this budget",
+        ha="center",
+        va="center",
+        transform=ax.transAxes,
+    )
+    ax.set_axis_off()
+
+
+def _run(cfg, out, progress, time_limit, checkpoint=True) -> None:
     done = os.path.exists(os.path.join(out, "metrics.csv"))
-    runner.run(cfg, out, resume=done, progress=progress, plot=False, time_limit_s=time_limit)
+    runner.run(
+        cfg,
+        out,
+        resume=done,
+        progress=progress,
+        plot=False,
+        time_limit_s=time_limit,
+        checkpoint=checkpoint,
+    )
 
 
-def _run_parallel(todo, time_limit: float | None) -> None:
+def _run_parallel(todo, time_limit: float | None, checkpoint: bool = True) -> None:
     """Each run in its own process on the same device: small episode programs leave the GPU
     mostly idle (latency-bound physics, one render thread a process), so runs side by side
     multiply throughput. Each process allocates GPU memory as it needs it."""
@@ -94,6 +122,8 @@ def _run_parallel(todo, time_limit: float | None) -> None:
         args = [sys.executable, "-m", "experiments.reproduce", "--single", out]
         if time_limit:
             args += ["--time-limit", str(time_limit)]
+        if not checkpoint:
+            args += ["--no-checkpoint"]
         # Beside the run's directory: a run refuses a non-empty directory it did not make.
         with open(out + ".request.json", "w") as f:
             json.dump(runner.config_to_dict(cfg), f)
@@ -139,6 +169,8 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
         dirs = [run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h) for h in HORIZONS]
         fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
         for h, d in zip(HORIZONS, dirs, strict=True):
+            if not _has_run(d):
+                continue
             r = plotting.load_run(d)
             plotting._band(
                 ax,
@@ -163,8 +195,14 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
     )
     for ax, (task, reward) in zip(axes[0], panels, strict=True):
         algos = ("ddpg+cmc", "cacla+cmc") if figure == "9" else C.ALGOS
-        for algo in algos:
-            r = plotting.load_run(run_dir(root, budget, task, reward, algo))
+        dirs = [run_dir(root, budget, task, reward, a) for a in algos]
+        if not any(_has_run(d) for d in dirs):
+            _no_runs(ax, f"{task}, {reward} reward")
+            continue
+        for d in dirs:
+            if not _has_run(d):
+                continue
+            r = plotting.load_run(d)
             w = max(1, len(r["episodes"]) // 25)
             if figure == "9":
                 err = r["data"]["model_error"]
@@ -234,12 +272,17 @@ def main(argv=None):
     p.add_argument("--episodes", type=int, default=None, help="override the budget's episodes")
     p.add_argument("--parallel", action="store_true", help="all runs at once, one process each")
     p.add_argument("--time-limit", type=float, default=None, help="seconds per run (resumable)")
+    p.add_argument(
+        "--no-checkpoint",
+        action="store_true",
+        help="write no checkpoints (a last command that nothing will resume: each is GBs)",
+    )
     p.add_argument("--single", default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.single:  # one run of --parallel, in its own process
         with open(a.single + ".request.json") as f:
             cfg = runner.config_from_dict(json.load(f))
-        _run(cfg, a.single, progress=False, time_limit=a.time_limit)
+        _run(cfg, a.single, False, a.time_limit, checkpoint=not a.no_checkpoint)
         return
     os.makedirs(a.results, exist_ok=True)
     if not a.no_run:
@@ -254,10 +297,10 @@ def main(argv=None):
                 )
             todo.append((cfg, out))
         if a.parallel:
-            _run_parallel(todo, a.time_limit)
+            _run_parallel(todo, a.time_limit, checkpoint=not a.no_checkpoint)
         for cfg, out in [] if a.parallel else todo:
             print(f"== {cfg.env.task}_{cfg.env.reward} {cfg.agent.algo} -> {out}", flush=True)
-            _run(cfg, out, progress=True, time_limit=a.time_limit)
+            _run(cfg, out, True, a.time_limit, checkpoint=not a.no_checkpoint)
     png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, f"fig{a.figure}.png"))
     md = os.path.join(a.results, "REPRODUCTION.md")
     write_table(md, a.budget, table(a.budget, a.root))
