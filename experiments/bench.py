@@ -28,6 +28,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from cmc_jax import agents, envs, replay, train
 from cmc_jax import config as C
@@ -157,39 +158,53 @@ def _synthetic_batch(obs_shape, dtype, action_size, b, key):
     )
 
 
-def bench_updates(presets, peak, dtype_name, with_peer) -> list[dict]:
+def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> list[dict]:
     out = []
     for name in presets:
+        ac_ms, losses = {}, {}
+        for dtype in dtypes:
+            cfg = C.replace(C.preset(name), agent={"batch_size": 256, "compute_dtype": dtype})
+            obs_shape = (*C.image_shape(cfg.env), 3)
+            agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
+            state = agent.init(jax.random.PRNGKey(0))
+            batch = _synthetic_batch(obs_shape, jnp.uint8, 3, 256, jax.random.PRNGKey(1))
+            n = cfg.agent.updates_per_step or 1
+
+            def ac(state, batch, n=n, agent=agent, lam=cfg.agent.lambda_rec):
+                def body(s, _):
+                    s, m = agent.update(s, batch)
+                    return s, m["critic_loss"] + lam * m["rec_loss"]
+
+                return jax.lax.scan(body, state, None, length=n)
+
+            c, t, compiled = timed(ac, state, batch)
+            # The same n updates from the same start: how far bf16 moves the losses.
+            losses[dtype] = np.asarray(compiled(state, batch)[1])
+            flops = flops_of(compiled) / n
+            row = {
+                "preset": name,
+                "what": "actor-critic update",
+                "compute_dtype": dtype,
+                "batch": 256,
+                "updates_per_s": n / t,
+                "ms_per_update": 1e3 * t / n,
+                "gflop_per_update": flops / 1e9,
+                "achieved_tflops": flops * n / t / 1e12,
+                "mfu_vs_measured_matmul": flops * n / t / peak if peak else None,
+                "peak_is": dtype_name,
+                "compile_s": c,
+            }
+            if dtype != "float32" and "float32" in losses:
+                ref = losses["float32"]
+                row["max_rel_loss_diff_vs_float32"] = float(
+                    np.max(np.abs(losses[dtype] - ref) / np.maximum(np.abs(ref), 1e-8))
+                )
+                row["speedup_vs_float32"] = ac_ms["float32"] / row["ms_per_update"]
+            ac_ms[dtype] = row["ms_per_update"]
+            out.append(record("updates", row))
         cfg = C.replace(C.preset(name), agent={"batch_size": 256})
-        obs_shape = (*C.image_shape(cfg.env), 3)
         agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
         state = agent.init(jax.random.PRNGKey(0))
-        batch = _synthetic_batch(obs_shape, jnp.uint8, 3, 256, jax.random.PRNGKey(1))
-        n = cfg.agent.updates_per_step or 1
-
-        def ac(state, batch, n=n, agent=agent):
-            def body(s, _):
-                s, m = agent.update(s, batch)
-                return s, m["critic_loss"]
-
-            return jax.lax.scan(body, state, None, length=n)
-
-        c, t, compiled = timed(ac, state, batch)
-        flops = flops_of(compiled) / n
-        row = {
-            "preset": name,
-            "what": "actor-critic update",
-            "batch": 256,
-            "updates_per_s": n / t,
-            "ms_per_update": 1e3 * t / n,
-            "gflop_per_update": flops / 1e9,
-            "achieved_tflops": flops * n / t / 1e12,
-            "mfu_vs_measured_matmul": flops * n / t / peak if peak else None,
-            "peak_is": dtype_name,
-            "compile_s": c,
-        }
-        out.append(record("updates", row))
-        ac_ms = row["ms_per_update"]
 
         lm = latent_model.make_model(cfg.cmc, cfg.agent.latent_dim, 3)
         ms = latent_model.init_state(lm, cfg.cmc, jax.random.PRNGKey(2))
@@ -216,7 +231,8 @@ def bench_updates(presets, peak, dtype_name, with_peer) -> list[dict]:
         }
         out.append(record("updates", row))
         if with_peer:
-            out.append(record("updates", {"preset": name, **bench_peer(cfg, obs_shape, n, ac_ms)}))
+            peer = bench_peer(cfg, obs_shape, n, ac_ms["float32"])
+            out.append(record("updates", {"preset": name, **peer}))
     return out
 
 
@@ -273,9 +289,18 @@ def bench_planner(batches) -> list[dict]:
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
 def bench_train(runs, seeds_list, episodes) -> list[dict]:
     out = []
-    for name, task in runs:
+    for name, task, *rest in runs:
+        # (preset, task[, compute dtype[, episode length]]): a shorter episode times the same
+        # per-step cost where a whole one would take minutes (the paper preset).
+        dtype = rest[0] if rest else "float32"
+        env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
         for seeds in seeds_list:
-            cfg = C.replace(C.preset(name), env={"task": task}, train={"seeds": seeds})
+            cfg = C.replace(
+                C.preset(name),
+                env=env_over,
+                agent={"compute_dtype": dtype},
+                train={"seeds": seeds},
+            )
             program = train.make_program(cfg)
             fn = program.compiled
             state = program.init_seeds(0, seeds)
@@ -295,7 +320,9 @@ def bench_train(runs, seeds_list, episodes) -> list[dict]:
             row = {
                 "preset": name,
                 "task": task,
+                "compute_dtype": dtype,
                 "seeds": seeds,
+                "episode_length": cfg.env.episode_length,
                 "s_per_episode": t,
                 "env_steps_per_s": seeds * T / t,
                 "compile_s": compile_s,
@@ -343,7 +370,8 @@ def main(argv=None):
     for section in sections:
         if section == "updates":
             presets = ("fast", "paper") if (gpu or not a.quick) else ("fast",)
-            bench_updates(presets, peak, peak_name, with_peer=True)
+            dtypes = ("float32", "bfloat16") if gpu else ("float32",)
+            bench_updates(presets, peak, peak_name, with_peer=True, dtypes=dtypes)
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "env":
@@ -356,7 +384,16 @@ def main(argv=None):
         elif section == "train":
             if gpu and a.quick:
                 bench_train([("fast", "reach")], (1, 5), episodes=2)
-                bench_train([("paper", "reach"), ("fast", "grasp")], (5,), episodes=2)
+                bench_train(
+                    [
+                        ("fast", "reach", "bfloat16"),
+                        ("paper", "reach", "float32", 10),
+                        ("paper", "reach", "bfloat16", 10),
+                        ("fast", "grasp"),
+                    ],
+                    (5,),
+                    episodes=2,
+                )
             else:
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
                 runs = [("ci", "reach"), ("ci", "grasp")]
