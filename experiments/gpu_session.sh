@@ -3,6 +3,8 @@
 # command, each ending inside the command's 10 minutes; run from the repo root after
 # `source .whl/activate.sh` (DEVELOPERS.md):
 #   experiments/gpu_session.sh bench OUT [SECONDS]   draw modes, then the GPU benchmark suite
+#   experiments/gpu_session.sh all OUT BENCH_S REPRO_S   both in one command (updates and train
+#     sections only), for when a session can afford a single device call
 #   experiments/gpu_session.sh repro OUT [SECONDS]   the `short` reproduction runs, all at once
 #     (no checkpoints unless CKPT=" " is set: 12 replays would write ~25 GB at the time limit)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints).
@@ -10,15 +12,15 @@ set -uo pipefail
 phase=$1 out=$2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 quiet() { grep -v -i -E 'warp|^[[:space:]]*$'; }
-case $phase in
-bench)
+bench() {  # $1: seconds for the suite, $2: its sections
   nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
-  timeout 100 python -m experiments.render_bench --out "$out/render.json" 2>&1 | quiet | tail -40
-  timeout "${3:-420}" python -m experiments.bench --suite gpu --quick \
-    --sections updates,train,env,planner --out "$out/bench_gpu.json" 2>&1 | quiet | tail -80
-  ;;
-repro)
-  limit=${3:-420} root=/tmp/cmc_repro
+  timeout 60 python -m experiments.render_bench --batches 1 16 64 --repeats 3 \
+    --out "$out/render.json" 2>&1 | quiet | tail -30
+  timeout "$1" python -m experiments.bench --suite gpu --quick --sections "$2" \
+    --out "$out/bench_gpu.json" 2>&1 | quiet | tail -60
+}
+repro() {  # $1: seconds per run
+  limit=$1 root=/tmp/cmc_repro
   # Figure 5's two reach settings and sparse grasp: 12 runs of 5 vmapped seeds, one process each.
   python -m experiments.reproduce --figure 5 --budget short --parallel --time-limit "$limit" \
     --root $root --results /tmp/cmc_results ${CKPT:---no-checkpoint} &
@@ -28,6 +30,10 @@ repro)
   tail -n 3 $root/short/*/*.log
   nvidia-smi --query-gpu=memory.used --format=csv
   tar czf "$out/runs.tgz" -C $root --exclude=checkpoints short
-  ;;
+}
+case $phase in
+bench) bench "${3:-420}" updates,train,env,planner ;;
+repro) repro "${3:-420}" ;;
+all) bench "$3" updates,train,planner; repro "$4" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
