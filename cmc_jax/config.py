@@ -181,8 +181,16 @@ class CMCConfig:
     """Which t eq. 11 uses: 'episode_step' (Algorithm 1's loop index, 1..T) or 'global_step'."""
     lp_init: float = -1.0
     """l: initial learning progress LP_0 = l < 0, so the actor acts first (Algorithm 1 line 7)."""
+    r_int_forget: float = 1.0
+    """rho: the scale of r^int = -LP_t / M_t is M_t = max(|LP_t|, rho M_{t-1}); 1.0 is the running
+    max (never forgets: one early transient keeps r^int small for good); rho < 1 forgets it with a
+    half-life of ln 2 / -ln rho steps. The paper does not say how it scales r^int to [-1, 1]."""
 
     def __post_init__(self) -> None:
+        _check(
+            0.0 < self.r_int_forget <= 1.0,
+            f"r_int_forget must be in (0, 1], got {self.r_int_forget}",
+        )
         _check(self.horizon >= 1, f"planning horizon H must be >= 1, got {self.horizon}")
         _check(self.plan_iters >= 0, f"plan_iters K must be >= 0, got {self.plan_iters}")
         _check(self.sigma >= 1, f"sigma must be >= 1, got {self.sigma}")

@@ -35,6 +35,8 @@ def test_fast_and_ci_keep_the_method():
         ("cmc", "window", 40, "W < sigma"),
         ("cmc", "window", 41, "W < sigma"),
         ("cmc", "lp_init", 0.0, "lp_init"),
+        ("cmc", "r_int_forget", 0.0, "r_int_forget"),
+        ("cmc", "r_int_forget", 1.5, "r_int_forget"),
         ("env", "task", "push", "unknown task"),
         ("env", "reward", "shaped", "unknown reward"),
         ("agent", "algo", "sac", "unknown algo"),

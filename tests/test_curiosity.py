@@ -22,8 +22,9 @@ def _made_up_errors(seed=0, steps=STEPS):
     return (1.0 / (1.0 + 0.03 * t) + bump + 0.1 * rng.uniform(size=steps)).astype(np.float32)
 
 
-def _numpy_reference(errors, sigma, window, lp_init):
-    """Eqs. 9-10 written out with 1-based t, and r_int = -LP / max|LP| so far (0 before any LP)."""
+def _numpy_reference(errors, sigma, window, lp_init, rho=1.0):
+    """Eqs. 9-10 written out with 1-based t, and r_int = -LP / M with M = max(|LP|, rho M_prev),
+    the running max |LP| so far for rho = 1 (0 before any LP)."""
     e = errors.astype(np.float64)
     lp, r_int, avg, avg_lag = [], [], [], []
     lp_max = 0.0
@@ -34,7 +35,7 @@ def _numpy_reference(errors, sigma, window, lp_init):
         avg_lag.append(e[max(lag_end - sigma, 0) : lag_end].mean() if lag_end >= 1 else 0.0)
         if t >= sigma + window:
             lp_t = avg_lag[-1] - avg[-1]
-            lp_max = max(lp_max, abs(lp_t))
+            lp_max = max(rho * lp_max, abs(lp_t))
             r_int.append(-lp_t / lp_max if lp_max > 0 else 0.0)
         else:
             lp_t = lp_init
@@ -79,6 +80,20 @@ def test_lp_windows_and_intrinsic_reward_match_numpy(sigma, window):
     np.testing.assert_array_equal(
         state.errors[np.arange(STEPS - capacity, STEPS) % capacity], errors[-capacity:]
     )
+
+
+def test_forgetting_scale_matches_numpy_and_lets_r_int_recover():
+    """rho < 1: after the early transient the scale shrinks back, so late |r_int| is larger than
+    under the running max, and still within [-1, 1]."""
+    cfg = CMCConfig(sigma=5, window=3, lp_init=-0.5, r_int_forget=0.95)
+    errors = _made_up_errors()
+    _, (lp, r_int, _, _) = _run(cfg, errors)
+    ref_lp, ref_r_int, _, _ = _numpy_reference(errors, 5, 3, -0.5, rho=0.95)
+    np.testing.assert_allclose(lp, ref_lp, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(r_int, ref_r_int, rtol=1e-4, atol=1e-5)
+    _, (_, r_keep, _, _) = _run(CMCConfig(sigma=5, window=3, lp_init=-0.5), errors)
+    assert np.all(np.abs(r_int) <= 1.0 + 1e-6)
+    assert np.mean(np.abs(r_int[150:])) > 2 * np.mean(np.abs(r_keep[150:]))
 
 
 def test_constant_errors_give_zero_progress_and_reward():

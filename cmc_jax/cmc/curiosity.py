@@ -15,8 +15,9 @@ Decisions where the paper is silent:
     l < 0 (Algorithm 1 line 7), so the actor keeps acting, and r^int_t = 0.
   * Scaling to [-1, 1]: r^int_t = -LP_t / max_{s <= t} |LP_s|, the running maximum over every valid
     LP seen so far, including LP_t itself. The bound is exact from the first valid step on and
-    keeps the sign; r^int_t = 0 while that maximum is still 0. The maximum never decays, so one
-    early large LP keeps later intrinsic rewards small.
+    keeps the sign; r^int_t = 0 while that maximum is still 0. By default the maximum never
+    decays, so one early large LP keeps later intrinsic rewards small; cfg.r_int_forget = rho < 1
+    makes it forget, M_t = max(|LP_t|, rho M_{t-1}), still an exact bound on |LP_t|.
 
 Everything is for one seed; `jax.vmap` the functions over a leading seed axis.
 """
@@ -42,7 +43,8 @@ class CuriosityState:
     lp: jax.Array
     """float32 []: LP_t of the latest step, l (cfg.lp_init) until sigma + W errors exist."""
     lp_abs_max: jax.Array
-    """float32 []: max |LP_s| over the valid LPs so far, the scale of r^int (0 before any)."""
+    """float32 []: M_t, max |LP_s| over the valid LPs so far (forgotten at rate cfg.r_int_forget),
+    the scale of r^int (0 before any)."""
 
 
 def init(cfg: CMCConfig) -> CuriosityState:
@@ -91,7 +93,8 @@ def update(
         moving_average(state, cfg, lag=cfg.window) - moving_average(state, cfg),
         jnp.asarray(cfg.lp_init, jnp.float32),
     )
-    lp_abs_max = jnp.where(ready, jnp.maximum(state.lp_abs_max, jnp.abs(lp_t)), state.lp_abs_max)
+    kept = cfg.r_int_forget * state.lp_abs_max
+    lp_abs_max = jnp.where(ready, jnp.maximum(kept, jnp.abs(lp_t)), state.lp_abs_max)
     r_int_t = jnp.where(lp_abs_max > 0, -lp_t / jnp.where(lp_abs_max > 0, lp_abs_max, 1.0), 0.0)
     return state.replace(lp=lp_t, lp_abs_max=lp_abs_max), lp_t, r_int_t
 
