@@ -59,12 +59,28 @@ def _band(ax, episodes, values, label, window, color=None):
     ax.fill_between(episodes, mean - std, mean + std, color=line.get_color(), alpha=0.2, lw=0)
 
 
-def learning_curves(run_dirs: Sequence[str], out_png: str, window: int | None = None) -> str:
+def learning_curves(
+    run_dirs: Sequence[str],
+    out_png: str,
+    window: int | None = None,
+    labels: Sequence[str] | None = None,
+    extra: Sequence[str] = (),
+) -> str:
     """Episode extrinsic reward and success rate per algo (mean +- std over seeds), and the
-    normalised latent-model error (Fig. 9) of the runs that used CMC."""
+    normalised latent-model error (Fig. 9) of the runs that used CMC. `labels` replace the algo
+    names (for runs of one algo that differ in a setting); `extra` adds one panel per named
+    metrics.csv column (e.g. plan_shift, r_int)."""
     runs = [load_run(d) for d in run_dirs]
+    if labels is not None:
+        if len(labels) != len(runs):
+            raise ValueError(f"{len(labels)} labels for {len(runs)} runs")
+        for r, label in zip(runs, labels, strict=True):
+            r["label"] = label
+    for k in extra:
+        if k not in runs[0]["data"]:
+            raise ValueError(f"no column {k!r} in metrics.csv; have {sorted(runs[0]['data'])}")
     any_cmc = any(r["cmc"] for r in runs)
-    ncols = 3 if any_cmc else 2
+    ncols = (3 if any_cmc else 2) + len(extra)
     fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.6), constrained_layout=True)
     for i, r in enumerate(runs):
         n = len(r["episodes"])
@@ -76,6 +92,10 @@ def learning_curves(run_dirs: Sequence[str], out_png: str, window: int | None = 
             err = r["data"]["model_error"]
             lo, hi = np.nanmin(err), np.nanmax(err)
             _band(axes[2], r["episodes"], (err - lo) / max(hi - lo, 1e-12), r["label"], w, color)
+        for j, k in enumerate(extra):
+            _band(axes[ncols - len(extra) + j], r["episodes"], r["data"][k], r["label"], w, color)
+    for j, k in enumerate(extra):
+        axes[ncols - len(extra) + j].set(xlabel="episode", ylabel=k, title=k)
     seeds = runs[0]["data"]["return_ext"].shape[1]
     axes[0].set(
         xlabel="episode", ylabel="episode extrinsic reward", title=f"reward ({seeds} seeds)"

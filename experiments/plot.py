@@ -12,8 +12,12 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("runs", nargs="+", help="run directories (each with metrics.csv)")
     p.add_argument("--out", required=True, help="PNG to write")
     p.add_argument("--window", type=int, default=None, help="smoothing window in episodes")
+    p.add_argument("--labels", default=None, help="comma-separated, one per run (default: algo)")
+    p.add_argument("--extra", default="", help="comma-separated metrics.csv columns to add")
     a = p.parse_args(argv)
-    print(plotting.learning_curves(a.runs, a.out, a.window))
+    labels = a.labels.split(",") if a.labels else None
+    extra = [k for k in a.extra.split(",") if k]
+    print(plotting.learning_curves(a.runs, a.out, a.window, labels, extra))
 
 
 if __name__ == "__main__":

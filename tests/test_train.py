@@ -151,6 +151,14 @@ def test_plot_command_writes_a_png(tmp_path):
     plot.main([out, "--out", target])
     with open(target, "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    # Own labels and extra panels; mismatched labels and unknown columns are refused.
+    wide = str(tmp_path / "wide.png")
+    plot.main([out, "--out", wide, "--labels", "mine", "--extra", "plan_shift,r_int"])
+    assert os.path.getsize(wide) > os.path.getsize(target)
+    with pytest.raises(ValueError, match="2 labels for 1 runs"):
+        plot.main([out, "--out", wide, "--labels", "a,b"])
+    with pytest.raises(ValueError, match="no column 'nope'"):
+        plot.main([out, "--out", wide, "--extra", "nope"])
 
 
 def test_planner_diagnostics_measure_the_plans_change(tmp_path):
