@@ -23,6 +23,7 @@ ALGOS = ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
 REWARDS = ("dense", "sparse")
 OBS_MODES = ("pixels", "state")
 COMPUTE_DTYPES = ("float32", "bfloat16")
+SEED_AXES = ("auto", "vmap", "map")
 
 # Image size (height, width) of each task's camera, as in the paper: 84x84 for reach, 64x32
 # (width 64, height 32) for grasp.
@@ -225,8 +226,18 @@ class TrainConfig:
     """Save a checkpoint every this many episodes (and at the end)."""
     keep_checkpoints: int = 2
     """Checkpoints kept on disk."""
+    seed_axis: str = "auto"
+    """How one program runs its seeds: 'vmap' (all at once) or 'map' (one after another, lax.map).
+    Under vmap each seed's conv kernels become one grouped convolution (feature_group_count =
+    seeds), which XLA:CPU runs ~3x slower than the same convs seed by seed (BENCHMARKS.md). 'auto'
+    is 'map' on a CPU and 'vmap' on an accelerator. The rows are the same either way (to float
+    rounding)."""
 
     def __post_init__(self) -> None:
+        _check(
+            self.seed_axis in SEED_AXES,
+            f"unknown seed_axis {self.seed_axis!r}; choose one of {SEED_AXES}",
+        )
         _check(self.episodes >= 1, f"episodes must be >= 1, got {self.episodes}")
         _check(self.seeds >= 1, f"seeds must be >= 1, got {self.seeds}")
         _check(self.episodes_per_chunk >= 1, "episodes_per_chunk must be >= 1")

@@ -3,7 +3,9 @@
 `make_program(cfg)` builds the pieces (env, agent, latent model, planner) once and returns a
 `Program` whose `init(key) -> TrainState` and `run_episode(state) -> (state, metrics)` are pure
 functions of ONE seed. A sweep is `jax.jit(jax.vmap(program.run_episode), donate_argnums=0)`;
-`Program.compiled` is exactly that, so a whole run compiles the episode once.
+`Program.compiled` is exactly that, so a whole run compiles the episode once. `Program.sharded(n,
+seed_axis)` is the general form: the seeds split over n devices, and on each run all at once
+(vmap) or one after another (lax.map, faster on a CPU: see TrainConfig.seed_axis).
 
 Each of the T steps of an episode (Algorithm 1, lines 11-26):
   phi_t = f(s_t); a_t = planner if LP_{t-1} >= 0 else mu(phi_t)     (CMC switch, line 12)
@@ -264,23 +266,34 @@ class Program:
 
         One jitted function per Program, so a Program reused (see `make_program`) compiles once.
         """
-        return jax.jit(jax.vmap(self.run_episode), donate_argnums=0)
+        return self.sharded(1, "vmap")
 
-    @functools.lru_cache(maxsize=4)  # noqa: B019 -- Programs are few and live for the run
-    def sharded(self, num_devices: int) -> Callable[[TrainState], tuple[TrainState, dict]]:
-        """The same episode program with the seed axis split over `num_devices` local devices.
+    def over_seeds(self, seed_axis: str) -> Callable[[TrainState], tuple[TrainState, dict]]:
+        """run_episode over a leading seed axis: vmap (all at once) or lax.map (one after
+        another); see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
+        seed_axis = resolve_seed_axis(seed_axis)
+        if seed_axis == "vmap":
+            return jax.vmap(self.run_episode)
+        return lambda state: jax.lax.map(self.run_episode, state)
+
+    @functools.lru_cache(maxsize=8)  # noqa: B019 -- Programs are few and live for the run
+    def sharded(
+        self, num_devices: int, seed_axis: str = "vmap"
+    ) -> Callable[[TrainState], tuple[TrainState, dict]]:
+        """The episode program, jitted and donating its state, with the seed axis split over
+        `num_devices` local devices.
 
         `shard_map` gives each device its own slice of seeds, so each device runs the unchanged
-        vmapped episode and its own render callbacks (a jit over sharded inputs would gather
-        every world's positions to one device for the host callback).
+        episode over its seeds and its own render callbacks (a jit over sharded inputs would
+        gather every world's positions to one device for the host callback).
         """
-        if num_devices == 1:
-            return self.compiled
-        mesh = jax.make_mesh((num_devices,), ("seed",), devices=jax.local_devices()[:num_devices])
-        spec = jax.sharding.PartitionSpec("seed")
-        fn = jax.shard_map(
-            jax.vmap(self.run_episode), mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False
-        )
+        fn = self.over_seeds(seed_axis)
+        if num_devices > 1:
+            mesh = jax.make_mesh(
+                (num_devices,), ("seed",), devices=jax.local_devices()[:num_devices]
+            )
+            spec = jax.sharding.PartitionSpec("seed")
+            fn = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
         return jax.jit(fn, donate_argnums=0)
 
     def place(self, state: TrainState, num_devices: int) -> TrainState:
@@ -296,6 +309,13 @@ class Program:
             jnp.arange(num_seeds)
         )
         return jax.jit(jax.vmap(self.init))(keys)
+
+
+def resolve_seed_axis(seed_axis: str) -> str:
+    """'auto' -> 'map' on a CPU backend, 'vmap' on an accelerator; others pass unchanged."""
+    if seed_axis == "auto":
+        return "map" if jax.default_backend() == "cpu" else "vmap"
+    return seed_axis
 
 
 def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:

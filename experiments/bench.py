@@ -287,14 +287,14 @@ def bench_planner(batches) -> list[dict]:
 
 
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
-def bench_train(runs, seeds_list, episodes) -> list[dict]:
+def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
     out = []
     for name, task, *rest in runs:
         # (preset, task[, compute dtype[, episode length]]): a shorter episode times the same
         # per-step cost where a whole one would take minutes (the paper preset).
         dtype = rest[0] if rest else "float32"
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
-        for seeds in seeds_list:
+        for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else ("vmap",))]:
             cfg = C.replace(
                 C.preset(name),
                 env=env_over,
@@ -302,7 +302,7 @@ def bench_train(runs, seeds_list, episodes) -> list[dict]:
                 train={"seeds": seeds},
             )
             program = train.make_program(cfg)
-            fn = program.compiled
+            fn = program.sharded(1, axis)
             state = program.init_seeds(0, seeds)
             t0 = time.perf_counter()
             fn_c = fn.lower(state).compile()
@@ -322,6 +322,7 @@ def bench_train(runs, seeds_list, episodes) -> list[dict]:
                 "task": task,
                 "compute_dtype": dtype,
                 "seeds": seeds,
+                "seed_axis": axis,
                 "episode_length": cfg.env.episode_length,
                 "s_per_episode": t,
                 "env_steps_per_s": seeds * T / t,
@@ -330,6 +331,15 @@ def bench_train(runs, seeds_list, episodes) -> list[dict]:
                 / seeds
                 / cfg.agent.replay_capacity,
             }
+            one = [
+                r
+                for r in out
+                if (r["preset"], r["task"], r["compute_dtype"], r["seeds"])
+                == (name, task, dtype, 1)
+                and r["episode_length"] == T
+            ]
+            if one and seeds > 1:
+                row["cost_vs_1_seed"] = t / one[0]["s_per_episode"]
             stats = jax.devices()[0].memory_stats() or {}
             if "peak_bytes_in_use" in stats:
                 row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30
@@ -383,7 +393,7 @@ def main(argv=None):
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
         elif section == "train":
             if gpu and a.quick:
-                bench_train([("fast", "reach")], (1, 5), episodes=2)
+                bench_train([("fast", "reach")], (1, 5), episodes=2, axes=("vmap", "map"))
                 bench_train(
                     [
                         ("fast", "reach", "bfloat16"),
@@ -398,7 +408,7 @@ def main(argv=None):
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
                 runs = [("ci", "reach"), ("ci", "grasp")]
                 runs += [("fast", "reach"), ("fast", "grasp"), ("paper", "reach")] if gpu else []
-                bench_train(runs, (1, 5), episodes=2 if a.quick else 3)
+                bench_train(runs, (1, 5), episodes=2 if a.quick else 3, axes=("vmap", "map"))
         else:
             raise SystemExit(f"unknown section {section!r}")
     log("wrote", a.out)

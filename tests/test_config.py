@@ -43,6 +43,7 @@ def test_fast_and_ci_keep_the_method():
         ("agent", "compute_dtype", "float16", "unknown compute_dtype"),
         ("agent", "replay_capacity", 10, "must hold one batch"),
         ("train", "episodes", 0, "episodes"),
+        ("train", "seed_axis", "pmap", "unknown seed_axis"),
     ],
 )
 def test_invalid_values_raise_at_construction(section, field, value, match):

@@ -175,3 +175,21 @@ def test_planner_diagnostics_measure_the_plans_change(tmp_path):
         assert float(r["plan_shift"]) == 0.0 and float(r["plan_gain"]) == 0.0
     assert all(float(r["plan_shift"]) > 0.0 for r in rows["k5"])
     assert all(float(r["plan_gain"]) <= 1.0 for r in rows["k5"])
+
+
+def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
+    """lax.map over seeds (the CPU default) and vmap compute the same per-seed episodes; only the
+    convolution kernels differ (grouped under vmap), so losses agree to float rounding."""
+    rows = {}
+    for axis in ("vmap", "map"):
+        cfg = C.replace(_cfg(episodes=2), train={"seed_axis": axis})
+        runner.run(cfg, str(tmp_path / axis), progress=False, plot=False)
+        rows[axis] = _rows(str(tmp_path / axis))
+    assert len(rows["vmap"]) == len(rows["map"]) == 4
+    for a, b in zip(rows["vmap"], rows["map"], strict=True):
+        for k in ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext"):
+            assert a[k] == b[k], (k, a, b)
+        for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error"):
+            x, y = float(a[k]), float(b[k])
+            assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
+    assert train.resolve_seed_axis("auto") == "map"  # the suite runs on a CPU backend
