@@ -178,21 +178,10 @@ def _frames(renderer, qpos, mocap_pos, draw):
 
 def _random_poses(model, n, seed):
     """n poses: hinges uniform in their range (else +-pi/2), free bodies nudged in xy, mocap
-    bodies moved up to 0.25 m in xy."""
-    rng = np.random.default_rng(seed)
-    qpos = np.tile(model.qpos0, (n, 1))
-    for j in range(model.njnt):
-        adr = model.jnt_qposadr[j]
-        if model.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
-            lo, hi = model.jnt_range[j] if model.jnt_limited[j] else (-np.pi / 2, np.pi / 2)
-            qpos[:, adr] = rng.uniform(lo, hi, n)
-        elif model.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE:
-            qpos[:, adr : adr + 2] += rng.uniform(-0.05, 0.05, (n, 2))
-    mocap = np.zeros((n, model.nmocap, 3))
-    for body in np.flatnonzero(model.body_mocapid >= 0):
-        shift = np.c_[rng.uniform(-0.25, 0.25, (n, 2)), np.zeros(n)]
-        mocap[:, model.body_mocapid[body]] = model.body_pos[body] + shift
-    return qpos, mocap
+    bodies moved up to 0.25 m in xy (the benchmark's poses)."""
+    from experiments.render_bench import random_poses
+
+    return random_poses(model, n, seed)
 
 
 @pytest.fixture(scope="module")
