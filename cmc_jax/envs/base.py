@@ -19,6 +19,8 @@ import jax
 import mujoco
 from flax import struct
 
+from cmc_jax.envs.render import Renderer
+
 Observation = dict[str, jax.Array]
 
 
@@ -36,11 +38,23 @@ class State:
 
 class Env(abc.ABC):
     """Base class of our tasks. Subclasses set `_mj_model`, `_mjx_model`, `_episode_length` and
-    implement reset/step and action_size."""
+    implement reset/step and action_size; those that render call `_init_renderer`."""
 
     _mj_model: mujoco.MjModel
     _mjx_model: Any
     _episode_length: int
+    _renderer: Renderer | None = None
+
+    def _init_renderer(
+        self, pixels: bool, height: int, width: int, camera: str, quality: str
+    ) -> None:
+        """Build the renderer of s_t (obs["pixels/view_0"]) from `_mj_model`, or none for
+        pixels=False. Construction draws a test frame, so a broken EGL setup fails here."""
+        self._renderer = (
+            Renderer(self._mj_model, height, width, camera=camera, quality=quality)
+            if pixels
+            else None
+        )
 
     @abc.abstractmethod
     def reset(self, rng: jax.Array) -> State: ...
@@ -64,6 +78,11 @@ class Env(abc.ABC):
     @property
     def mjx_model(self) -> Any:
         return self._mjx_model
+
+    @property
+    def renderer(self) -> Renderer | None:
+        """The renderer of s_t, or None when the env gives state observations only."""
+        return self._renderer
 
     @property
     def observation_size(self) -> dict[str, tuple[int, ...]]:

@@ -83,7 +83,6 @@ from mujoco import mjx
 
 from cmc_jax.config import REWARDS
 from cmc_jax.envs import base
-from cmc_jax.envs.render import Renderer
 
 XML_PATH = Path(__file__).resolve().parents[2] / "assets" / "mjcf" / "grasp.xml"
 
@@ -173,11 +172,7 @@ class GraspEnv(base.Env):
         self._glass_z = float(table.pos[2] + m.geom("glass").size[1])
         self._data0 = mjx.make_data(self._mjx_model)
 
-        self._renderer = (
-            Renderer(m, IMAGE_HEIGHT, IMAGE_WIDTH, camera=CAMERA, quality=render_quality)
-            if pixels
-            else None
-        )
+        self._init_renderer(pixels, IMAGE_HEIGHT, IMAGE_WIDTH, CAMERA, render_quality)
 
     # -- contract ------------------------------------------------------------------------------
     @property
@@ -188,10 +183,6 @@ class GraspEnv(base.Env):
     def dt(self) -> float:
         """Seconds of simulated time of one phase (act, check or release) of a step."""
         return float(self._mj_model.opt.timestep) * self._substeps
-
-    @property
-    def renderer(self) -> Renderer | None:
-        return self._renderer
 
     def reset(self, rng: jax.Array) -> base.State:
         lo, hi = np.radians(GOAL_RANGE_DEG)

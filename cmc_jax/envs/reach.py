@@ -46,7 +46,6 @@ from mujoco import mjx
 
 from cmc_jax.config import REWARDS
 from cmc_jax.envs.base import Env, State
-from cmc_jax.envs.render import Renderer
 
 XML_PATH = Path(__file__).resolve().parents[2] / "assets" / "mjcf" / "reach.xml"
 
@@ -179,11 +178,7 @@ class ReachEnv(Env):
         self._home = jnp.asarray(home_pose, jnp.float32)
         self._data0 = mjx.make_data(self._mjx_model)
 
-        self._renderer = (
-            Renderer(m, image_height, image_width, camera=CAMERA, quality=render_quality)
-            if pixels
-            else None
-        )
+        self._init_renderer(pixels, image_height, image_width, CAMERA, render_quality)
 
     @property
     def action_size(self) -> int:
@@ -208,10 +203,6 @@ class ReachEnv(Env):
     def zone_radius(self) -> float:
         """Radius of the target zone around c^t: 0.1 L (Sec. V-A)."""
         return ZONE_FRACTION * self.arm_length
-
-    @property
-    def renderer(self) -> Renderer | None:
-        return self._renderer
 
     def reset(self, rng: jax.Array) -> State:
         target = sample_reachable(rng, self._link_lengths, self._base_xy)
