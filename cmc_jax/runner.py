@@ -219,7 +219,7 @@ def run(
     program = train.make_program(cfg)
     tc = cfg.train
     n_dev = num_devices(tc.seeds, devices)
-    episode_fn = program.sharded(n_dev, train.resolve_seed_axis(tc.seed_axis))
+    episode_fn = program.sharded(n_dev, tc.seed_axis)
     state = program.place(program.init_seeds(tc.seed, tc.seeds), n_dev)
     ckpt = Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
 

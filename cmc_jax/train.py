@@ -260,11 +260,12 @@ class Program:
         state = state.replace(episode=state.episode + 1)
         return state, _episode_metrics(per_step)
 
-    @functools.cached_property
+    @property
     def compiled(self) -> Callable[[TrainState], tuple[TrainState, dict]]:
         """jit(vmap(run_episode)) over a leading seed axis, donating the state (no copy a call).
 
-        One jitted function per Program, so a Program reused (see `make_program`) compiles once.
+        One jitted function per Program (`sharded` is cached), so a Program reused (see
+        `make_program`) compiles once.
         """
         return self.sharded(1, "vmap")
 

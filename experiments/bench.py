@@ -202,9 +202,9 @@ def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> 
                 row["speedup_vs_float32"] = ac_ms["float32"] / row["ms_per_update"]
             ac_ms[dtype] = row["ms_per_update"]
             out.append(record("updates", row))
-        cfg = C.replace(C.preset(name), agent={"batch_size": 256})
-        agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
-        state = agent.init(jax.random.PRNGKey(0))
+            if dtype == "float32":  # the model update and the peer are timed in float32
+                fp32 = cfg, agent, state
+        cfg, agent, state = fp32
 
         lm = latent_model.make_model(cfg.cmc, cfg.agent.latent_dim, 3)
         ms = latent_model.init_state(lm, cfg.cmc, jax.random.PRNGKey(2))

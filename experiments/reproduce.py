@@ -99,11 +99,10 @@ def _no_runs(ax, what: str) -> None:
 
 
 def _run(cfg, out, progress, time_limit, checkpoint=True) -> None:
-    done = os.path.exists(os.path.join(out, "metrics.csv"))
     runner.run(
         cfg,
         out,
-        resume=done,
+        resume=_has_run(out),
         progress=progress,
         plot=False,
         time_limit_s=time_limit,
@@ -237,7 +236,7 @@ def table(budget: str, root: str) -> str:
     ]
     for fig, task, reward, algo, paper in CLAIMS:
         d = run_dir(root, budget, task, reward, algo)
-        if not os.path.exists(os.path.join(d, "metrics.csv")):
+        if not _has_run(d):
             continue
         m, s, n, wall = final_reward(d)
         with open(os.path.join(d, "config.json")) as f:
@@ -249,7 +248,7 @@ def table(budget: str, root: str) -> str:
         )
     for h in HORIZONS:
         d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
-        if h != 3 and os.path.exists(os.path.join(d, "metrics.csv")):
+        if h != 3 and _has_run(d):
             m, s, n, wall = final_reward(d)
             card = _device_of(d)
             lines.append(
@@ -282,7 +281,7 @@ def main(argv=None):
     if a.single:  # one run of --parallel, in its own process
         with open(a.single + ".request.json") as f:
             cfg = runner.config_from_dict(json.load(f))
-        _run(cfg, a.single, False, a.time_limit, checkpoint=not a.no_checkpoint)
+        _run(cfg, a.single, progress=False, time_limit=a.time_limit, checkpoint=not a.no_checkpoint)
         return
     os.makedirs(a.results, exist_ok=True)
     if not a.no_run:
@@ -300,7 +299,7 @@ def main(argv=None):
             _run_parallel(todo, a.time_limit, checkpoint=not a.no_checkpoint)
         for cfg, out in [] if a.parallel else todo:
             print(f"== {cfg.env.task}_{cfg.env.reward} {cfg.agent.algo} -> {out}", flush=True)
-            _run(cfg, out, True, a.time_limit, checkpoint=not a.no_checkpoint)
+            _run(cfg, out, progress=True, time_limit=a.time_limit, checkpoint=not a.no_checkpoint)
     png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, f"fig{a.figure}.png"))
     md = os.path.join(a.results, "REPRODUCTION.md")
     write_table(md, a.budget, table(a.budget, a.root))
