@@ -217,7 +217,7 @@ class TrainConfig:
     episodes: int = 10_000
     """E: number of training episodes per seed (the paper: 10K)."""
     seeds: int = 5
-    """Independent seeds, run as one vmapped program (the paper averages over 5)."""
+    """Independent seeds, run as one program (see seed_axis; the paper averages over 5)."""
     seed: int = 0
     """Base PRNG seed; seed i of a sweep uses fold_in(PRNGKey(seed), i)."""
     episodes_per_chunk: int = 10
