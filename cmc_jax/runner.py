@@ -142,17 +142,25 @@ class _Loggers:
             wandb.teardown()
 
 
-def _check_finite(metrics: dict[str, np.ndarray], first_episode: int) -> None:
+def _check_finite(metrics: dict[str, np.ndarray], first_episode: int, checkpoint: bool) -> None:
     """Stop on the first NaN/inf loss, naming the loss, the episode and the seed."""
     for name in LOSSES:
         vals = metrics[name]  # [episodes, seeds]
         bad = ~np.isfinite(vals)
         if bad.any():
             ep, seed = np.argwhere(bad)[0]
-            raise RunError(
+            where = (
                 f"non-finite {name} ({vals[ep, seed]}) at episode {first_episode + ep + 1}, "
-                f"seed {seed}; the last good checkpoint is kept — resume with --resume after "
-                "fixing the cause (e.g. lower learning rates)"
+                f"seed {seed}"
+            )
+            if checkpoint:
+                raise RunError(
+                    f"{where}; the last good checkpoint is kept: resume with --resume after "
+                    "fixing the cause (e.g. lower learning rates)"
+                )
+            raise RunError(
+                f"{where}; this run writes no checkpoints (--no-checkpoint), so metrics.csv "
+                "up to the previous chunk is all that is kept"
             )
 
 
@@ -249,7 +257,7 @@ def run(
                 chunk.append(m)
             chunk = jax.device_get(chunk)
             metrics = {k: np.stack([c[k] for c in chunk]) for k in train.METRIC_NAMES}
-            _check_finite(metrics, done)
+            _check_finite(metrics, done, checkpoint)
             wall = wall0 + time.perf_counter() - t_start
             rows = [
                 {

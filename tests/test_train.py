@@ -117,6 +117,14 @@ def test_nan_guard_names_loss_episode_seed_and_keeps_last_good_checkpoint(
     assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 1
 
 
+def test_nan_guard_without_checkpoints_does_not_promise_one():
+    metrics = {k: np.zeros((2, 3)) for k in runner.LOSSES}
+    metrics[runner.LOSSES[0]][1, 2] = np.inf
+    with pytest.raises(runner.RunError, match=r"episode 7, seed 2; this run writes no checkpoints"):
+        runner._check_finite(metrics, 5, checkpoint=False)
+    runner._check_finite({k: np.zeros((2, 3)) for k in runner.LOSSES}, 5, checkpoint=False)
+
+
 def test_episode_program_is_traced_once(monkeypatch, fresh_programs):
     traces = []
     original = train.Program.run_episode
