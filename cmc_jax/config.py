@@ -23,6 +23,7 @@ ALGOS = ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
 REWARDS = ("dense", "sparse")
 OBS_MODES = ("pixels", "state")
 COMPUTE_DTYPES = ("float32", "bfloat16")
+DECODER_UPSAMPLES = ("transpose", "repeat")
 SEED_AXES = ("auto", "vmap", "map")
 
 # Image size (height, width) of each task's camera, as in the paper: 84x84 for reach, 64x32
@@ -121,6 +122,10 @@ class AgentConfig:
     """Hidden units of the state encoder used when obs='state' (replaces the conv encoder)."""
     noise_std: float = 1.0
     """Std of the exploration noise N(0, sigma^2), in degrees (Algorithm 1 line 19: N(0, 1))."""
+    decoder_upsample: str = "transpose"
+    """How the decoder g undoes a stride: 'transpose' (a strided transposed conv, the mirror of the
+    encoder) or 'repeat' (nearest-neighbour upsampling, then a stride-1 conv; the usual cure for
+    the checkerboard and for slow strided transposed-conv gradients on some GPUs)."""
     compute_dtype: str = "float32"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast)."""
@@ -142,6 +147,11 @@ class AgentConfig:
         )
         _check(self.latent_dim >= 1, "latent_dim must be >= 1")
         _check(self.noise_std >= 0.0, "noise_std must be >= 0")
+        _check(
+            self.decoder_upsample in DECODER_UPSAMPLES,
+            f"unknown decoder_upsample {self.decoder_upsample!r}; "
+            f"choose one of {DECODER_UPSAMPLES}",
+        )
         _check(
             self.compute_dtype in COMPUTE_DTYPES,
             f"unknown compute_dtype {self.compute_dtype!r}; choose one of {COMPUTE_DTYPES}",

@@ -111,6 +111,7 @@ class ConvDecoder(nn.Module):
     features: Sequence[int]
     kernel_size: int
     dtype: jnp.dtype = jnp.float32
+    upsample: str = "transpose"
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
@@ -128,7 +129,11 @@ class ConvDecoder(nn.Module):
             if s == 1:
                 x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
             else:
-                x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x)
+                if self.upsample == "repeat":
+                    x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
+                    x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
+                else:
+                    x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x)
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
             if j < len(out_features) - 1:
                 x = nn.relu(x)
@@ -187,6 +192,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             features=cfg.decoder_features,
             kernel_size=cfg.kernel_size,
             dtype=dtype,
+            upsample=cfg.decoder_upsample,
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)

@@ -6,6 +6,8 @@ Sections (see BENCHMARKS.md for the latest table):
   env       env steps/s with and without rendering at several batch sizes; ms per rendered frame
   updates   actor-critic and model updates/s (paper, fast) at batch 256; FLOPs (XLA cost analysis)
             and the achieved fraction of the device's measured matmul rate (MFU)
+  breakdown one update taken apart (encoder, decoder, whole) per dtype and decoder upsampling;
+            on a GPU also the optimised HLO of each update, in hlo/ beside --out
   planner   planner latency per call (H = 3, K = 10), single and vmapped
   train     env steps/s of the whole episode program for 1 and 5 vmapped seeds, per preset
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
@@ -60,7 +62,7 @@ def save() -> None:
 
 def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float, Any]:
     """(compile seconds, median run seconds, the compiled executable) of fn on args, timed after
-    one warm-up call. The executable is returned so that its cost analysis needs no recompile."""
+    one warm-up call. The executable is returned so that callers can run it again."""
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
@@ -73,9 +75,12 @@ def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float, Any]:
     return compile_s, statistics.median(times), compiled
 
 
-def flops_of(compiled) -> float:
-    """FLOPs of one call of a compiled executable, from XLA's cost analysis."""
-    cost = compiled.cost_analysis()
+def flops_of(fn: Callable, *args) -> float:
+    """FLOPs of one call of fn on args, from XLA's cost analysis of the HLO before the backend
+    rewrites it: on a GPU, convolutions become cuDNN custom calls, which the analysis of the
+    compiled executable counts as 0 FLOPs (the first GPU run reported 0.27 GFLOP where the
+    same update is 59 GFLOP; the pre-optimisation count is the same on every backend)."""
+    cost = jax.jit(fn).lower(*args).cost_analysis()
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", float("nan"))) if cost else float("nan")
@@ -180,7 +185,7 @@ def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> 
             c, t, compiled = timed(ac, state, batch)
             # The same n updates from the same start: how far bf16 moves the losses.
             losses[dtype] = np.asarray(compiled(state, batch)[1])
-            flops = flops_of(compiled) / n
+            flops = flops_of(ac, state, batch) / n
             row = {
                 "preset": name,
                 "what": "actor-critic update",
@@ -256,6 +261,64 @@ def bench_peer(cfg, obs_shape, n, ours_ms) -> dict:
     return row
 
 
+# -- 2b. where one update's time goes ----------------------------------------------------------
+def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) -> list[dict]:
+    """One actor-critic update taken apart: encoder forward, encoder forward and
+    backward, decoder forward and backward, the whole update; per compute dtype and decoder
+    upsampling. `hlo_dir`: also write the optimised HLO of each whole update there."""
+    out = []
+    for name in presets:
+        for dtype in dtypes:
+            for up in upsamples:
+                cfg = C.replace(
+                    C.preset(name),
+                    agent={
+                        "batch_size": batch_size,
+                        "compute_dtype": dtype,
+                        "decoder_upsample": up,
+                    },
+                )
+                obs_shape = (*C.image_shape(cfg.env), 3)
+                agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
+                state = agent.init(jax.random.PRNGKey(0))
+                batch = _synthetic_batch(obs_shape, jnp.uint8, 3, batch_size, jax.random.PRNGKey(1))
+                phi = agent.encode(state.params, batch.obs)
+                p = state.params
+
+                def enc_fwd(p, obs, agent=agent):
+                    return agent.encode(p, obs)
+
+                def enc_grad(p, obs, agent=agent):
+                    return jax.grad(lambda e: jnp.sum(agent.encode(p.replace(encoder=e), obs)))(
+                        p.encoder
+                    )
+
+                def dec_grad(p, phi, agent=agent):
+                    return jax.grad(
+                        lambda d: jnp.sum(agent.decode(p.replace(decoder=d), phi) ** 2)
+                    )(p.decoder)
+
+                parts = {
+                    "encoder_forward": (enc_fwd, (p, batch.obs)),
+                    "encoder_fwd_bwd": (enc_grad, (p, batch.obs)),
+                    "decoder_fwd_bwd": (dec_grad, (p, phi)),
+                    "whole_update": (agent.update, (state, batch)),
+                }
+                row = {"preset": name, "compute_dtype": dtype, "decoder_upsample": up}
+                row["batch"] = batch_size
+                for part, (fn, args) in parts.items():
+                    c, t, compiled = timed(fn, *args, repeats=10)
+                    row[f"{part}_ms"] = 1e3 * t
+                    row[f"{part}_gflop"] = flops_of(fn, *args) / 1e9
+                    if hlo_dir and part == "whole_update":
+                        os.makedirs(hlo_dir, exist_ok=True)
+                        path = os.path.join(hlo_dir, f"update_{name}_{dtype}_{up}.hlo.txt")
+                        with open(path, "w") as f:
+                            f.write(compiled.as_text())
+                out.append(record("breakdown", row))
+    return out
+
+
 # -- 3. planner ---------------------------------------------------------------------------------
 def bench_planner(batches) -> list[dict]:
     cfg = C.paper()
@@ -288,19 +351,14 @@ def bench_planner(batches) -> list[dict]:
 
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
 def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
+    """runs: (preset, task[, agent overrides[, episode length]]); a shorter episode times the
+    same per-step cost where a whole one would take minutes (the paper preset)."""
     out = []
     for name, task, *rest in runs:
-        # (preset, task[, compute dtype[, episode length]]): a shorter episode times the same
-        # per-step cost where a whole one would take minutes (the paper preset).
-        dtype = rest[0] if rest else "float32"
+        agent_over = {"compute_dtype": "float32", **(rest[0] if rest else {})}
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else ("vmap",))]:
-            cfg = C.replace(
-                C.preset(name),
-                env=env_over,
-                agent={"compute_dtype": dtype},
-                train={"seeds": seeds},
-            )
+            cfg = C.replace(C.preset(name), env=env_over, agent=agent_over, train={"seeds": seeds})
             program = train.make_program(cfg)
             fn = program.sharded(1, axis)
             state = program.init_seeds(0, seeds)
@@ -317,13 +375,14 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
                 times.append(time.perf_counter() - t0)
             t = statistics.median(times)
             T = cfg.env.episode_length
+            key = (name, task, tuple(sorted(agent_over.items())), T)
             row = {
                 "preset": name,
                 "task": task,
-                "compute_dtype": dtype,
+                **agent_over,
                 "seeds": seeds,
                 "seed_axis": axis,
-                "episode_length": cfg.env.episode_length,
+                "episode_length": T,
                 "s_per_episode": t,
                 "env_steps_per_s": seeds * T / t,
                 "compile_s": compile_s,
@@ -331,19 +390,14 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
                 / seeds
                 / cfg.agent.replay_capacity,
             }
-            one = [
-                r
-                for r in out
-                if (r["preset"], r["task"], r["compute_dtype"], r["seeds"])
-                == (name, task, dtype, 1)
-                and r["episode_length"] == T
-            ]
+            one = [r for r in out if r["_key"] == key and r["seeds"] == 1]
             if one and seeds > 1:
                 row["cost_vs_1_seed"] = t / one[0]["s_per_episode"]
             stats = jax.devices()[0].memory_stats() or {}
             if "peak_bytes_in_use" in stats:
                 row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30
-            out.append(record("train", row))
+            record("train", row)
+            out.append({**row, "_key": key})
             del state
     return out
 
@@ -382,6 +436,11 @@ def main(argv=None):
             presets = ("fast", "paper") if (gpu or not a.quick) else ("fast",)
             dtypes = ("float32", "bfloat16") if gpu else ("float32",)
             bench_updates(presets, peak, peak_name, with_peer=True, dtypes=dtypes)
+        elif section == "breakdown":
+            hlo = os.path.join(os.path.dirname(os.path.abspath(a.out)), "hlo") if gpu else None
+            # On a CPU the paper-sized update takes seconds: the fast preset at batch 16 there.
+            presets, b = (("fast", "paper"), 256) if gpu else (("fast",), 16)
+            bench_breakdown(presets, ("float32", "bfloat16"), ("transpose", "repeat"), b, hlo)
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "env":
@@ -393,17 +452,24 @@ def main(argv=None):
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
         elif section == "train":
             if gpu and a.quick:
-                bench_train([("fast", "reach")], (1, 5), episodes=2, axes=("vmap", "map"))
+                bench_train(
+                    [("fast", "reach", {"decoder_upsample": "repeat"})],
+                    (1, 5),
+                    episodes=2,
+                    axes=("vmap", "map"),
+                )
                 bench_train(
                     [
-                        ("fast", "reach", "bfloat16"),
-                        ("paper", "reach", "float32", 10),
-                        ("paper", "reach", "bfloat16", 10),
+                        ("fast", "reach", {"compute_dtype": "bfloat16"}),
+                        ("paper", "reach", {}, 10),
+                        ("paper", "reach", {"compute_dtype": "bfloat16"}, 10),
                         ("fast", "grasp"),
                     ],
                     (5,),
                     episodes=2,
+                    axes=("map",),
                 )
+                bench_train([("fast", "reach")], (1, 5), episodes=2, axes=("vmap", "map"))
             else:
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
                 runs = [("ci", "reach"), ("ci", "grasp")]

@@ -3,6 +3,8 @@
 # command, each ending inside the command's 10 minutes; run from the repo root after
 # `source .whl/activate.sh` (DEVELOPERS.md):
 #   experiments/gpu_session.sh bench OUT [SECONDS]   draw modes, then the GPU benchmark suite
+#   experiments/gpu_session.sh bench2 OUT [SECONDS]  the same, led by the update breakdown (the
+#     sections the first GPU command had no time for)
 #   experiments/gpu_session.sh all OUT BENCH_S REPRO_S   both in one command (updates and train
 #     sections only), for when a session can afford a single device call
 #   experiments/gpu_session.sh repro OUT [SECONDS]   the `short` reproduction runs, all at once
@@ -12,10 +14,10 @@ set -uo pipefail
 phase=$1 out=$2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 quiet() { grep -v -i -E 'warp|^[[:space:]]*$'; }
-bench() {  # $1: seconds for the suite, $2: its sections
+bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to skip draw modes]
   nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
-  timeout 60 python -m experiments.render_bench --batches 1 16 64 --repeats 3 \
-    --out "$out/render.json" 2>&1 | quiet | tail -30
+  [ "${3:-}" = norender ] || timeout 60 python -m experiments.render_bench --batches 1 16 64 \
+    --repeats 3 --out "$out/render.json" 2>&1 | quiet | tail -30
   timeout "$1" python -m experiments.bench --suite gpu --quick --sections "$2" \
     --out "$out/bench_gpu.json" 2>&1 | quiet | tail -60
 }
@@ -33,6 +35,7 @@ repro() {  # $1: seconds per run
 }
 case $phase in
 bench) bench "${3:-420}" updates,train,env,planner ;;
+bench2) bench "${3:-420}" breakdown,env,planner,train norender ;;
 repro) repro "${3:-420}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
