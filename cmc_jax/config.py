@@ -122,10 +122,13 @@ class AgentConfig:
     """Hidden units of the state encoder used when obs='state' (replaces the conv encoder)."""
     noise_std: float = 1.0
     """Std of the exploration noise N(0, sigma^2), in degrees (Algorithm 1 line 19: N(0, 1))."""
-    decoder_upsample: str = "transpose"
-    """How the decoder g undoes a stride: 'transpose' (a strided transposed conv, the mirror of the
-    encoder) or 'repeat' (nearest-neighbour upsampling, then a stride-1 conv; the usual cure for
-    the checkerboard and for slow strided transposed-conv gradients on some GPUs)."""
+    decoder_upsample: str = "repeat"
+    """How the decoder g undoes a stride: 'repeat' (nearest-neighbour upsampling, then a stride-1
+    conv) or 'transpose' (a strided transposed conv). The paper does not say; 'repeat' is our
+    default because the gradient of XLA's strided transposed conv is slow: the fast preset's
+    update at batch 256 takes 8.5 ms instead of 9.9 ms on an H200 (4.4 vs 8.9 ms in bfloat16) and
+    195 instead of 647 ms on a 2-core CPU at batch 16 (BENCHMARKS.md). Stride 1 (paper preset):
+    no upsampling, both are the same network."""
     compute_dtype: str = "float32"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast)."""
@@ -239,9 +242,9 @@ class TrainConfig:
     seed_axis: str = "auto"
     """How one program runs its seeds: 'vmap' (all at once) or 'map' (one after another, lax.map).
     Under vmap each seed's conv kernels become one grouped convolution (feature_group_count =
-    seeds), which XLA:CPU runs ~3x slower than the same convs seed by seed (BENCHMARKS.md). 'auto'
-    is 'map' on a CPU and 'vmap' on an accelerator. The rows are the same either way (to float
-    rounding)."""
+    seeds), which XLA:CPU runs ~3x slower than the same convs seed by seed, and cuDNN on an H100
+    13% slower (BENCHMARKS.md). 'auto' is what measured fastest: 'map', on both. The rows are the
+    same either way (to float rounding)."""
 
     def __post_init__(self) -> None:
         _check(

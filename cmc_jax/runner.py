@@ -203,7 +203,8 @@ def run(
     """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary.
 
     `devices`: local devices the seed axis is split over (None: as many as divide the seeds).
-    `time_limit_s`: stop at the first chunk boundary after this many seconds, with a checkpoint,
+    `time_limit_s`: stop at the last chunk boundary before this many seconds (predicted from the
+    chunk just run; the first chunk, with the compile, always runs), with a checkpoint,
     so that `resume=True` continues (for machines lent by the command, as our GPU is).
     `checkpoint=False` writes none (metrics.csv still grows chunk by chunk): for a last run that
     nothing will resume, where the replay would make each checkpoint gigabytes.
@@ -250,6 +251,7 @@ def run(
     steps_total, last_ckpt = 0.0, done
     try:
         while done < tc.episodes:
+            t_chunk = time.perf_counter()
             n = min(tc.episodes_per_chunk, tc.episodes - done)
             chunk = []
             for _ in range(n):
@@ -278,7 +280,12 @@ def run(
                 success=f"{metrics['success'][-min(n, 10) :].mean():.2f}",
                 ret=f"{metrics['return_ext'][-1].mean():.2f}",
             )
-            out_of_time = time_limit_s is not None and time.perf_counter() - t_start > time_limit_s
+            # Stop where the next chunk, if it takes as long as this one, would end past the
+            # limit: a run side by side with others on one GPU can take minutes a chunk.
+            now = time.perf_counter()
+            out_of_time = time_limit_s is not None and (
+                now - t_start + (now - t_chunk) > time_limit_s
+            )
             due = done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time
             if checkpoint and due:
                 ckpt.save(done, state)

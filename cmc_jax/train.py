@@ -313,9 +313,11 @@ class Program:
 
 
 def resolve_seed_axis(seed_axis: str) -> str:
-    """'auto' -> 'map' on a CPU backend, 'vmap' on an accelerator; others pass unchanged."""
+    """'auto' -> what measured fastest: 'map' on a CPU (2.3x over vmap, ci reach, 5 seeds) and on
+    an H100 too (6.5 vs 7.5 s per fast-preset episode, 5 seeds; BENCHMARKS.md): vmap turns the
+    per-seed convs into grouped convs, which neither backend runs well. Others pass unchanged."""
     if seed_axis == "auto":
-        return "map" if jax.default_backend() == "cpu" else "vmap"
+        return "map"
     return seed_axis
 
 

@@ -9,7 +9,7 @@ Sections (see BENCHMARKS.md for the latest table):
   breakdown one update taken apart (encoder, decoder, whole) per dtype and decoder upsampling;
             on a GPU also the optimised HLO of each update, in hlo/ beside --out
   planner   planner latency per call (H = 3, K = 10), single and vmapped
-  train     env steps/s of the whole episode program for 1 and 5 vmapped seeds, per preset
+  train     env steps/s of the whole episode program for 1 and 5 seeds (vmap, map), per preset
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -76,11 +76,18 @@ def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float, Any]:
 
 
 def flops_of(fn: Callable, *args) -> float:
-    """FLOPs of one call of fn on args, from XLA's cost analysis of the HLO before the backend
-    rewrites it: on a GPU, convolutions become cuDNN custom calls, which the analysis of the
-    compiled executable counts as 0 FLOPs (the first GPU run reported 0.27 GFLOP where the
-    same update is 59 GFLOP; the pre-optimisation count is the same on every backend)."""
-    cost = jax.jit(fn).lower(*args).cost_analysis()
+    """FLOPs of one call of fn on args, from XLA's cost analysis of the HLO lowered for the CPU.
+
+    The count of a program does not depend on where it runs, but only the CPU's analysis counts
+    convolutions: on a GPU they become cuDNN custom calls that count as 0 (the first H100 run
+    reported 0.27 GFLOP for a 59 GFLOP update), and the pre-optimisation analysis there gives
+    nothing at all. Lowering needs no execution, so this is cheap on any machine."""
+    try:
+        lowered = jax.jit(fn).trace(*args).lower(lowering_platforms=("cpu",))
+        cost = lowered.cost_analysis()
+    except Exception as e:  # an old jax without lowering_platforms: say so, do not guess
+        log(f"flops_of: no CPU cost analysis ({type(e).__name__}: {e})")
+        return float("nan")
     if isinstance(cost, list):
         cost = cost[0]
     return float(cost.get("flops", float("nan"))) if cost else float("nan")
@@ -218,12 +225,15 @@ def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> 
 
         def model_steps(ms, state, batch, nm=nm, upd=upd, agent=agent):
             # As in training: encode s and s' with the current encoder, then update the model.
-            def body(ms, _):
-                phi = agent.encode(state.params, batch.obs)
-                phi_n = agent.encode(state.params, batch.next_obs)
+            # Each iteration rolls the batch: the same batch every time would let XLA hoist
+            # the (loop-invariant) encoding out of the loop and time only the model.
+            def body(ms, i):
+                obs, nxt = (jnp.roll(x, i, axis=0) for x in (batch.obs, batch.next_obs))
+                phi = agent.encode(state.params, obs)
+                phi_n = agent.encode(state.params, nxt)
                 return upd(ms, phi, batch.action, phi_n, batch.reward_ext)
 
-            return jax.lax.scan(body, ms, None, length=nm)
+            return jax.lax.scan(body, ms, jnp.arange(nm))
 
         c, t, _ = timed(model_steps, ms, state, batch)
         row = {
@@ -444,32 +454,29 @@ def main(argv=None):
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "env":
-            if gpu and a.quick:
-                bench_env((1, 16, 1024), (1, 16), steps=10)
-            elif gpu:
-                bench_env((1, 16, 256, 1024), (1, 16, 256), steps=20)
+            if gpu:
+                sizes = (1, 16, 256, 1024)
+                bench_env(sizes, sizes, steps=10 if a.quick else 20)
             else:
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
         elif section == "train":
             if gpu and a.quick:
-                bench_train(
-                    [("fast", "reach", {"decoder_upsample": "repeat"})],
-                    (1, 5),
-                    episodes=2,
-                    axes=("vmap", "map"),
-                )
+                # Most wanted first: a command cut short keeps the rows it finished.
+                bf16 = {"compute_dtype": "bfloat16"}
+                bench_train([("fast", "reach"), ("fast", "reach", bf16)], (1, 5), 2, axes=("map",))
                 bench_train(
                     [
-                        ("fast", "reach", {"compute_dtype": "bfloat16"}),
+                        ("fast", "reach", {"decoder_upsample": "transpose"}),
                         ("paper", "reach", {}, 10),
-                        ("paper", "reach", {"compute_dtype": "bfloat16"}, 10),
+                        ("paper", "reach", bf16, 10),
                         ("fast", "grasp"),
+                        ("fast", "grasp", bf16),
                     ],
                     (5,),
                     episodes=2,
                     axes=("map",),
                 )
-                bench_train([("fast", "reach")], (1, 5), episodes=2, axes=("vmap", "map"))
+                bench_train([("fast", "reach")], (5,), episodes=2, axes=("vmap",))
             else:
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
                 runs = [("ci", "reach"), ("ci", "grasp")]

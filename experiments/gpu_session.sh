@@ -3,8 +3,8 @@
 # command, each ending inside the command's 10 minutes; run from the repo root after
 # `source .whl/activate.sh` (DEVELOPERS.md):
 #   experiments/gpu_session.sh bench OUT [SECONDS]   draw modes, then the GPU benchmark suite
-#   experiments/gpu_session.sh bench2 OUT [SECONDS]  the same, led by the update breakdown (the
-#     sections the first GPU command had no time for)
+#   experiments/gpu_session.sh bench2 OUT [SECONDS]  no draw modes; whole training first (the
+#     rows the first GPU commands had no time for), then the update breakdown, env, planner
 #   experiments/gpu_session.sh all OUT BENCH_S REPRO_S   both in one command (updates and train
 #     sections only), for when a session can afford a single device call
 #   experiments/gpu_session.sh repro OUT [SECONDS]   the `short` reproduction runs, all at once
@@ -22,20 +22,23 @@ bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to ski
     --out "$out/bench_gpu.json" 2>&1 | quiet | tail -60
 }
 repro() {  # $1: seconds per run
-  limit=$1 root=/tmp/cmc_repro
-  # Figure 5's two reach settings and sparse grasp: 12 runs of 5 vmapped seeds, one process each.
-  python -m experiments.reproduce --figure 5 --budget short --parallel --time-limit "$limit" \
-    --root $root --results /tmp/cmc_results ${CKPT:---no-checkpoint} &
-  python -m experiments.reproduce --figure 8 --only grasp_sparse --budget short --parallel \
+  limit=$1 root=/tmp/cmc_repro hard=$(($1 + 45))
+  # Figure 5's two reach settings and sparse grasp: 12 runs of 5 seeds, one process each. Each run
+  # stops itself at a chunk boundary before $limit s; `timeout` is the backstop (a killed run keeps
+  # its metrics.csv up to the last chunk), so the archive below is always written.
+  timeout -k 10 $hard python -m experiments.reproduce --figure 5 --budget short --parallel \
     --time-limit "$limit" --root $root --results /tmp/cmc_results ${CKPT:---no-checkpoint} &
+  timeout -k 10 $hard python -m experiments.reproduce --figure 8 --only grasp_sparse \
+    --budget short --parallel --time-limit "$limit" --root $root --results /tmp/cmc_results \
+    ${CKPT:---no-checkpoint} &
+  sleep 90; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
   wait
-  tail -n 3 $root/short/*/*.log
-  nvidia-smi --query-gpu=memory.used --format=csv
+  for f in $root/short/*/*.log; do echo "== $f"; grep -v -i warp "$f" | tail -n 4; done
   tar czf "$out/runs.tgz" -C $root --exclude=checkpoints short
 }
 case $phase in
 bench) bench "${3:-420}" updates,train,env,planner ;;
-bench2) bench "${3:-420}" breakdown,env,planner,train norender ;;
+bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
 repro) repro "${3:-420}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;

@@ -1,9 +1,9 @@
 """Reproduce the paper's experiments: `python -m experiments.reproduce --figure 5 --budget short`.
 
-Runs the sweeps a figure needs (the four algos, 5 vmapped seeds each), resuming any run already in
-`--root` (so a budget that does not fit one 10-minute GPU command continues in the next), then
-writes `results/figN.png` and updates `results/REPRODUCTION.md` with a table of the paper's value
-against ours for every claim of that figure.
+Runs the sweeps a figure needs (the four algos, 5 seeds in one program each), resuming any run
+already in `--root` (so a budget that does not fit one 10-minute GPU command continues in the
+next), then writes `results/figN.png` and updates `results/REPRODUCTION.md` with a table of the
+paper's value against ours for every claim of that figure.
 
 Figures: 5 (reach, dense and sparse), 8 (grasp, dense and sparse), 9 (the latent model's error in
 the sparse settings, from the CMC runs of 5 and 8), 10 (CACLA+CMC on sparse grasp for H = 1..5).
@@ -17,6 +17,7 @@ import argparse
 import dataclasses
 import json
 import os
+import signal
 import subprocess
 import sys
 
@@ -128,6 +129,15 @@ def _run_parallel(todo, time_limit: float | None, checkpoint: bool = True) -> No
             json.dump(runner.config_to_dict(cfg), f)
         log = open(out + ".log", "w")  # noqa: SIM115 -- open while the child runs
         procs.append((out, subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT)))
+
+    def stop_children(signum, frame):
+        # `timeout` (the GPU command's backstop) signals this process only: pass it on, so no
+        # run outlives the command (each keeps its metrics.csv up to its last chunk).
+        for _, p in procs:
+            p.terminate()
+        raise SystemExit(f"stopped by signal {signum}; runs terminated")
+
+    signal.signal(signal.SIGTERM, stop_children)
     failed = [out for out, p in procs if p.wait() != 0]
     if failed:
         raise SystemExit(f"runs failed (see their .log): {failed}")

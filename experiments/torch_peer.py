@@ -1,7 +1,8 @@
 """The peer for the benchmark: the same pixel DDPG update in plain PyTorch.
 
 Same shapes as `cmc_jax.networks` for a given AgentConfig (encoder convs + dense to phi, decoder
-dense + convs / transposed convs to the image, critic head on concat(phi, a), actor with tanh),
+dense + convs to the image, upsampling as `decoder_upsample` says: nearest + conv, or transposed
+convs; critic head on concat(phi, a), actor with tanh),
 same losses (L_combined = lambda_rec L_rec + lambda_critic L_critic, DDPG actor through Q with the
 encoder held fixed, soft target updates), same batch and number of updates. A plain loop rather
 than Stable-Baselines3: SB3's DDPG shares no encoder between critic and actor and has no
@@ -63,6 +64,10 @@ def build(cfg, image_shape, action_size, device):
                 if s == 1:
                     self.layers.append(nn.Conv2d(cin, f, k, padding=pad))
                     self.crops.append(None)
+                elif cfg.decoder_upsample == "repeat":  # nearest x s, then a stride-1 conv
+                    up = nn.Upsample(scale_factor=s, mode="nearest")
+                    self.layers.append(nn.Sequential(up, nn.Conv2d(cin, f, k, padding=pad)))
+                    self.crops.append((hs[n - 1 - j], ws[n - 1 - j]))
                 else:
                     self.layers.append(
                         nn.ConvTranspose2d(cin, f, k, stride=s, padding=pad, output_padding=s - 1)

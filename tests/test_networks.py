@@ -8,6 +8,7 @@ import pytest
 from cmc_jax import config
 from cmc_jax.config import ConfigError
 from cmc_jax.networks import (
+    ConvDecoder,
     ConvEncoder,
     StateEncoder,
     conv_output_sizes,
@@ -29,14 +30,33 @@ def _abstract_autoencoder(cfg, hw):
     return enc, dec, phi, recon
 
 
+@pytest.mark.parametrize("upsample", config.DECODER_UPSAMPLES)
 @pytest.mark.parametrize("preset", ["paper", "fast", "ci"])
 @pytest.mark.parametrize("hw", [(84, 84), (32, 64), (21, 13)])
-def test_reconstruction_has_the_image_shape(preset, hw):
-    cfg = config.preset(preset).agent
+def test_reconstruction_has_the_image_shape(preset, hw, upsample):
+    cfg = config.replace(config.preset(preset), agent={"decoder_upsample": upsample}).agent
     _, _, phi, recon = _abstract_autoencoder(cfg, hw)
     assert phi.shape == (2, cfg.latent_dim)
     assert recon.shape == (2, *hw, 3)
     assert recon.dtype == jnp.float32
+
+
+def test_repeat_decoder_matches_a_numpy_reference():
+    """dense -> ReLU -> nearest x2 -> 3x3 SAME conv -> crop, written out in numpy (5x5 image)."""
+    dec = ConvDecoder((5, 5, 1), (2,), (2,), (), 3, upsample="repeat")
+    phi = jax.random.normal(KEY, (2, 4))
+    params = dec.init(KEY, phi)
+    out = np.asarray(dec.apply(params, phi))
+    p = jax.tree.map(np.asarray, params["params"])
+    x = np.maximum(np.asarray(phi) @ p["Dense_0"]["kernel"] + p["Dense_0"]["bias"], 0)
+    x = x.reshape(2, 3, 3, 2).repeat(2, axis=1).repeat(2, axis=2)  # 3x3 -> 6x6
+    xp = np.pad(x, ((0, 0), (1, 1), (1, 1), (0, 0)))
+    k, b = p["Conv_0"]["kernel"], p["Conv_0"]["bias"]  # [3, 3, 2, 1]
+    ref = np.zeros((2, 6, 6, 1))
+    for i in range(6):
+        for j in range(6):
+            ref[:, i, j] = np.einsum("nhwc,hwco->no", xp[:, i : i + 3, j : j + 3], k) + b
+    np.testing.assert_allclose(out, ref[:, :5, :5], rtol=1e-5, atol=1e-5)
 
 
 def test_paper_autoencoder_has_7_conv_and_2_dense_layers():

@@ -68,6 +68,19 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
         assert ra == rb
 
 
+def test_time_limit_stops_at_a_chunk_boundary_with_a_checkpoint_and_resumes(tmp_path):
+    from cmc_jax.checkpoint import Checkpointer
+
+    out = str(tmp_path / "limited")
+    cfg = C.replace(_cfg(episodes=6), train={"episodes_per_chunk": 2, "checkpoint_every": 100})
+    # Any limit shorter than one chunk: the first chunk runs, then the prediction stops the run.
+    summary = runner.run(cfg, out, progress=False, plot=False, time_limit_s=1e-6)
+    assert summary["episodes"] == 2
+    assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 2
+    assert runner.run(cfg, out, resume=True, progress=False, plot=False)["episodes"] == 6
+    assert [int(r["episode"]) for r in _rows(out)][::2] == [1, 2, 3, 4, 5, 6]
+
+
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):
     out = str(tmp_path / "run")
     cfg = C.replace(_cfg(episodes=3), train={"checkpoint_every": 2})
