@@ -7,8 +7,11 @@
 #     rows the first GPU commands had no time for), then the update breakdown, env, planner
 #   experiments/gpu_session.sh all OUT BENCH_S REPRO_S   both in one command (updates and train
 #     sections only), for when a session can afford a single device call
-#   experiments/gpu_session.sh repro OUT [SECONDS]   the `short` reproduction runs, all at once
-#     (no checkpoints unless CKPT=" " is set: 12 replays would write ~25 GB at the time limit)
+#   experiments/gpu_session.sh repro OUT [SECONDS [FIG:SETTING ...]]   the `short` reproduction
+#     runs side by side: by default all 12 of issue 9 (5:reach_dense 5:reach_sparse
+#     8:grasp_sparse); one setting a command (e.g. `repro $OUT 500 5:reach_sparse`) is what
+#     `short` means, "one device run per setting". No checkpoints unless CKPT=" " is set (12
+#     replays would write ~25 GB at the time limit)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints).
 set -uo pipefail
 phase=$1 out=$2
@@ -21,16 +24,20 @@ bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to ski
   timeout "$1" python -m experiments.bench --suite gpu --quick --sections "$2" \
     --out "$out/bench_gpu.json" 2>&1 | quiet | tail -60
 }
-repro() {  # $1: seconds per run
+repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of issue 9)
   limit=$1 root=/tmp/cmc_repro hard=$(($1 + 45))
-  # Figure 5's two reach settings and sparse grasp: 12 runs of 5 seeds, one process each. Each run
-  # stops itself at a chunk boundary before $limit s; `timeout` is the backstop (a killed run keeps
-  # its metrics.csv up to the last chunk), so the archive below is always written.
-  timeout -k 10 $hard python -m experiments.reproduce --figure 5 --budget short --parallel \
-    --time-limit "$limit" --root $root --results /tmp/cmc_results ${CKPT:---no-checkpoint} &
-  timeout -k 10 $hard python -m experiments.reproduce --figure 8 --only grasp_sparse \
-    --budget short --parallel --time-limit "$limit" --root $root --results /tmp/cmc_results \
-    ${CKPT:---no-checkpoint} &
+  shift
+  # Each FIGURE:SETTING is the four algos of one setting, 5 seeds a run, one process a run, all
+  # side by side. Each run stops itself at a chunk boundary before $limit s; `timeout` is the
+  # backstop (reproduce passes its SIGTERM on; a killed run keeps its metrics.csv up to the last
+  # chunk), so the archive below is always written.
+  for fs in "${@:-5:reach_dense 5:reach_sparse 8:grasp_sparse}"; do
+    for one in $fs; do
+      timeout -k 10 $hard python -m experiments.reproduce --figure "${one%%:*}" --only "${one#*:}" \
+        --budget short --parallel --time-limit "$limit" --root $root --results /tmp/cmc_results \
+        ${CKPT:---no-checkpoint} &
+    done
+  done
   sleep 90; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
   wait
   for f in $root/short/*/*.log; do echo "== $f"; grep -v -i warp "$f" | tail -n 4; done
@@ -39,7 +46,7 @@ repro() {  # $1: seconds per run
 case $phase in
 bench) bench "${3:-420}" updates,train,env,planner ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
-repro) repro "${3:-420}" ;;
+repro) repro "${3:-420}" "${@:4}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
