@@ -125,10 +125,11 @@ class AgentConfig:
     decoder_upsample: str = "repeat"
     """How the decoder g undoes a stride: 'repeat' (nearest-neighbour upsampling, then a stride-1
     conv) or 'transpose' (a strided transposed conv). The paper does not say; 'repeat' is our
-    default because the gradient of XLA's strided transposed conv is slow: the fast preset's
-    update at batch 256 takes 8.5 ms instead of 9.9 ms on an H200 (4.4 vs 8.9 ms in bfloat16) and
-    195 instead of 647 ms on a 2-core CPU at batch 16 (BENCHMARKS.md). Stride 1 (paper preset):
-    no upsampling, both are the same network."""
+    default because the gradient of XLA's strided transposed conv is slow at fast's 32 channels:
+    its update at batch 256 takes 8.5 ms instead of 9.9 ms on an H200 (4.4 vs 8.9 ms in bfloat16)
+    and 195 instead of 647 ms on a 2-core CPU at batch 16 (BENCHMARKS.md). The tiny ci preset
+    (4 channels) is faster with 'transpose' and uses it. Stride 1 (paper preset): no upsampling,
+    both are the same network."""
     compute_dtype: str = "float32"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast)."""
@@ -316,6 +317,10 @@ def ci() -> Config:
             conv_features=(4, 4),
             conv_strides=(2, 2),
             decoder_features=(4,),
+            # At 4 channels and batch 8 the transposed conv is the cheaper one on a CPU: 0.27
+            # vs 0.44 s per ci reach episode (BENCHMARKS.md); at fast's 32 channels it is the
+            # other way round.
+            decoder_upsample="transpose",
             latent_dim=8,
             critic_hidden=16,
             actor_hidden=16,
