@@ -149,18 +149,16 @@ def _check_finite(metrics: dict[str, np.ndarray], first_episode: int, checkpoint
         bad = ~np.isfinite(vals)
         if bad.any():
             ep, seed = np.argwhere(bad)[0]
-            where = (
-                f"non-finite {name} ({vals[ep, seed]}) at episode {first_episode + ep + 1}, "
-                f"seed {seed}"
+            kept = (
+                "the last good checkpoint is kept: resume with --resume after fixing the cause "
+                "(e.g. lower learning rates)"
+                if checkpoint
+                else "this run writes no checkpoints (--no-checkpoint), so metrics.csv up to the "
+                "previous chunk is all that is kept"
             )
-            if checkpoint:
-                raise RunError(
-                    f"{where}; the last good checkpoint is kept: resume with --resume after "
-                    "fixing the cause (e.g. lower learning rates)"
-                )
             raise RunError(
-                f"{where}; this run writes no checkpoints (--no-checkpoint), so metrics.csv "
-                "up to the previous chunk is all that is kept"
+                f"non-finite {name} ({vals[ep, seed]}) at episode {first_episode + ep + 1}, "
+                f"seed {seed}; {kept}"
             )
 
 
