@@ -170,16 +170,26 @@ def _synthetic_batch(obs_shape, dtype, action_size, b, key):
     )
 
 
+def _pixel_agent(preset: str, **agent_over):
+    """(cfg, obs_shape, agent, state, batch): a pixel agent of `preset` with `agent_over`
+    replaced, its initial state and a synthetic uint8 minibatch of cfg.agent.batch_size."""
+    cfg = C.replace(C.preset(preset), agent=agent_over)
+    obs_shape = (*C.image_shape(cfg.env), 3)
+    agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
+    state = agent.init(jax.random.PRNGKey(0))
+    b = cfg.agent.batch_size
+    batch = _synthetic_batch(obs_shape, jnp.uint8, 3, b, jax.random.PRNGKey(1))
+    return cfg, obs_shape, agent, state, batch
+
+
 def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> list[dict]:
     out = []
     for name in presets:
         ac_ms, losses = {}, {}
         for dtype in dtypes:
-            cfg = C.replace(C.preset(name), agent={"batch_size": 256, "compute_dtype": dtype})
-            obs_shape = (*C.image_shape(cfg.env), 3)
-            agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
-            state = agent.init(jax.random.PRNGKey(0))
-            batch = _synthetic_batch(obs_shape, jnp.uint8, 3, 256, jax.random.PRNGKey(1))
+            cfg, obs_shape, agent, state, batch = _pixel_agent(
+                name, batch_size=256, compute_dtype=dtype
+            )
             n = cfg.agent.updates_per_step or 1
 
             def ac(state, batch, n=n, agent=agent, lam=cfg.agent.lambda_rec):
@@ -280,18 +290,9 @@ def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) ->
     for name in presets:
         for dtype in dtypes:
             for up in upsamples:
-                cfg = C.replace(
-                    C.preset(name),
-                    agent={
-                        "batch_size": batch_size,
-                        "compute_dtype": dtype,
-                        "decoder_upsample": up,
-                    },
+                _, _, agent, state, batch = _pixel_agent(
+                    name, batch_size=batch_size, compute_dtype=dtype, decoder_upsample=up
                 )
-                obs_shape = (*C.image_shape(cfg.env), 3)
-                agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
-                state = agent.init(jax.random.PRNGKey(0))
-                batch = _synthetic_batch(obs_shape, jnp.uint8, 3, batch_size, jax.random.PRNGKey(1))
                 phi = agent.encode(state.params, batch.obs)
                 p = state.params
 
@@ -363,7 +364,7 @@ def bench_planner(batches) -> list[dict]:
 def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
     """runs: (preset, task[, agent overrides[, episode length]]); a shorter episode times the
     same per-step cost where a whole one would take minutes (the paper preset)."""
-    out = []
+    out, one_seed_s = [], {}
     for name, task, *rest in runs:
         agent_over = {"compute_dtype": "float32", **(rest[0] if rest else {})}
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
@@ -400,14 +401,14 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
                 / seeds
                 / cfg.agent.replay_capacity,
             }
-            one = [r for r in out if r["_key"] == key and r["seeds"] == 1]
-            if one and seeds > 1:
-                row["cost_vs_1_seed"] = t / one[0]["s_per_episode"]
+            if seeds == 1:
+                one_seed_s[key] = t
+            elif key in one_seed_s:
+                row["cost_vs_1_seed"] = t / one_seed_s[key]
             stats = jax.devices()[0].memory_stats() or {}
             if "peak_bytes_in_use" in stats:
                 row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30
-            record("train", row)
-            out.append({**row, "_key": key})
+            out.append(record("train", row))
             del state
     return out
 
