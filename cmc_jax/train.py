@@ -1,11 +1,12 @@
-"""The jitted training program: one episode of Algorithm 1 as a `lax.scan`, vmapped over seeds.
+"""The jitted training program: one episode of Algorithm 1 as a `lax.scan`, over a seed axis.
 
 `make_program(cfg)` builds the pieces (env, agent, latent model, planner) once and returns a
 `Program` whose `init(key) -> TrainState` and `run_episode(state) -> (state, metrics)` are pure
-functions of ONE seed. A sweep is `jax.jit(jax.vmap(program.run_episode), donate_argnums=0)`;
-`Program.compiled` is exactly that, so a whole run compiles the episode once. `Program.sharded(n,
-seed_axis)` is the general form: the seeds split over n devices, and on each run all at once
-(vmap) or one after another (lax.map, faster on a CPU: see TrainConfig.seed_axis).
+functions of ONE seed. A sweep is one jitted program over a leading seed axis, compiled once:
+`Program.sharded(n, seed_axis)` splits the seeds over n devices and on each runs them all at once
+(vmap) or one after another (lax.map, the faster on the CPU and the H100 we measured: see
+TrainConfig.seed_axis; the runner uses it). `Program.compiled` is the vmap form on one device,
+`jax.jit(jax.vmap(program.run_episode), donate_argnums=0)`.
 
 Each of the T steps of an episode (Algorithm 1, lines 11-26):
   phi_t = f(s_t); a_t = planner if LP_{t-1} >= 0 else mu(phi_t)     (CMC switch, line 12)
