@@ -72,12 +72,19 @@ def run_dir(root: str, budget: str, task: str, reward: str, algo: str, horizon: 
 
 def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
     preset, eps, seeds = BUDGETS[budget]
+    base = C.preset(preset)
+    agent = {"algo": algo}
+    if budget == "short":
+        # A run of ~20-50 episodes cannot spend 10 of them warming up (fast's 500 transitions
+        # were half of the first GPU runs, results/REPRODUCTION.md): one minibatch is enough
+        # to start from.
+        agent["warmup_steps"] = base.agent.batch_size
     # Small chunks: a time-limited run stops at a chunk boundary, so a chunk bounds the overrun.
-    chunk = 5 if budget == "short" else C.preset(preset).train.episodes_per_chunk
+    chunk = 5 if budget == "short" else base.train.episodes_per_chunk
     return C.replace(
-        C.preset(preset),
+        base,
         env={"task": task, "reward": reward},
-        agent={"algo": algo},
+        agent=agent,
         cmc={"horizon": horizon},
         train={"episodes": episodes or eps, "seeds": seeds, "episodes_per_chunk": chunk},
     )
@@ -112,9 +119,10 @@ def _run(cfg, out, progress, time_limit, checkpoint=True) -> None:
 
 
 def _run_parallel(todo, time_limit: float | None, checkpoint: bool = True) -> None:
-    """Each run in its own process on the same device: small episode programs leave the GPU
-    mostly idle (latency-bound physics, one render thread a process), so runs side by side
-    multiply throughput. Each process allocates GPU memory as it needs it."""
+    """Each run in its own process on the same device, so that all runs of a setting share one
+    time-limited device command. On an H100 this does not add throughput for `fast` pixel runs
+    (one already keeps the card busy; four side by side each ran at ~1/4 of the speed). Each
+    process allocates GPU memory as it needs it."""
     env = {**os.environ, "XLA_PYTHON_CLIENT_PREALLOCATE": "false"}
     procs = []
     for cfg, out in todo:
@@ -161,14 +169,26 @@ def jobs(figure: str, budget: str, root: str):
     ]
 
 
-def final_reward(out: str, frac: float = 0.1) -> tuple[float, float, int, float]:
-    """Mean +- std over seeds of the mean episode reward over the last `frac` of episodes."""
+FINAL_FRACTION, FINAL_MIN_EPISODES = 0.1, 5
+
+
+def final_reward(out: str) -> dict:
+    """What the table says of one run: the mean episode reward of each seed over the last 10% of
+    its episodes (at least 5: 10% of a short run is 2 episodes, too few to mean anything), then
+    mean and std over seeds; the episodes run, how many of them made no update in any seed
+    (warm-up), and the run's wall time."""
     r = plotting.load_run(out)
     x = r["data"]["return_ext"]
-    n = max(1, int(round(len(x) * frac)))
+    n = min(len(x), max(FINAL_MIN_EPISODES, int(round(len(x) * FINAL_FRACTION))))
     per_seed = np.nanmean(x[-n:], axis=0)
-    wall = float(np.nanmax(r["data"]["wall_s"]))
-    return float(per_seed.mean()), float(per_seed.std()), len(x), wall
+    warmup = int(np.sum(np.all(r["data"]["critic_loss"] == 0.0, axis=1)))
+    return {
+        "mean": float(per_seed.mean()),
+        "std": float(per_seed.std()),
+        "episodes": len(x),
+        "warmup": warmup,
+        "wall_s": float(np.nanmax(r["data"]["wall_s"])),
+    }
 
 
 def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
@@ -240,30 +260,30 @@ def _device_of(run: str) -> str:
 def table(budget: str, root: str) -> str:
     """Markdown table of every claim whose run exists under root/budget."""
     lines = [
-        "| fig | task | reward | algo | paper | ours: last 10% of episodes, mean ± std over seeds "
-        "| episodes | wall s | device |",
+        "| fig | task | reward | algo | paper | ours: last 10% of episodes (at least 5), "
+        "mean ± std over seeds | episodes (of them warm-up) | wall s | device |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for fig, task, reward, algo, paper in CLAIMS:
         d = run_dir(root, budget, task, reward, algo)
         if not _has_run(d):
             continue
-        m, s, n, wall = final_reward(d)
-        with open(os.path.join(d, "config.json")) as f:
-            seeds = json.load(f)["train"]["seeds"]
-        card = _device_of(d)
+        f = final_reward(d)
+        with open(os.path.join(d, "config.json")) as cfg:
+            seeds = json.load(cfg)["train"]["seeds"]
         lines.append(
-            f"| {fig} | {task} | {reward} | {algo} | {paper} | {m:.2f} ± {s:.2f} ({seeds} seeds) "
-            f"| {n} | {wall:.0f} | {card} |"
+            f"| {fig} | {task} | {reward} | {algo} | {paper} | {f['mean']:.2f} ± {f['std']:.2f} "
+            f"({seeds} seeds) | {f['episodes']} ({f['warmup']}) | {f['wall_s']:.0f} "
+            f"| {_device_of(d)} |"
         )
     for h in HORIZONS:
         d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
         if h != 3 and _has_run(d):
-            m, s, n, wall = final_reward(d)
-            card = _device_of(d)
+            f = final_reward(d)
             lines.append(
                 f"| 10 | grasp | sparse | cacla+cmc H={h} | H=3 best, 4-5 close "
-                f"| {m:.2f} ± {s:.2f} | {n} | {wall:.0f} | {card} |"
+                f"| {f['mean']:.2f} ± {f['std']:.2f} | {f['episodes']} ({f['warmup']}) "
+                f"| {f['wall_s']:.0f} | {_device_of(d)} |"
             )
     return "\n".join(lines)
 

@@ -1,0 +1,102 @@
+"""experiments/reproduce.py: the budgets' configs, the runs each figure needs, and the table and
+figures it writes from runs' metrics.csv (synthetic runs with hand-computed answers; the runs
+themselves are the training program's, tested in test_train.py)."""
+
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+from cmc_jax import config as C
+from experiments import reproduce
+
+
+def _fake_run(d, algo, episodes, seeds=2, warmup=3, device="Fake GPU"):
+    """return_ext = episode x (seed + 1); no update (critic_loss 0) in episodes 1..warmup, and
+    in seed 0 of the episode after (so that one is not a warm-up episode of the whole run)."""
+    os.makedirs(d)
+    with open(os.path.join(d, "metrics.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "seed", "return_ext", "critic_loss", "model_error", "wall_s"])
+        for e in range(1, episodes + 1):
+            for s in range(seeds):
+                idle = e <= warmup or (e == warmup + 1 and s == 0)
+                w.writerow([e, s, e * (s + 1), 0.0 if idle else 0.5, 1.0 / e, 10.0 * e])
+    with open(os.path.join(d, "config.json"), "w") as f:
+        json.dump({"agent": {"algo": algo}, "train": {"seeds": seeds}}, f)
+    with open(os.path.join(d, "run_info.json"), "w") as f:
+        json.dump({"device": device}, f)
+
+
+def test_final_reward_is_the_seed_mean_of_the_last_tenth_but_at_least_five_episodes(tmp_path):
+    short, long = str(tmp_path / "short"), str(tmp_path / "long")
+    _fake_run(short, "ddpg", 20)
+    _fake_run(long, "ddpg", 100)
+    f = reproduce.final_reward(short)
+    # 10% of 20 is 2 < 5: episodes 16..20, mean 18 x (seed + 1) = 18, 36 over the two seeds.
+    assert f["mean"] == pytest.approx(27.0) and f["std"] == pytest.approx(9.0)
+    assert (f["episodes"], f["warmup"], f["wall_s"]) == (20, 3, 200.0)
+    g = reproduce.final_reward(long)  # the last 10: episodes 91..100, mean 95.5 and 191
+    assert g["mean"] == pytest.approx((95.5 + 191.0) / 2) and g["std"] == pytest.approx(47.75)
+
+
+def test_table_lists_the_existing_runs_in_claim_order_and_write_table_keeps_the_prose(tmp_path):
+    root = str(tmp_path / "runs")
+    for algo in ("cacla+cmc", "ddpg"):
+        _fake_run(reproduce.run_dir(root, "short", "reach", "sparse", algo), algo, 20)
+    text = reproduce.table("short", root)
+    rows = [r for r in text.splitlines()[2:]]
+    assert len(rows) == 2
+    assert rows[0].startswith("| 5 | reach | sparse | ddpg | no improvement | 27.00 ± 9.00 (2")
+    assert rows[1].startswith("| 5 | reach | sparse | cacla+cmc | 0.94 | 27.00 ± 9.00")
+    assert rows[0].endswith("| 20 (3) | 200 | Fake GPU |")
+
+    md = str(tmp_path / "REPRODUCTION.md")
+    with open(md, "w") as f:
+        f.write("# Title\n\nfindings above\n")
+    reproduce.write_table(md, "short", "first")
+    with open(md, "a") as f:
+        f.write("\nfindings below\n")
+    reproduce.write_table(md, "short", "second")
+    reproduce.write_table(md, "full", "other budget")
+    with open(md) as f:
+        doc = f.read()
+    assert "first" not in doc and doc.count("second") == 1 and "other budget" in doc
+    assert doc.index("findings above") < doc.index("second") < doc.index("findings below")
+
+
+def test_no_run_writes_the_figure_and_table_from_existing_runs(tmp_path):
+    root, res = str(tmp_path / "runs"), str(tmp_path / "results")
+    for algo in C.ALGOS:
+        _fake_run(reproduce.run_dir(root, "short", "reach", "dense", algo), algo, 12)
+    reproduce.main(
+        ["--figure", "5", "--budget", "short", "--no-run", "--root", root, "--results", res]
+    )
+    with open(os.path.join(res, "fig5.png"), "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    with open(os.path.join(res, "REPRODUCTION.md")) as f:
+        doc = f.read()
+    assert doc.count("| 5 | reach | dense |") == 4 and "| 5 | reach | sparse |" not in doc
+
+
+def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
+    short = reproduce._config("short", "grasp", "sparse", "cacla+cmc")
+    fast = C.preset("fast")
+    assert short.agent.warmup_steps == fast.agent.batch_size < fast.agent.warmup_steps
+    assert (short.train.seeds, short.train.episodes_per_chunk) == (5, 5)
+    assert (short.env.task, short.env.reward, short.agent.algo) == ("grasp", "sparse", "cacla+cmc")
+    full = reproduce._config("full", "reach", "dense", "ddpg", horizon=5)
+    paper = C.preset("paper")
+    assert full.agent.warmup_steps == paper.agent.warmup_steps
+    assert (full.train.episodes, full.cmc.horizon, full.agent.batch_size) == (10_000, 5, 256)
+
+    root = str(tmp_path)
+    assert len(reproduce.jobs("5", "smoke", root)) == 8  # 2 reward settings x 4 algos
+    nine = reproduce.jobs("9", "smoke", root)
+    assert {c.agent.algo for c, _ in nine} == {"ddpg+cmc", "cacla+cmc"} and len(nine) == 4
+    ten = reproduce.jobs("10", "smoke", root)
+    assert [c.cmc.horizon for c, _ in ten] == list(reproduce.HORIZONS)
+    assert len({out for _, out in ten}) == 5  # one directory per horizon
+    assert np.all([c.env.task == "grasp" for c, _ in ten])
