@@ -363,10 +363,14 @@ def bench_planner(batches) -> list[dict]:
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
 def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
     """runs: (preset, task[, agent overrides[, episode length]]); a shorter episode times the
-    same per-step cost where a whole one would take minutes (the paper preset)."""
+    same per-step cost where a whole one would take minutes (the paper preset).
+
+    Warm-up is 1 transition unless a row overrides it: the timed episodes are the first of a
+    fresh program, and warm-up steps skip the updates (under map), so with a preset's warm-up
+    (fast: 10 episodes) they would time the env alone."""
     out, one_seed_s = [], {}
     for name, task, *rest in runs:
-        agent_over = {"compute_dtype": "float32", **(rest[0] if rest else {})}
+        agent_over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else ("vmap",))]:
             cfg = C.replace(C.preset(name), env=env_over, agent=agent_over, train={"seeds": seeds})
@@ -423,7 +427,11 @@ def main(argv=None):
     p.add_argument("--suite", choices=("cpu", "gpu"), required=True)
     p.add_argument("--quick", action="store_true", help="fewer sizes and repeats")
     p.add_argument("--out", required=True)
-    p.add_argument("--sections", default="updates,planner,train,env", help="comma-separated")
+    p.add_argument(
+        "--sections",
+        default="updates,planner,train,env",
+        help="comma-separated, of: updates planner train env breakdown",
+    )
     a = p.parse_args(argv)
     OUT_PATH = a.out
     gpu = a.suite == "gpu"
@@ -443,6 +451,7 @@ def main(argv=None):
         RESULT["matmul_tflops_measured"] = {"fp32": peak / 1e12}
     save()
     for section in sections:
+        t_section = time.perf_counter()
         if section == "updates":
             presets = ("fast", "paper") if (gpu or not a.quick) else ("fast",)
             dtypes = ("float32", "bfloat16") if gpu else ("float32",)
@@ -451,7 +460,9 @@ def main(argv=None):
             hlo = os.path.join(os.path.dirname(os.path.abspath(a.out)), "hlo") if gpu else None
             # On a CPU the paper-sized update takes seconds: the fast preset at batch 16 there.
             presets, b = (("fast", "paper"), 256) if gpu else (("fast",), 16)
-            bench_breakdown(presets, ("float32", "bfloat16"), ("transpose", "repeat"), b, hlo)
+            # Quick on a GPU: today's decoder only (the transposed one is the full suite's A/B).
+            ups = ("repeat",) if gpu and a.quick else ("transpose", "repeat")
+            bench_breakdown(presets, ("float32", "bfloat16"), ups, b, hlo)
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "env":
@@ -462,29 +473,30 @@ def main(argv=None):
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
         elif section == "train":
             if gpu and a.quick:
-                # Most wanted first: a command cut short keeps the rows it finished.
-                bf16 = {"compute_dtype": "bfloat16"}
-                bench_train([("fast", "reach"), ("fast", "reach", bf16)], (1, 5), 2, axes=("map",))
-                bench_train(
-                    [
-                        ("fast", "reach", {"decoder_upsample": "transpose"}),
-                        ("paper", "reach", {}, 10),
-                        ("paper", "reach", bf16, 10),
-                        ("fast", "grasp"),
-                        ("fast", "grasp", bf16),
-                    ],
-                    (5,),
-                    episodes=2,
-                    axes=("map",),
-                )
-                bench_train([("fast", "reach")], (5,), episodes=2, axes=("vmap",))
+                # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the
+                # paper run's memory), most wanted first: a command cut short keeps the rows it
+                # finished. The A/B rows of BENCHMARKS.md's before/after table (bf16, transposed
+                # decoder) are in the full suite: each row compiles for 15-25 s on an H100, and
+                # the quick suite has to fit one 10-minute device command.
+                bench_train([("fast", "reach")], (1, 5), 2, axes=("map", "vmap"))
+                bench_train([("paper", "reach", {}, 10), ("fast", "grasp")], (5,), 2, ("map",))
             else:
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
                 runs = [("ci", "reach"), ("ci", "grasp")]
                 runs += [("fast", "reach"), ("fast", "grasp"), ("paper", "reach")] if gpu else []
                 bench_train(runs, (1, 5), episodes=2 if a.quick else 3, axes=("vmap", "map"))
+                if gpu:  # the before/after rows of BENCHMARKS.md
+                    bf16 = {"compute_dtype": "bfloat16"}
+                    ab = [
+                        ("fast", "reach", bf16),
+                        ("fast", "reach", {"decoder_upsample": "transpose"}),
+                    ]
+                    ab += [("fast", "grasp", bf16), ("paper", "reach", bf16)]
+                    bench_train(ab, (5,), episodes=3, axes=("map",))
         else:
             raise SystemExit(f"unknown section {section!r}")
+        RESULT.setdefault("section_s", {})[section] = time.perf_counter() - t_section
+        save()
     log("wrote", a.out)
 
 
