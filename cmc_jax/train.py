@@ -232,12 +232,20 @@ class Program:
                 global_step=state.global_step + alive.astype(jnp.int32),
             )
             ready = alive & (replay.num_transitions(stored.replay) >= cfg.agent.warmup_steps)
-            learned, losses = self._learn(stored, k_learn)
-            new_state = stored.replace(
-                agent=_select(ready, learned.agent, stored.agent),
-                model=_select(ready, learned.model, stored.model),
-            )
-            losses = {k: jnp.where(ready, v, 0.0) for k, v in losses.items()}
+
+            def learn(s):
+                learned, losses = self._learn(s, k_learn)
+                return learned.agent, learned.model, losses
+
+            def skip(s):  # warm-up (or a finished episode): no update, losses reported as 0
+                zeros = jax.eval_shape(learn, s)[2]
+                return s.agent, s.model, jax.tree.map(lambda z: jnp.zeros(z.shape, z.dtype), zeros)
+
+            # A cond, not a where(): under lax.map (the default seed axis) `ready` is one scalar
+            # per seed, so warm-up steps skip the updates instead of computing and discarding
+            # them (under vmap the cond becomes that where(), as before).
+            agent_state, model_state, losses = jax.lax.cond(ready, learn, skip, stored)
+            new_state = stored.replace(agent=agent_state, model=model_state)
             new_env = _select(alive, next_env, env_state)
             out = {
                 "alive": alive,

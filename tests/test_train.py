@@ -214,3 +214,25 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
             x, y = float(a[k]), float(b[k])
             assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
     assert train.resolve_seed_axis("auto") == "map"  # the suite runs on a CPU backend
+
+
+@pytest.mark.parametrize("axis", ["map", "vmap"])
+def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts(axis):
+    """Under lax.map the warm-up skips the updates with a cond (under vmap it computes and drops
+    them); either way no parameter, optimiser or target moves and the losses read 0 until the
+    replay holds warmup_steps transitions, and the first episode after it does update."""
+    cfg = C.replace(_cfg(episodes=2), agent={"warmup_steps": 11}, train={"seed_axis": axis})
+    prog = train.make_program(cfg)
+    run = jax.jit(prog.over_seeds(axis))
+    start = prog.init_seeds(0, 2)
+    after1, m1 = run(start)  # T = 10 steps: 10 transitions stored, one short of the warm-up
+    for name, a, b in (("agent", start.agent, after1.agent), ("model", start.model, after1.model)):
+        for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y), err_msg=name)
+    for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss"):
+        assert np.all(np.asarray(m1[k]) == 0.0), k
+    after2, m2 = run(after1)
+    before, now = jax.tree.leaves(after1.agent.params), jax.tree.leaves(after2.agent.params)
+    assert all(not np.array_equal(x, y) for x, y in zip(before, now, strict=True))
+    for k in ("critic_loss", "model_loss"):
+        assert np.all(np.asarray(m2[k]) > 0.0), k
