@@ -216,14 +216,14 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
     assert train.resolve_seed_axis("auto") == "map"  # the suite runs on a CPU backend
 
 
-@pytest.mark.parametrize("axis", ["map", "vmap"])
-def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts(axis):
-    """Under lax.map the warm-up skips the updates with a cond (under vmap it computes and drops
-    them); either way no parameter, optimiser or target moves and the losses read 0 until the
-    replay holds warmup_steps transitions, and the first episode after it does update."""
-    cfg = C.replace(_cfg(episodes=2), agent={"warmup_steps": 11}, train={"seed_axis": axis})
+def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
+    """Under lax.map the warm-up skips the updates with a cond: no parameter, optimiser state or
+    target moves and the losses read 0 until the replay holds warmup_steps transitions, and the
+    first episode after it does update. (Under vmap the cond is a select of both branches; the
+    map-vs-vmap test above checks that the two give the same rows through a warm-up.)"""
+    cfg = C.replace(_cfg(episodes=2), agent={"warmup_steps": 11}, train={"seed_axis": "map"})
     prog = train.make_program(cfg)
-    run = jax.jit(prog.over_seeds(axis))
+    run = jax.jit(prog.over_seeds("map"))
     start = prog.init_seeds(0, 2)
     after1, m1 = run(start)  # T = 10 steps: 10 transitions stored, one short of the warm-up
     for name, a, b in (("agent", start.agent, after1.agent), ("model", start.model, after1.model)):
