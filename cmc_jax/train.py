@@ -12,11 +12,14 @@ Each of the T steps of an episode (Algorithm 1, lines 11-26):
   phi_t = f(s_t); a_t = planner if LP_{t-1} >= 0 else mu(phi_t)     (CMC switch, line 12)
   a_t += N(0, noise)  -> env step (physics + rendering) -> r^ext_t, s_{t+1}
   e^prd_t, LP_t, r^int_t = -LP_t (scaled), r_t = r^ext_t + r^int_t / (1 + D t)   (eqs. 10, 11)
-  store (s_t, a_t, r_t, r^ext_t, s_{t+1}); `updates_per_step` actor-critic updates and
-  `model_updates_per_step` latent-model updates on minibatches from the replay.
+  store (s_t, a_t, r_t, r^ext_t, s_{t+1}); once the replay holds `warmup_steps` transitions,
+  `updates_per_step` actor-critic updates and `model_updates_per_step` latent-model updates on
+  minibatches from the replay.
 Steps after the episode ended (success / topple) are masked: the env, replay, curiosity and
 learners keep their state, so an episode that ends at step k gives the learners exactly k steps
-of updates (the masked steps are still computed: under vmap a branch would be a select anyway).
+of updates. The masked steps' env, encoder and planner are still computed; their updates, like
+those of warm-up steps, are skipped by a `lax.cond` under lax.map over seeds (under vmap the
+cond is a select, and they are computed and dropped).
 """
 
 from __future__ import annotations
