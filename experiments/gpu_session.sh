@@ -14,7 +14,9 @@
 #     runs side by side: by default all 12 of issue 9 (5:reach_dense 5:reach_sparse
 #     8:grasp_sparse); one setting a command (e.g. `repro $OUT 500 5:reach_sparse`) is what
 #     `short` means, "one device run per setting". No checkpoints unless CKPT=" " is set (12
-#     replays would write ~25 GB at the time limit)
+#     replays would write ~25 GB at the time limit). A run that should go on in the next
+#     command on the same warm machine: CKPT=" " ROOT=runs/repro (runs/ is git-ignored, so the
+#     device keeps it between commands; the next command with the same ROOT resumes each run)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints).
 set -uo pipefail
 phase=$1 out=$2
@@ -28,7 +30,7 @@ bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to ski
     --out "$out/bench_gpu.json" 2>&1 | quiet | tail -60
 }
 repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of issue 9)
-  limit=$1 root=/tmp/cmc_repro hard=$(($1 + 45))
+  limit=$1 root=${ROOT:-/tmp/cmc_repro} hard=$(($1 + 45))
   shift
   # Each FIGURE:SETTING is the four algos of one setting, 5 seeds a run, one process a run, all
   # side by side. Each run stops itself at a chunk boundary before $limit s; `timeout` is the
