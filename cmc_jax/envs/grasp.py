@@ -1,8 +1,8 @@
 """Vision-based grasping (Hafez et al., "Curious Meta-Controller", Sec. V-B), simulated with MJX.
 
-A seated child-sized humanoid (`cmc_jax/assets/mjcf/grasp.xml`) sweeps its right hand over a table with one
-shoulder hinge and closes two index fingers and a thumb around a red glass, seen in 64x32 RGB
-images (obs["pixels/view_0"], uint8 [32, 64, 3]) from behind and above its head.
+A seated child-sized humanoid (`cmc_jax/assets/mjcf/grasp.xml`) sweeps its right hand over a
+table with one shoulder hinge and closes two index fingers and a thumb around a red glass, seen in
+64x32 RGB images (obs["pixels/view_0"], uint8 [32, 64, 3]) from behind and above its head.
 
 Task:
   action[0] in [-1, 1]: shoulder target u_{t+1} = clip(u_t + action[0] * max_step, +-100 deg).
