@@ -76,16 +76,27 @@ def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float, Any]:
 
 
 def flops_of(fn: Callable, *args) -> float:
-    """FLOPs of one call of fn on args, from XLA's cost analysis of the HLO lowered for the CPU.
+    """FLOPs of one call of fn on args, from XLA:CPU's cost analysis of the lowered HLO.
 
     The count of a program does not depend on where it runs, but only the CPU's analysis counts
     convolutions: on a GPU they become cuDNN custom calls that count as 0 (the first H100 run
-    reported 0.27 GFLOP for a 59 GFLOP update), and the pre-optimisation analysis there gives
-    nothing at all. Lowering needs no execution, so this is cheap on any machine."""
+    reported 0.27 GFLOP for a 59 GFLOP update), and the GPU plugin (PJRT C API) has no
+    pre-compile analysis at all. Lowering for the CPU backend is what makes the analysis the
+    CPU's: the backend comes from the arguments' devices, so the arguments are replaced by
+    shapes placed on the host CPU (lowering_platforms alone keeps the GPU backend, and every GPU
+    run up to 2026-12-14 reported NaN). Lowering needs no execution, so this is cheap anywhere."""
     try:
-        lowered = jax.jit(fn).trace(*args).lower(lowering_platforms=("cpu",))
-        cost = lowered.cost_analysis()
-    except Exception as e:  # an old jax without lowering_platforms: say so, do not guess
+        cpu = jax.local_devices(backend="cpu")[0]
+        on_cpu = jax.sharding.SingleDeviceSharding(cpu)
+
+        def spec(x):
+            if not hasattr(x, "shape"):
+                return x
+            return jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=on_cpu)
+
+        with jax.default_device(cpu):
+            cost = jax.jit(fn).trace(*jax.tree.map(spec, args)).lower().cost_analysis()
+    except Exception as e:  # say so, do not guess
         log(f"flops_of: no CPU cost analysis ({type(e).__name__}: {e})")
         return float("nan")
     if isinstance(cost, list):

@@ -1,0 +1,22 @@
+"""bench.py's FLOP count against closed-form counts (BENCHMARKS.md's MFU rests on it)."""
+
+import jax
+import jax.numpy as jnp
+
+from experiments.bench import flops_of
+
+
+def test_flops_of_counts_matmuls_and_convolutions_exactly():
+    a, b = jnp.ones((64, 128)), jnp.ones((128, 32))
+    assert flops_of(lambda a, b: a @ b, a, b) == 2 * 64 * 128 * 32
+
+    # A VALID 3x3 convolution, stride 2, 84x84x3 -> 41x41x16, batch 8: 2 * outputs * taps.
+    x, w = jnp.ones((8, 84, 84, 3)), jnp.ones((3, 3, 3, 16))
+
+    def conv(x, w):
+        dims = ("NHWC", "HWIO", "NHWC")
+        return jax.lax.conv_general_dilated(x, w, (2, 2), "VALID", dimension_numbers=dims)
+
+    assert flops_of(conv, x, w) == 2 * (8 * 41 * 41 * 16) * (3 * 3 * 3)
+    # Arguments in a pytree (a train state, a batch) count the same.
+    assert flops_of(lambda p: conv(p["x"], p["w"]), {"x": x, "w": w}) == flops_of(conv, x, w)
