@@ -491,6 +491,8 @@ def main(argv=None):
                 # the quick suite has to fit one 10-minute device command.
                 bench_train([("fast", "reach")], (1, 5), 2, axes=("map", "vmap"))
                 bench_train([("paper", "reach", {}, 10), ("fast", "grasp")], (5,), 2, ("map",))
+                # The 1-seed rows of the other two, for their sweep ratio (no GPU run had them).
+                bench_train([("paper", "reach", {}, 10), ("fast", "grasp")], (1,), 2, ("map",))
             else:
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
                 runs = [("ci", "reach"), ("ci", "grasp")]

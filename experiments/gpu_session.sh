@@ -3,7 +3,8 @@
 # command, each ending inside the command's 10 minutes; run from the repo root after
 # `source .whl/activate.sh` (.whl/ and .gl/, the wheels and EGL loaders the GPU image lacks, are
 # built here by ../shared/gpu/prepare.sh and sent along with each command):
-#   experiments/gpu_session.sh bench OUT [SECONDS]   the whole quick GPU suite in one command:
+#   experiments/gpu_session.sh bench OUT [SECONDS]   the whole quick GPU suite in one command
+#     (2026-12-14, H200: 491 s of sections for 500 s; 540 s since, for two more train rows):
 #     draw modes, then planner, env, updates (with the PyTorch peer), whole training, breakdown
 #     (each section's seconds land in bench_gpu.json's section_s)
 #   experiments/gpu_session.sh bench2 OUT [SECONDS]  no draw modes; whole training first, then
@@ -49,7 +50,7 @@ repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of
   tar czf "$out/runs.tgz" -C $root --exclude=checkpoints short
 }
 case $phase in
-bench) bench "${3:-500}" planner,env,updates,train,breakdown ;;
+bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
 repro) repro "${3:-420}" "${@:4}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
