@@ -303,18 +303,24 @@ def run(
     return summary
 
 
-def rollout_video(cfg: Config, out: str, path: str, seed_index: int = 0, fps: int = 8) -> str:
-    """Roll out one seed's trained actor (no exploration noise) and save the frames as a GIF."""
-    import imageio.v2 as imageio
-
+def restore_latest(cfg: Config, out: str, what: str) -> tuple[train.Program, Any, int]:
+    """(program, state of every seed, its episode) from the latest checkpoint in out; `what`
+    names the caller's purpose in the error when there is none."""
     program = train.make_program(cfg)
     ckpt = Checkpointer(os.path.join(out, "checkpoints"))
     latest = ckpt.latest()
     if latest is None:
-        raise RunError(f"no checkpoint in {out!r} to make a video from")
-    like = program.init_seeds(cfg.train.seed, cfg.train.seeds)
-    state = ckpt.restore(latest, like)
+        raise RunError(f"no checkpoint in {out!r} to {what}")
+    state = ckpt.restore(latest, program.init_seeds(cfg.train.seed, cfg.train.seeds))
     ckpt.close()
+    return program, state, int(latest)
+
+
+def rollout_video(cfg: Config, out: str, path: str, seed_index: int = 0, fps: int = 8) -> str:
+    """Roll out one seed's trained actor (no exploration noise) and save the frames as a GIF."""
+    import imageio.v2 as imageio
+
+    program, state, _ = restore_latest(cfg, out, "make a video from")
     params = jax.tree.map(lambda x: x[seed_index], state.agent.params)
     view_env = train.make_env(cfg, pixels=True)
 

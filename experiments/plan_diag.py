@@ -19,8 +19,7 @@ import os
 import jax
 import numpy as np
 
-from cmc_jax import runner, train
-from cmc_jax.checkpoint import Checkpointer
+from cmc_jax import runner
 from cmc_jax.cmc import planner
 
 
@@ -30,46 +29,33 @@ def planner_vs_actor(out: str, states: int = 2000) -> list[dict]:
         cfg = runner.config_from_dict(json.load(f))
     if not cfg.agent.uses_cmc:
         raise SystemExit(f"{out}: {cfg.agent.algo} has no planner")
-    program = train.make_program(cfg)
-    ckpt = Checkpointer(os.path.join(out, "checkpoints"))
-    latest = ckpt.latest()
-    if latest is None:
-        raise SystemExit(f"no checkpoint in {out!r}")
-    state = ckpt.restore(latest, program.init_seeds(cfg.train.seed, cfg.train.seeds))
-    ckpt.close()
-    c = cfg.cmc
+    program, state, episode = runner.restore_latest(cfg, out, "diagnose the planner of")
+    plan = planner.make_planner(cfg.cmc, program.latent_model)
+
+    @jax.jit
+    def plan_and_act(agent_params, model_params, frames):
+        phi = program.agent.encode(agent_params, frames)
+        act = lambda q: program.agent.act(agent_params, q[None])[0]  # noqa: E731
+        planned = jax.vmap(lambda f: plan(model_params, act, f)[0])(phi)
+        return planned, program.agent.act(agent_params, phi)
+
     rows = []
     for seed in range(cfg.train.seeds):
         s = jax.tree.map(lambda x, seed=seed: x[seed], state)
         n, cap = int(s.replay.count), s.replay.frames.shape[0]
         idx = np.arange(max(0, n - states), n) % cap
-        params = s.agent.params
-        phi = program.agent.encode(params, s.replay.frames[idx])
-        actor = np.asarray(program.agent.act(params, phi))
-
-        def plan_one(f, params=params, s=s):
-            act = lambda q: program.agent.act(params, q[None])[0]  # noqa: E731
-            return planner.plan(
-                program.latent_model,
-                s.model.params,
-                act,
-                f,
-                horizon=c.horizon,
-                iters=c.plan_iters,
-                lr=c.plan_lr,
-                r_star=c.r_star,
-            )[0]
-
-        plan = np.asarray(jax.jit(jax.vmap(plan_one))(phi))
-        d = plan - actor
+        planned, actor = map(
+            np.asarray, plan_and_act(s.agent.params, s.model.params, s.replay.frames[idx])
+        )
+        d = planned - actor
         rows.append(
             {
                 "seed": seed,
-                "checkpoint_episode": int(latest),
+                "checkpoint_episode": episode,
                 "states": len(idx),
                 "abs_shift": np.abs(d).mean(0).tolist(),
                 "shift": d.mean(0).tolist(),
-                "sign_flips": (np.sign(plan) != np.sign(actor)).mean(0).tolist(),
+                "sign_flips": (np.sign(planned) != np.sign(actor)).mean(0).tolist(),
             }
         )
     return rows
