@@ -39,6 +39,9 @@ from cmc_jax.cmc import planner
 
 RESULT: dict = {}
 OUT_PATH: str | None = None
+TRAIN_ROWS: dict[tuple, list[dict]] = {}
+"""bench_train's recorded rows by (preset, task, agent overrides, T): a 1-seed row and the
+multi-seed rows of the same run give cost_vs_1_seed whichever call measured them first."""
 
 
 def log(*a):
@@ -379,7 +382,7 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
     Warm-up is 1 transition unless a row overrides it: the timed episodes are the first of a
     fresh program, and warm-up steps skip the updates (under map), so with a preset's warm-up
     (fast: 10 episodes) they would time the env alone."""
-    out, one_seed_s = [], {}
+    out = []
     for name, task, *rest in runs:
         agent_over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
@@ -416,10 +419,12 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
                 / seeds
                 / cfg.agent.replay_capacity,
             }
-            if seeds == 1:
-                one_seed_s[key] = t
-            elif key in one_seed_s:
-                row["cost_vs_1_seed"] = t / one_seed_s[key]
+            same_run = TRAIN_ROWS.setdefault(key, [])
+            one = [r["s_per_episode"] for r in same_run + [row] if r["seeds"] == 1]
+            for r in same_run + [row]:  # earlier multi-seed rows get it once the 1-seed row exists
+                if one and r["seeds"] > 1:
+                    r["cost_vs_1_seed"] = r["s_per_episode"] / one[0]
+            same_run.append(row)
             stats = jax.devices()[0].memory_stats() or {}
             if "peak_bytes_in_use" in stats:
                 row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30

@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from experiments import bench
 from experiments.bench import flops_of
 
 
@@ -20,3 +21,14 @@ def test_flops_of_counts_matmuls_and_convolutions_exactly():
     assert flops_of(conv, x, w) == 2 * (8 * 41 * 41 * 16) * (3 * 3 * 3)
     # Arguments in a pytree (a train state, a batch) count the same.
     assert flops_of(lambda p: conv(p["x"], p["w"]), {"x": x, "w": w}) == flops_of(conv, x, w)
+
+
+def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
+    # The quick GPU suite measures the 5-seed rows before the 1-seed ones, in separate calls.
+    monkeypatch.setattr(bench, "TRAIN_ROWS", {})
+    monkeypatch.setattr(bench, "RESULT", {})
+    (two,) = bench.bench_train([("ci", "reach")], (2,), 1, axes=("map",))
+    assert "cost_vs_1_seed" not in two
+    (one,) = bench.bench_train([("ci", "reach")], (1,), 1)
+    assert two["cost_vs_1_seed"] == two["s_per_episode"] / one["s_per_episode"]
+    assert bench.RESULT["train"] == [two, one]
