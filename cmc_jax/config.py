@@ -4,11 +4,17 @@ Every field's docstring names the paper's symbol where there is one (Hafez et al
 Meta-Controller", Experiments section). Values that follow from others (image shape of a task,
 action scale in radians, ...) are computed by functions, never written back into a config.
 
-Presets:
-  paper() -- every hyperparameter of the paper's Experiments section.
-  fast()  -- the same method (all of Algorithm 1, same losses and switch), made cheap enough for a
-             single GPU command: strided convolutions, smaller replay and fewer updates per step.
-  ci()    -- tiny networks and episodes so the whole test-suite runs on a 2-core CPU.
+Presets (two faithful readings of the method, and two cheaper ones):
+  paper()   -- the paper's text: every hyperparameter of its Experiments section, 15 + 10 updates
+               per time step (Algorithm 1), targets moved once per step (line 26), the planner in
+               the units sent to the environment.
+  authors() -- the authors' public code where the text is silent or where the code shows what was
+               run: learning once per episode, a small autoencoder and heads, the planner's loss
+               and step, the prediction error and LP scaling of the code (see its docstring).
+  fast()    -- the paper's method (all of Algorithm 1, same losses and switch), made cheap enough
+               for a single GPU command: strided convolutions, smaller replay, fewer updates.
+  ci()      -- tiny networks and episodes so the whole test-suite runs on a 2-core CPU;
+               `tiny(cfg)` shrinks any preset the same way, keeping its method choices.
 """
 
 from __future__ import annotations
@@ -23,6 +29,12 @@ ALGOS = ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
 REWARDS = ("dense", "sparse")
 OBS_MODES = ("pixels", "state")
 COMPUTE_DTYPES = ("float32", "bfloat16")
+LEARN_EVERY = ("step", "episode")
+TARGET_UPDATES = ("per_phase", "per_gradient_step")
+PLAN_UNITS = ("env", "normalised")
+PLAN_LOSSES = ("return", "per_step")
+ERROR_NORMS = ("squared", "norm")
+R_INT_SCALES = ("max_abs_lp", "window_max_error")
 DECODER_UPSAMPLES = ("transpose", "repeat")
 SEED_AXES = ("auto", "vmap", "map")
 
@@ -98,8 +110,28 @@ class AgentConfig:
     """Adam learning rate of the actor theta^mu."""
     batch_size: int = 256
     """n: minibatch size of every update."""
+    learn_every: str = "step"
+    """When the learners train: 'step' (the paper's text: "15 optimization steps on the critic and
+    actor networks and 10 steps on the model network per timestep", Algorithm 1 line 25) or
+    'episode' (the authors' code, mbhafez/Imagination-Arbitration im2c.py and SynecFD/
+    Master-Thesis-CMC cmc.py: one learning phase after each episode ends). A learning phase runs
+    `updates_per_step` actor-critic steps, `actor_updates` actor-only steps and the model's
+    `model_updates_per_step` steps."""
     updates_per_step: int = 15
-    """Actor-critic optimisation steps per environment step."""
+    """Actor-critic optimisation steps per learning phase (an env step, or an episode under
+    learn_every='episode'). Each updates the critic and autoencoder by L_combined and, unless
+    `actor_updates` is set, the actor too (paper: 15)."""
+    actor_updates: int | None = None
+    """None: the actor steps together with the critic in each of `updates_per_step` (the paper's
+    "15 optimization steps on the critic and actor"). A number: the phase's actor-critic steps
+    train the critic and autoencoder only, then this many actor-only steps follow (the authors'
+    code: 5 critic steps, then 15 actor steps)."""
+    target_update: str = "per_phase"
+    """When omega', theta^Q', theta^mu' move by theta' <- tau theta + (1 - tau) theta':
+    'per_phase' once after each learning phase (Algorithm 1 line 26, "Update parameters of the
+    target networks", after line 25's training of the time step; once per episode in the
+    authors' code) or 'per_gradient_step' after each actor-critic step (DDPG's habit; what we
+    did before 2026-12-15)."""
     replay_capacity: int = 100_000
     """Size of the replay memory R, in transitions."""
     warmup_steps: int = 256
@@ -117,7 +149,24 @@ class AgentConfig:
     critic_hidden: int = 64
     """Hidden units of the critic head Q(phi, a) (one ReLU layer, then a linear output)."""
     actor_hidden: int = 64
-    """Hidden units of the actor mu(phi) (2 dense layers: ReLU hidden, tanh output)."""
+    """Hidden units of the actor mu(phi) (2 dense layers: hidden, then tanh output)."""
+    actor_activation: str = "relu"
+    """The actor's hidden activation: 'relu' (the paper: "All dense layers use ReLU activations
+    except the actor's and critic's output layers") or 'tanh' (the authors' networks.py)."""
+    decoder_output: str = "linear"
+    """The decoder's last conv: 'linear' (ours, see networks.py) or 'sigmoid' (the authors'
+    networks.py; the target s / 255 is in [0, 1])."""
+    reuse_minibatch: bool = False
+    """False: every optimisation step samples its own minibatch. True: a learning phase samples
+    ONE minibatch and every step of it trains on that one (the authors' Keras
+    `fit(batch, epochs=N)`, SynecFD/Master-Thesis-CMC cmc.py `replay`)."""
+    cacla_advantage: str = "paper"
+    """CACLA's A_hat: 'paper' (r + gamma Q(s', mu(s')) - Q(s, mu(s)), current networks, Sec. III-C)
+    or 'td_error' (the critic's TD error at the stored action, y - Q(s, a) with y from the target
+    networks: what the authors' cmc.py computes)."""
+    cacla_mean: str = "batch"
+    """How CACLA's loss averages: 'batch' (over all n samples, zeros included: cacla.py) or
+    'positives' (over the samples with A_hat > 0 only: the authors fit the actor on those)."""
     state_hidden: int = 64
     """Hidden units of the state encoder used when obs='state' (replaces the conv encoder)."""
     noise_std: float = 1.0
@@ -140,6 +189,34 @@ class AgentConfig:
         _check(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
         _check(self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}")
         _check(self.updates_per_step >= 0, "updates_per_step must be >= 0")
+        _check(
+            self.learn_every in LEARN_EVERY,
+            f"unknown learn_every {self.learn_every!r}; choose one of {LEARN_EVERY}",
+        )
+        _check(
+            self.actor_updates is None or self.actor_updates >= 0,
+            f"actor_updates must be None or >= 0, got {self.actor_updates}",
+        )
+        _check(
+            self.target_update in TARGET_UPDATES,
+            f"unknown target_update {self.target_update!r}; choose one of {TARGET_UPDATES}",
+        )
+        _check(
+            self.actor_activation in ("relu", "tanh"),
+            f"unknown actor_activation {self.actor_activation!r}; choose 'relu' or 'tanh'",
+        )
+        _check(
+            self.decoder_output in ("linear", "sigmoid"),
+            f"unknown decoder_output {self.decoder_output!r}; choose 'linear' or 'sigmoid'",
+        )
+        _check(
+            self.cacla_advantage in ("paper", "td_error"),
+            f"unknown cacla_advantage {self.cacla_advantage!r}; choose 'paper' or 'td_error'",
+        )
+        _check(
+            self.cacla_mean in ("batch", "positives"),
+            f"unknown cacla_mean {self.cacla_mean!r}; choose 'batch' or 'positives'",
+        )
         _check(
             self.replay_capacity >= self.batch_size,
             f"replay_capacity ({self.replay_capacity}) must hold one batch ({self.batch_size})",
@@ -174,16 +251,34 @@ class AgentConfig:
 class CMCConfig:
     model_hidden: int = 64
     """Hidden tanh units of the latent dynamics model (P_hat, R_hat share this layer)."""
+    model_heads: str = "linear"
+    """Output layers of P_hat and R_hat: 'linear' (the paper: "two output layers ... with 32 and 1
+    linear units") or 'bounded' (the authors' networks.py: sigmoid for P_hat, tanh for R_hat)."""
     lr_model: float = 1e-3
     """Adam learning rate of the dynamics model (theta^P_hat, theta^R_hat)."""
     model_updates_per_step: int = 10
-    """Dynamics-model optimisation steps per environment step."""
+    """Dynamics-model optimisation steps per learning phase (see AgentConfig.learn_every; the
+    paper: 10 per time step; the authors' code: 10 after each episode)."""
     horizon: int = 3
     """H: planning horizon of the model-based planner."""
     plan_iters: int = 10
     """K: gradient steps of plan optimisation (eq. 5)."""
     plan_lr: float = 0.1
-    """alpha_plan: update rate of the planner's gradient descent (not given in the paper)."""
+    """alpha_plan: update rate of the planner's gradient descent (eq. 5; the paper gives no value,
+    "determined empirically"), a step in `plan_units`: the same plan takes alpha / s^2 in the
+    normalised box when the planner works in units s times larger (planner.py)."""
+    plan_units: str = "env"
+    """Units of the actions the planner optimises and the latent model takes as input: 'env', the
+    units sent to the environment, the normalised action times max_step_deg (the paper: "The
+    actor's scaled output is multiplied by a maximum step of 20 units before being sent to the
+    model-based planner or the environment"), or 'normalised', the actor's box [-1, 1] (the
+    authors' cmc.py; what we did before 2026-12-15)."""
+    plan_loss: str = "return"
+    """'return': L_plan = (R* - sum_h r_hat_h)^2 (eq. 4). 'per_step': 1/2 sum_h (R* - r_hat_h)^2
+    (the authors' cmc.py `mpc`, with R* = 1)."""
+    plan_clip: bool = True
+    """Clip every plan iterate to the action box (projected gradient descent; ours). The authors'
+    planner does not clip (the env's action is clipped after the noise either way)."""
     r_star: float = 1.0
     """R*: the target return of L_plan = (R* - sum_h r_hat_h)^2 (eq. 4)."""
     sigma: int = 40
@@ -196,10 +291,19 @@ class CMCConfig:
     """Which t eq. 11 uses: 'episode_step' (Algorithm 1's loop index, 1..T) or 'global_step'."""
     lp_init: float = -1.0
     """l: initial learning progress LP_0 = l < 0, so the actor acts first (Algorithm 1 line 7)."""
-    r_int_forget: float = 1.0
-    """rho: the scale of r^int = -LP_t / M_t is M_t = max(|LP_t|, rho M_{t-1}); 1.0 is the running
-    max (never forgets: one early transient keeps r^int small for good); rho < 1 forgets it with a
-    half-life of ln 2 / -ln rho steps. The paper does not say how it scales r^int to [-1, 1]."""
+    prediction_error: str = "squared"
+    """e^prd_t: 'squared' ||P_hat - phi'||^2 + (R_hat - r)^2 (the terms of L_model, eq. 3) or
+    'norm' ||P_hat - phi'|| + |R_hat - r| (the authors' cmc.py `lp`)."""
+    r_int_scale: str = "max_abs_lp"
+    """How r^int = -LP_t is scaled to [-1, 1] (the paper says only that it is): 'max_abs_lp'
+    divides by M_t = max(|LP_t|, rho M_{t-1}), rho = r_int_forget; 'window_max_error' divides by
+    the largest of the W + 1 moving averages <e^prd_{t-W}> .. <e^prd_t> (the authors' cmc.py
+    `lp`: LP over the max of the kept averages). Both bound |r^int| by 1 exactly."""
+    r_int_forget: float = 0.999
+    """rho of 'max_abs_lp': M_t = max(|LP_t|, rho M_{t-1}) forgets an old maximum with a half-life
+    of ln 2 / -ln rho steps (0.999: 693 steps, ~14 episodes), so r^int stays O(0.1-1) over a long
+    run. 1.0 is the running max, which never forgets: one early transient kept r^int at ~1e-3 for
+    good (what we did before 2026-12-15; REPRODUCTION.md)."""
 
     def __post_init__(self) -> None:
         _check(
@@ -224,6 +328,14 @@ class CMCConfig:
             "decay_clock must be 'episode_step' or 'global_step'",
         )
         _check(self.model_updates_per_step >= 0, "model_updates_per_step must be >= 0")
+        for name, value, choices in (
+            ("model_heads", self.model_heads, ("linear", "bounded")),
+            ("plan_units", self.plan_units, PLAN_UNITS),
+            ("plan_loss", self.plan_loss, PLAN_LOSSES),
+            ("prediction_error", self.prediction_error, ERROR_NORMS),
+            ("r_int_scale", self.r_int_scale, R_INT_SCALES),
+        ):
+            _check(value in choices, f"unknown {name} {value!r}; choose one of {choices}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -282,14 +394,86 @@ def replace(cfg: Config, **sections: dict) -> Config:
     )
 
 
+def plan_action_scale(cfg: Config) -> float:
+    """s: a planner or latent-model action is s times the normalised one (CMCConfig.plan_units)."""
+    return cfg.env.max_step_deg if cfg.cmc.plan_units == "env" else 1.0
+
+
 def paper() -> Config:
-    """Every hyperparameter of the paper's Experiments section (the dataclass defaults)."""
+    """The paper's text: every hyperparameter of its Experiments section (the dataclass defaults).
+
+    alpha_plan (not given) is 0.1 in the planner's units, the units sent to the environment, and
+    is chosen by the sensitivity study in results/REPRODUCTION.md."""
     return Config()
 
 
+def authors() -> Config:
+    """The authors' public code, where the paper's text is silent or the code shows what was run.
+
+    Sources: the first author's mbhafez/Imagination-Arbitration (IA: networks.py, im2c.py,
+    parameters.py; the follow-up paper's NICO grasp, same architecture) and the Keras `class CMC`
+    of SynecFD/Master-Thesis-CMC's first commit (TH: cmc.py, networks.py, parameters.py).
+      schedule      one learning phase after each episode, on ONE minibatch of (up to) 256:
+                    autoencoder + critic 5 steps, actor 15 steps, world model 10 steps, targets
+                    once (TH cmc.py `replay`, IA im2c.py); no warm-up: the first phase follows the
+                    first episode (a phase before 256 transitions exist samples them with
+                    replacement: our batches have a fixed shape)
+      networks      conv 16, 8, 4 (3x3, stride 1, SAME, ReLU) -> dense 32 ReLU; decoder dense to
+                    HxWx4, conv 4, 8, 16, conv 3 sigmoid; critic dense 20 ReLU; actor dense 20
+                    tanh -> tanh; world model dense 20 tanh -> 32 sigmoid + 1 tanh (IA networks.py)
+      CACLA         A_hat = y - Q(s, a) (the TD error at the stored action), the actor fit on the
+                    positive samples only (TH cmc.py `replay`); their target actor is fed the
+                    current state's latent, a slip we do not copy
+      noise         std 1.0 of the normalised action (20 degrees), on the planner's action too,
+                    then clipped (IA im2c.py, TH cmc.py `act`)
+      planner       1/2 sum_h (1 - r_hat_h)^2, K = 10 plain gradient steps of lr 0.01 on
+                    normalised actions, no clipping, H = 3 (TH cmc.py `mpc`)
+      curiosity     e = ||P_hat - phi'|| + |R_hat - r|; LP = (<e_{t-19}> - <e_t>) / max of the 20
+                    kept averages, so W = 19 here gives their lag; t of eq. 11 the global step
+                    count (TH cmc.py `lp`, `learn`)
+    Where the two disagree the paper's text breaks the tie: tau 1e-3 (TH; IA 1e-6), actor lr
+    1e-4 (IA; TH 1e-3), replay 100K (IA; TH 12.5K), lambda_rec 0.1 (TH; IA 1:1). The planner's lr
+    (paper silent) is TH's 0.01, the CMC implementation (IA's 0.001 is the follow-up's planner).
+    Left as ours: goals (IA cycles through 50 stored positions), DDPG's actor (IA's DDPG update
+    is zero by integer division), LP_0 and the first sigma + W steps (curiosity.py).
+    """
+    return Config(
+        agent=AgentConfig(
+            learn_every="episode",
+            updates_per_step=5,
+            actor_updates=15,
+            reuse_minibatch=True,
+            target_update="per_phase",
+            warmup_steps=1,
+            conv_features=(16, 8, 4),
+            conv_strides=(1, 1, 1),
+            decoder_features=(4, 8, 16),
+            critic_hidden=20,
+            actor_hidden=20,
+            actor_activation="tanh",
+            decoder_output="sigmoid",
+            cacla_advantage="td_error",
+            cacla_mean="positives",
+            noise_std=20.0,
+        ),
+        cmc=CMCConfig(
+            model_hidden=20,
+            model_heads="bounded",
+            plan_units="normalised",
+            plan_loss="per_step",
+            plan_clip=False,
+            plan_lr=0.01,
+            prediction_error="norm",
+            r_int_scale="window_max_error",
+            window=19,
+            decay_clock="global_step",
+        ),
+    )
+
+
 def fast() -> Config:
-    """The same method, cheaper: stride-2 convs, 20K replay, 4 actor-critic and 3 model updates per
-    step, batch 128, 2000 episodes. All of Algorithm 1 stays (switch, LP, intrinsic reward)."""
+    """The paper's method, cheaper: stride-2 convs, 20K replay, 4 actor-critic and 3 model updates
+    per step, batch 128, 2000 episodes. All of Algorithm 1 stays (switch, LP, intrinsic reward)."""
     return Config(
         agent=AgentConfig(
             batch_size=128,
@@ -305,33 +489,45 @@ def fast() -> Config:
     )
 
 
-def ci() -> Config:
-    """Tiny: everything runs on a 2-core CPU in seconds (used by the tests)."""
-    return Config(
-        env=EnvConfig(episode_length=10),
-        agent=AgentConfig(
-            batch_size=8,
-            updates_per_step=2,
-            replay_capacity=200,
-            warmup_steps=8,
-            conv_features=(4, 4),
-            conv_strides=(2, 2),
-            decoder_features=(4,),
-            # At 4 channels and batch 8 the transposed conv is the cheaper one on a CPU: 0.27
-            # vs 0.44 s per ci reach episode (BENCHMARKS.md); at fast's 32 channels it is the
-            # other way round.
-            decoder_upsample="transpose",
-            latent_dim=8,
-            critic_hidden=16,
-            actor_hidden=16,
-            state_hidden=16,
-        ),
-        cmc=CMCConfig(model_hidden=16, model_updates_per_step=2, sigma=4, window=2),
-        train=TrainConfig(episodes=2, seeds=2, episodes_per_chunk=1, checkpoint_every=1),
+def tiny(cfg: Config) -> Config:
+    """cfg shrunk to run on a 2-core CPU in seconds, its method choices kept (schedule, target
+    update, units, losses, scaling): how the tests run every preset."""
+    a, m = cfg.agent, cfg.cmc
+    return replace(
+        cfg,
+        env={"episode_length": 10},
+        agent={
+            "batch_size": 8,
+            "updates_per_step": min(a.updates_per_step, 2),
+            "actor_updates": None if a.actor_updates is None else min(a.actor_updates, 3),
+            "replay_capacity": 200,
+            "warmup_steps": min(a.warmup_steps, 8),
+            "conv_features": (4, 4),
+            "conv_strides": (2, 2),
+            "decoder_features": (4,),
+            "latent_dim": 8,
+            "critic_hidden": 16,
+            "actor_hidden": 16,
+            "state_hidden": 16,
+        },
+        cmc={
+            "model_hidden": 16,
+            "model_updates_per_step": min(m.model_updates_per_step, 2),
+            "sigma": 4,
+            "window": 2,
+        },
+        train={"episodes": 2, "seeds": 2, "episodes_per_chunk": 1, "checkpoint_every": 1},
     )
 
 
-PRESETS = {"paper": paper, "fast": fast, "ci": ci}
+def ci() -> Config:
+    """Tiny: everything runs on a 2-core CPU in seconds (used by the tests): `tiny(paper())`."""
+    # At 4 channels and batch 8 the transposed conv is the cheaper one on a CPU: 0.27 vs 0.44 s
+    # per ci reach episode (BENCHMARKS.md); at fast's 32 channels it is the other way round.
+    return replace(tiny(paper()), agent={"decoder_upsample": "transpose"})
+
+
+PRESETS = {"paper": paper, "authors": authors, "fast": fast, "ci": ci}
 
 
 def preset(name: str) -> Config:

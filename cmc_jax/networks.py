@@ -9,7 +9,8 @@ Activations follow the Experiments section: every conv layer and every dense lay
 except the actor's output (tanh) and the critic's output (linear). The latent dense layer of f is
 therefore ReLU too (phi_s >= 0). One exception is ours: the decoder's last conv (to RGB) is linear,
 since a ReLU there gives no gradient to any pixel whose pre-activation falls below zero, and the
-MSE of eq. 6 needs none.
+MSE of eq. 6 needs none. The `authors` preset takes their choices instead (config.authors): a
+sigmoid output and a tanh hidden layer in the actor.
 
 The paper's autoencoder has 7 conv + 2 dense layers; with `conv_features` of length 3 and
 `decoder_features` of length 3 that is 3 encoder convs, 1 dense to phi, 1 dense from phi to a
@@ -112,6 +113,8 @@ class ConvDecoder(nn.Module):
     kernel_size: int
     dtype: jnp.dtype = jnp.float32
     upsample: str = "transpose"
+    output: str = "linear"
+    """The last conv's activation: 'linear' (module docstring) or 'sigmoid' (the authors')."""
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
@@ -137,6 +140,8 @@ class ConvDecoder(nn.Module):
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
             if j < len(out_features) - 1:
                 x = nn.relu(x)
+        if self.output == "sigmoid":
+            x = nn.sigmoid(x)
         return x.astype(jnp.float32)
 
 
@@ -153,14 +158,16 @@ class CriticHead(nn.Module):
 
 
 class Actor(nn.Module):
-    """mu(phi | theta^mu): dense(hidden, ReLU) -> dense(dim(A), tanh). [B,L] -> [B,A] in [-1, 1]."""
+    """mu(phi | theta^mu): dense(hidden, ReLU or tanh) -> dense(dim(A), tanh). [B,L] -> [B,A]."""
 
     hidden: int
     action_size: int
+    activation: str = "relu"
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
-        x = nn.relu(nn.Dense(self.hidden)(phi))
+        act = nn.relu if self.activation == "relu" else jnp.tanh
+        x = act(nn.Dense(self.hidden)(phi))
         return jnp.tanh(nn.Dense(self.action_size)(x))
 
 
@@ -193,6 +200,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             kernel_size=cfg.kernel_size,
             dtype=dtype,
             upsample=cfg.decoder_upsample,
+            output=cfg.decoder_output,
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)
@@ -205,7 +213,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
         encoder=encoder,
         decoder=decoder,
         critic=CriticHead(cfg.critic_hidden),
-        actor=Actor(cfg.actor_hidden, action_size),
+        actor=Actor(cfg.actor_hidden, action_size, cfg.actor_activation),
         obs_shape=obs_shape,
         latent_dim=cfg.latent_dim,
         action_size=action_size,

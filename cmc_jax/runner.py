@@ -43,17 +43,28 @@ def config_to_dict(cfg: Config) -> dict:
     return dataclasses.asdict(cfg)
 
 
+# What a config.json written before a field existed ran with, where that differs from today's
+# default: such a run is read back (resumed, labelled, plotted) as what it was.
+LEGACY_DEFAULTS = {
+    "agent": {"target_update": "per_gradient_step"},
+    "cmc": {"plan_units": "normalised", "r_int_forget": 1.0},
+}
+
+
 def config_from_dict(d: dict) -> Config:
-    def build(cls, values):
+    def build(cls, values, section):
         fields = {f.name: f for f in dataclasses.fields(cls)}
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in fields}
+        kw = {k: v for k, v in LEGACY_DEFAULTS.get(section, {}).items() if k not in values}
+        kw.update(
+            {k: tuple(v) if isinstance(v, list) else v for k, v in values.items() if k in fields}
+        )
         return cls(**kw)
 
     return Config(
-        env=build(EnvConfig, d["env"]),
-        agent=build(AgentConfig, d["agent"]),
-        cmc=build(CMCConfig, d["cmc"]),
-        train=build(TrainConfig, d["train"]),
+        env=build(EnvConfig, d["env"], "env"),
+        agent=build(AgentConfig, d["agent"], "agent"),
+        cmc=build(CMCConfig, d["cmc"], "cmc"),
+        train=build(TrainConfig, d["train"], "train"),
     )
 
 

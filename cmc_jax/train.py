@@ -15,6 +15,16 @@ Each of the T steps of an episode (Algorithm 1, lines 11-26):
   store (s_t, a_t, r_t, r^ext_t, s_{t+1}); once the replay holds `warmup_steps` transitions,
   `updates_per_step` actor-critic updates and `model_updates_per_step` latent-model updates on
   minibatches from the replay.
+Under the `authors` schedule (AgentConfig.learn_every='episode') the steps only act and store, and
+one learning phase follows the episode's scan. Either way a phase is `updates_per_step`
+actor-critic steps (critic only, then `actor_updates` actor steps, when that is set), the
+model's `model_updates_per_step` steps, and, with target_update='per_phase', one soft target
+update (Algorithm 1 line 26).
+
+The arithmetic hyperparameters a sweep varies (alpha_plan, the noise, R*, D, rho) are per-run
+data, `RunParams` in the state, not program structure: runs that differ only in them are one
+program over the runs axis (`init_seeds(..., run_params=...)`).
+
 Steps after the episode ended (success / topple) are masked: the env, replay, curiosity and
 learners keep their state, so an episode that ends at step k gives the learners exactly k steps
 of updates. The masked steps' env, encoder and planner are still computed; their updates, like
@@ -35,7 +45,7 @@ from flax import struct
 
 from cmc_jax import agents, envs, replay
 from cmc_jax.cmc import curiosity, model, planner
-from cmc_jax.config import Config
+from cmc_jax.config import Config, plan_action_scale
 
 PIXELS = "pixels/view_0"
 
@@ -50,6 +60,7 @@ METRIC_NAMES = (
     "model_error",
     "lp",
     "r_int",
+    "r_int_abs",
     "critic_loss",
     "actor_loss",
     "rec_loss",
@@ -58,8 +69,45 @@ METRIC_NAMES = (
 
 
 @struct.dataclass
+class RunParams:
+    """The per-run values of one run: what a sweep may vary without a new program (float32 [])."""
+
+    plan_lr: jax.Array
+    """alpha_plan (CMCConfig.plan_lr), in the planner's units."""
+    noise_std: jax.Array
+    """Exploration noise std in degrees (AgentConfig.noise_std)."""
+    r_star: jax.Array
+    """R* of L_plan (CMCConfig.r_star)."""
+    decay: jax.Array
+    """D of eq. 11 (CMCConfig.decay)."""
+    r_int_forget: jax.Array
+    """rho of the 'max_abs_lp' scaling (CMCConfig.r_int_forget)."""
+
+
+SWEEPABLE = {
+    "cmc.plan_lr": "plan_lr",
+    "agent.noise_std": "noise_std",
+    "cmc.r_star": "r_star",
+    "cmc.decay": "decay",
+    "cmc.r_int_forget": "r_int_forget",
+}
+"""Config fields (section.field) a sweep may vary inside one program -> their RunParams field."""
+
+
+def run_params(cfg: Config) -> RunParams:
+    """The RunParams that cfg gives (one run)."""
+    section = {"agent": cfg.agent, "cmc": cfg.cmc}
+    return RunParams(
+        **{
+            name: jnp.asarray(getattr(section[key.split(".")[0]], key.split(".")[1]), jnp.float32)
+            for key, name in SWEEPABLE.items()
+        }
+    )
+
+
+@struct.dataclass
 class TrainState:
-    """Everything one seed needs to continue training; checkpointed whole."""
+    """Everything one run needs to continue training; checkpointed whole."""
 
     agent: Any
     model: Any
@@ -68,6 +116,7 @@ class TrainState:
     rng: jax.Array
     episode: jax.Array
     global_step: jax.Array
+    hp: RunParams
 
 
 def _select(pred: jax.Array, new: Any, old: Any) -> Any:
@@ -97,7 +146,13 @@ class Program:
     obs_key: str
 
     # -- construction --------------------------------------------------------------------------
-    def init(self, key: jax.Array) -> TrainState:
+    @property
+    def action_scale(self) -> float:
+        """s: the latent model and the planner see actions u = s a (config.plan_action_scale)."""
+        return plan_action_scale(self.cfg)
+
+    def init(self, key: jax.Array, hp: RunParams | None = None) -> TrainState:
+        """A fresh run from key; `hp` its per-run values (default: the config's)."""
         k_agent, k_model, k_rng = jax.random.split(key, 3)
         obs_spec = jax.eval_shape(self.env.reset, k_rng).obs[self.obs_key]
         a = self.cfg.agent
@@ -111,6 +166,7 @@ class Program:
             rng=k_rng,
             episode=jnp.zeros((), jnp.int32),
             global_step=jnp.zeros((), jnp.int32),
+            hp=run_params(self.cfg) if hp is None else hp,
         )
 
     # -- one step's pieces ---------------------------------------------------------------------
@@ -135,8 +191,11 @@ class Program:
                 phi,
                 horizon=c.horizon,
                 iters=c.plan_iters,
-                lr=c.plan_lr,
-                r_star=c.r_star,
+                lr=state.hp.plan_lr,
+                r_star=state.hp.r_star,
+                action_scale=self.action_scale,
+                loss=c.plan_loss,
+                clip=c.plan_clip,
             )
             use_plan = state.curiosity.lp >= 0.0
             action = curiosity.select_action(state.curiosity.lp, plan_action, actor_action)
@@ -149,35 +208,56 @@ class Program:
             action = actor_action
             diag = {"plan_shift": jnp.zeros(()), "plan_gain": jnp.zeros(())}
         # Noise is N(0, noise_std) degrees; actions are in units of the max step.
-        std = self.cfg.agent.noise_std / self.cfg.env.max_step_deg
+        std = state.hp.noise_std / self.cfg.env.max_step_deg
         noise = std * jax.random.normal(key, action.shape)
         return jnp.clip(action + noise, -1.0, 1.0), use_plan, diag
 
     def _learn(self, state: TrainState, key: jax.Array) -> tuple[TrainState, dict]:
-        """The step's actor-critic and latent-model updates, each an inner scan."""
+        """One learning phase: the actor-critic steps, the model's steps, the target update."""
         a, c = self.cfg.agent, self.cfg.cmc
-        k_ac, k_m = jax.random.split(key)
+        k_ac, k_actor, k_m, k_one = jax.random.split(key, 4)
+        if a.reuse_minibatch:  # one minibatch for every step of the phase (the authors')
+            one = replay.sample(state.replay, k_one, a.batch_size)
 
-        def ac_step(agent_state, k):
-            batch = replay.sample(state.replay, k, a.batch_size)
-            return self.agent.update(agent_state, batch)
+            def sample(_):
+                return one
+        else:
 
+            def sample(k):
+                return replay.sample(state.replay, k, a.batch_size)
+
+        joint = a.actor_updates is None
+        ac_update = self.agent.update if joint else self.agent.update_critic
         agent_state, ac_metrics = jax.lax.scan(
-            ac_step, state.agent, jax.random.split(k_ac, a.updates_per_step)
+            lambda s, k: ac_update(s, sample(k)),
+            state.agent,
+            jax.random.split(k_ac, a.updates_per_step),
         )
-        losses = {k: jnp.mean(v) for k, v in ac_metrics.items()}
+        losses = _means(ac_metrics, ("critic_loss", "rec_loss", "actor_loss"))
+        if not joint:
+            agent_state, actor_metrics = jax.lax.scan(
+                lambda s, k: self.agent.update_actor(s, sample(k)),
+                agent_state,
+                jax.random.split(k_actor, a.actor_updates),
+            )
+            losses.update(_means(actor_metrics, ("actor_loss",)))
+        if a.target_update == "per_phase":
+            agent_state = self.agent.update_targets(agent_state, a.tau)
         new = state.replace(agent=agent_state)
         if a.uses_cmc and c.model_updates_per_step > 0:
             update_model = model.make_model_update(self.latent_model, c)
+            scale = self.action_scale
 
             def model_step(model_state, k):
-                batch = replay.sample(state.replay, k, a.batch_size)
+                batch = sample(k)
                 # Latents from the current encoder, gradients stopped (DESIGN: stored phi go stale).
                 phi = jax.lax.stop_gradient(self.agent.encode(agent_state.params, batch.obs))
                 phi_next = jax.lax.stop_gradient(
                     self.agent.encode(agent_state.params, batch.next_obs)
                 )
-                return update_model(model_state, phi, batch.action, phi_next, batch.reward_ext)
+                return update_model(
+                    model_state, phi, scale * batch.action, phi_next, batch.reward_ext
+                )
 
             model_state, model_losses = jax.lax.scan(
                 model_step, state.model, jax.random.split(k_m, c.model_updates_per_step)
@@ -188,11 +268,29 @@ class Program:
             losses["model_loss"] = jnp.zeros(())
         return new, losses
 
+    def _learn_if(self, ready: jax.Array, state: TrainState, key: jax.Array):
+        """`_learn` where `ready`, else the state unchanged and losses of 0."""
+
+        def learn(s):
+            learned, losses = self._learn(s, key)
+            return learned.agent, learned.model, losses
+
+        def skip(s):  # warm-up (or a finished episode): no update, losses reported as 0
+            zeros = jax.eval_shape(learn, s)[2]
+            return s.agent, s.model, jax.tree.map(lambda z: jnp.zeros(z.shape, z.dtype), zeros)
+
+        # A cond, not a where(): under lax.map (the default seed axis) `ready` is one scalar
+        # per seed, so warm-up steps skip the updates instead of computing and discarding
+        # them (under vmap the cond becomes that where(), as before).
+        agent_state, model_state, losses = jax.lax.cond(ready, learn, skip, state)
+        return state.replace(agent=agent_state, model=model_state), losses
+
     # -- the episode ---------------------------------------------------------------------------
     def run_episode(self, state: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
         """One episode of Algorithm 1 for one seed: reset, then a scan over T steps."""
         cfg = self.cfg
-        rng, k_reset, k_steps = jax.random.split(state.rng, 3)
+        per_step = cfg.agent.learn_every == "step"
+        rng, k_reset, k_steps, k_phase = jax.random.split(state.rng, 4)
         env_state = self.env.reset(k_reset)
         state = state.replace(
             rng=rng, replay=replay.start_episode(state.replay, env_state.obs[self.obs_key])
@@ -216,11 +314,19 @@ class Program:
             if cfg.agent.uses_cmc:
                 phi_next = self._encode1(state.agent.params, next_obs)
                 e_prd = model.prediction_error(
-                    self.latent_model, state.model.params, phi, action, phi_next, r_ext
+                    self.latent_model,
+                    state.model.params,
+                    phi,
+                    self.action_scale * action,
+                    phi_next,
+                    r_ext,
+                    cfg.cmc.prediction_error,
                 )
-                cur, lp, r_int = curiosity.update(state.curiosity, e_prd, cfg.cmc)
+                cur, lp, r_int = curiosity.update(
+                    state.curiosity, e_prd, cfg.cmc, state.hp.r_int_forget
+                )
                 t_decay = curiosity.decay_time(t + 1, state.global_step + 1, cfg.cmc)
-                reward = curiosity.total_reward(r_ext, r_int, t_decay, cfg.cmc.decay)
+                reward = curiosity.total_reward(r_ext, r_int, t_decay, state.hp.decay)
             else:
                 cur, lp, e_prd = state.curiosity, lp_init, jnp.zeros(())
                 r_int, reward = jnp.zeros(()), r_ext
@@ -234,21 +340,11 @@ class Program:
                 ),
                 global_step=state.global_step + alive.astype(jnp.int32),
             )
-            ready = alive & (replay.num_transitions(stored.replay) >= cfg.agent.warmup_steps)
-
-            def learn(s):
-                learned, losses = self._learn(s, k_learn)
-                return learned.agent, learned.model, losses
-
-            def skip(s):  # warm-up (or a finished episode): no update, losses reported as 0
-                zeros = jax.eval_shape(learn, s)[2]
-                return s.agent, s.model, jax.tree.map(lambda z: jnp.zeros(z.shape, z.dtype), zeros)
-
-            # A cond, not a where(): under lax.map (the default seed axis) `ready` is one scalar
-            # per seed, so warm-up steps skip the updates instead of computing and discarding
-            # them (under vmap the cond becomes that where(), as before).
-            agent_state, model_state, losses = jax.lax.cond(ready, learn, skip, stored)
-            new_state = stored.replace(agent=agent_state, model=model_state)
+            if per_step:
+                ready = alive & (replay.num_transitions(stored.replay) >= cfg.agent.warmup_steps)
+                new_state, losses = self._learn_if(ready, stored, k_learn)
+            else:  # the episode's one phase follows the scan
+                ready, new_state, losses = jnp.zeros((), bool), stored, {}
             new_env = _select(alive, next_env, env_state)
             out = {
                 "alive": alive,
@@ -266,11 +362,16 @@ class Program:
 
         ts = jnp.arange(cfg.env.episode_length)
         keys = jax.random.split(k_steps, cfg.env.episode_length)
-        (state, _, _), per_step = jax.lax.scan(
+        (state, _, _), steps = jax.lax.scan(
             step, (state, env_state, jnp.ones((), bool)), (ts, keys)
         )
+        if per_step:
+            losses = {k: _masked_mean(steps[k], steps["learned"]) for k in LOSS_NAMES}
+        else:
+            ready = replay.num_transitions(state.replay) >= cfg.agent.warmup_steps
+            state, losses = self._learn_if(ready, state, k_phase)
         state = state.replace(episode=state.episode + 1)
-        return state, _episode_metrics(per_step)
+        return state, {**_episode_metrics(steps), **losses}
 
     @property
     def compiled(self) -> Callable[[TrainState], tuple[TrainState, dict]]:
@@ -317,11 +418,21 @@ class Program:
         sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seed"))
         return jax.device_put(state, sharding)
 
-    def init_seeds(self, seed: int, num_seeds: int) -> TrainState:
+    def init_seeds(
+        self, seed: int, num_seeds: int, run_params: RunParams | None = None
+    ) -> TrainState:
+        """`num_seeds` runs on a leading axis; run i uses fold_in(PRNGKey(seed), i). With
+        `run_params` (leaves [V]) there are V x num_seeds runs, variant-major: run v * num_seeds
+        + i has variant v's values and seed i's key, so it starts exactly as seed i of variant v
+        run alone."""
         keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
             jnp.arange(num_seeds)
         )
-        return jax.jit(jax.vmap(self.init))(keys)
+        if run_params is None:
+            return jax.jit(jax.vmap(self.init))(keys)
+        variants = jax.tree.leaves(run_params)[0].shape[0]
+        hp = jax.tree.map(lambda x: jnp.repeat(jnp.asarray(x, jnp.float32), num_seeds), run_params)
+        return jax.jit(jax.vmap(self.init))(jnp.tile(keys, (variants, 1)), hp)
 
 
 def resolve_seed_axis(seed_axis: str) -> str:
@@ -338,10 +449,21 @@ def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
 
 
+LOSS_NAMES = ("critic_loss", "actor_loss", "rec_loss", "model_loss")
+
+
+def _means(metrics: dict[str, jax.Array], names: tuple[str, ...]) -> dict[str, jax.Array]:
+    """Means over a scan's steps of the named metrics; 0 for a scan of no steps (or a name the
+    steps did not report: the critic-only steps have no actor loss)."""
+    return {
+        k: jnp.mean(metrics[k]) if k in metrics and metrics[k].size else jnp.zeros(())
+        for k in names
+    }
+
+
 def _episode_metrics(s: dict[str, jax.Array]) -> dict[str, jax.Array]:
     alive = s["alive"]
     steps = jnp.sum(alive)
-    losses = ("critic_loss", "actor_loss", "rec_loss", "model_loss")
     out = {
         "env_steps": steps.astype(jnp.float32),
         "return_ext": jnp.sum(jnp.where(alive, s["r_ext"], 0.0)),
@@ -352,9 +474,8 @@ def _episode_metrics(s: dict[str, jax.Array]) -> dict[str, jax.Array]:
         "model_error": _masked_mean(s["model_error"], alive),
         "lp": _masked_mean(s["lp"], alive),
         "r_int": _masked_mean(s["r_int"], alive),
+        "r_int_abs": _masked_mean(jnp.abs(s["r_int"]), alive),
     }
-    for k in losses:
-        out[k] = _masked_mean(s[k], s["learned"])
     return out
 
 

@@ -30,7 +30,7 @@ def planner_vs_actor(out: str, states: int = 2000) -> list[dict]:
     if not cfg.agent.uses_cmc:
         raise SystemExit(f"{out}: {cfg.agent.algo} has no planner")
     program, state, episode = runner.restore_latest(cfg, out, "diagnose the planner of")
-    plan = planner.make_planner(cfg.cmc, program.latent_model)
+    plan = planner.make_planner(cfg.cmc, program.latent_model, program.action_scale)
 
     @jax.jit
     def plan_and_act(agent_params, model_params, frames):

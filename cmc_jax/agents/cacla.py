@@ -10,6 +10,11 @@ is the gradient of 1/2 ||a_t - mu(s_t)||^2 on those samples. Over a minibatch we
 n samples, zeros included (not over the positive ones): each positive sample then moves the actor
 by the same amount whatever the share of positives, and a batch with a single positive sample
 does not take a full-size step toward one noisy action.
+
+The `authors` preset takes their code's two choices instead (AgentConfig.cacla_advantage,
+cacla_mean): A_hat_t = y_t - Q(s_t, a_t), the critic's TD error at the stored action with y_t the
+critic's target (target networks), and the loss averaged over the positive samples only (their
+actor is fit on those); with no positive sample the loss is 0.
 """
 
 from __future__ import annotations
@@ -38,27 +43,40 @@ def cacla_advantage(
     return jax.lax.stop_gradient(r_t + gamma * discount_t * q_t - q_tm1)
 
 
-def cacla_actor_loss(mu_tm1: jax.Array, a_tm1: jax.Array, advantage: jax.Array) -> jax.Array:
-    """1/n sum_i [A_hat_i > 0] 1/2 ||a_i - mu(s_i)||^2 (normalised by n: module docstring)."""
+def cacla_actor_loss(
+    mu_tm1: jax.Array, a_tm1: jax.Array, advantage: jax.Array, mean: str = "batch"
+) -> jax.Array:
+    """1/n sum_i [A_hat_i > 0] 1/2 ||a_i - mu(s_i)||^2 (mean='batch': module docstring), or the
+    same sum over the number of positive samples (mean='positives'; 0 when there is none)."""
     chex.assert_rank([mu_tm1, a_tm1, advantage], [2, 2, 1])
     chex.assert_equal_shape([mu_tm1, a_tm1])
     mask = (jax.lax.stop_gradient(advantage) > 0).astype(mu_tm1.dtype)
     sq = 0.5 * jnp.sum(jnp.square(jax.lax.stop_gradient(a_tm1) - mu_tm1), axis=-1)
-    return jnp.mean(mask * sq)
+    if mean == "batch":
+        return jnp.mean(mask * sq)
+    if mean == "positives":
+        return jnp.sum(mask * sq) / jnp.maximum(jnp.sum(mask), 1.0)
+    raise ValueError(f"unknown cacla mean {mean!r}; choose 'batch' or 'positives'")
 
 
 def make_actor_rule(nets: Networks, cfg: AgentConfig) -> ActorRule:
-    """A_hat by the current critic on phi_s, phi_{s'} (online encoder), then the masked loss."""
+    """A_hat by the current critic on phi_s, phi_{s'} (online encoder), or the TD error at the
+    stored action (cfg.cacla_advantage), then the masked loss."""
+    td_error = cfg.cacla_advantage == "td_error"
 
     def loss(actor_params: Any, critic_params: Any, b: ActorBatch) -> jax.Array:
         mu_tm1 = nets.actor.apply(actor_params, b.phi_tm1)
-        mu_t = nets.actor.apply(actor_params, b.phi_t)
-        q_tm1 = nets.critic.apply(critic_params, b.phi_tm1, mu_tm1)
-        q_t = nets.critic.apply(critic_params, b.phi_t, mu_t)
-        advantage = cacla_advantage(b.r_t, b.discount_t, q_t, q_tm1, cfg.gamma)
-        return cacla_actor_loss(mu_tm1, b.a_tm1, advantage)
+        if td_error:
+            q_taken = nets.critic.apply(critic_params, b.phi_tm1, b.a_tm1)
+            advantage = jax.lax.stop_gradient(b.y_t - q_taken)
+        else:
+            mu_t = nets.actor.apply(actor_params, b.phi_t)
+            q_tm1 = nets.critic.apply(critic_params, b.phi_tm1, mu_tm1)
+            q_t = nets.critic.apply(critic_params, b.phi_t, mu_t)
+            advantage = cacla_advantage(b.r_t, b.discount_t, q_t, q_tm1, cfg.gamma)
+        return cacla_actor_loss(mu_tm1, b.a_tm1, advantage, cfg.cacla_mean)
 
-    return ActorRule(loss=loss, needs_next_latent=True)
+    return ActorRule(loss=loss, needs_next_latent=not td_error, needs_td_target=td_error)
 
 
 def make_agent(

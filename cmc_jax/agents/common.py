@@ -7,9 +7,15 @@ One update (`make_update`) is one gradient step on everything:
      L_rec = mean over pixels of (g(f(s_i)) - s_i / 255)^2 (eq. 6, a mean rather than a sum);
   2. the actor theta^mu by the algorithm's rule (ddpg.py, cacla.py), on phi_s = f(s | omega)
      with gradients stopped, so the actor's loss never reaches omega, omega~ or theta^Q;
-  3. the soft target update theta' <- tau theta + (1 - tau) theta' of omega', theta^Q', theta^mu'.
+  3. with target_update='per_gradient_step', the soft target update theta' <- tau theta +
+     (1 - tau) theta' of omega', theta^Q', theta^mu'.
 Both losses are evaluated at the parameters the step starts from (as Brax's SAC does), so the
 actor reuses phi_s of step 1 instead of encoding s a second time.
+
+The schedule's other pieces: `update_critic` (step 1 alone) and `update_actor` (step 2 alone) for
+the authors' phases of critic steps, then actor steps (AgentConfig.actor_updates); and
+`update_targets`, the soft update once per learning phase (target_update='per_phase', Algorithm 1
+line 26), which the trainer calls after the phase's steps.
 """
 
 from __future__ import annotations
@@ -58,7 +64,9 @@ class AgentState:
 class ActorBatch:
     """What an actor rule sees: phi_{t-1} = f(s_t | omega), stopped, and the stored transition.
 
-    `phi_t` = f(s_{t+1} | omega) (online encoder, stopped) only for rules that ask for it.
+    `phi_t` = f(s_{t+1} | omega) (online encoder, stopped) only for rules that ask for it, and
+    `y_t`, the critic's target r_t + gamma d_t Q'(s_{t+1}, mu'(s_{t+1})) (target networks,
+    stopped), likewise.
     """
 
     phi_tm1: jax.Array
@@ -66,6 +74,7 @@ class ActorBatch:
     r_t: jax.Array
     discount_t: jax.Array
     phi_t: jax.Array | None
+    y_t: jax.Array | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +83,7 @@ class ActorRule:
 
     loss: Callable[[Any, Any, ActorBatch], jax.Array]
     needs_next_latent: bool
+    needs_td_target: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +96,9 @@ class Agent:
     q(params, phi [B, L], a [B, A]) -> Q(phi, a) [B]
     decode(params, phi [B, L]) -> g(phi) [B, *obs_shape] (pixels only)
     update(state, batch: Transition) -> (state, {"critic_loss", "actor_loss", "rec_loss"})
+    update_critic(state, batch) -> (state, {"critic_loss", "rec_loss"})
+    update_actor(state, batch) -> (state, {"actor_loss"})
+    update_targets(state, tau) -> state, theta' <- tau theta + (1 - tau) theta'
     """
 
     networks: Networks
@@ -95,6 +108,9 @@ class Agent:
     q: Callable[[Params, jax.Array, jax.Array], jax.Array]
     decode: Callable[[Params, jax.Array], jax.Array]
     update: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
+    update_critic: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
+    update_actor: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
+    update_targets: Callable[[AgentState, float | jax.Array], AgentState]
 
 
 def td_target(
@@ -185,66 +201,97 @@ def build_agent(
             steps=jnp.zeros((), jnp.int32),
         )
 
+    def td_target_of(target: Params, batch: Transition) -> jax.Array:
+        phi_t = encode(target, batch.next_obs)
+        return td_target(
+            batch.reward, batch.discount, q(target, phi_t, act(target, phi_t)), cfg.gamma
+        )
+
     def combined_loss(
         learner: Params, target: Params, batch: Transition
     ) -> tuple[jax.Array, dict[str, jax.Array]]:
-        """L_combined (eq. 9) and its parts; also returns phi_s for the actor step."""
+        """L_combined (eq. 9) and its parts; also returns phi_s and y for the actor step."""
         phi_tm1 = encode(learner, batch.obs)
-        phi_t = encode(target, batch.next_obs)
-        q_t = q(target, phi_t, act(target, phi_t))
-        y = td_target(batch.reward, batch.discount, q_t, cfg.gamma)
+        y = td_target_of(target, batch)
         l_critic = critic_loss(q(learner, phi_tm1, batch.action), y)
         if nets.decoder is None:
             l_rec = jnp.zeros((), jnp.float32)
         else:
             l_rec = reconstruction_loss(decode(learner, phi_tm1), preprocess(batch.obs))
         total = cfg.lambda_rec * l_rec + cfg.lambda_critic * l_critic
-        return total, {"critic_loss": l_critic, "rec_loss": l_rec, "phi_tm1": phi_tm1}
+        return total, {"critic_loss": l_critic, "rec_loss": l_rec, "phi_tm1": phi_tm1, "y": y}
 
-    def update(state: AgentState, batch: Transition) -> tuple[AgentState, dict[str, jax.Array]]:
+    def critic_grads(state: AgentState, batch: Transition):
         chex.assert_rank([batch.reward, batch.discount, batch.action], [1, 1, 2])
-        params = state.params
-        learner = _learner(params)
-        (_, aux), critic_grads = jax.value_and_grad(combined_loss, has_aux=True)(
-            learner, state.target_params, batch
+        (_, aux), grads = jax.value_and_grad(combined_loss, has_aux=True)(
+            _learner(state.params), state.target_params, batch
         )
+        return grads, aux
 
+    def actor_grads(state: AgentState, batch: Transition, phi_tm1=None, y=None):
+        """theta^mu's loss and gradient at state.params; phi_s and y are reused when given."""
+        params = state.params
+        if phi_tm1 is None:
+            phi_tm1 = encode(params, batch.obs)
+        if rule.needs_td_target and y is None:
+            y = td_target_of(state.target_params, batch)
         phi_t = None
         if rule.needs_next_latent:
             phi_t = jax.lax.stop_gradient(encode(params, batch.next_obs))
         actor_batch = ActorBatch(
-            phi_tm1=jax.lax.stop_gradient(aux["phi_tm1"]),
+            phi_tm1=jax.lax.stop_gradient(phi_tm1),
             a_tm1=batch.action,
             r_t=batch.reward,
             discount_t=batch.discount,
             phi_t=phi_t,
+            y_t=None if y is None else jax.lax.stop_gradient(y),
         )
-        actor_loss, actor_grads = jax.value_and_grad(rule.loss)(
-            params.actor, params.critic, actor_batch
+        return jax.value_and_grad(rule.loss)(params.actor, params.critic, actor_batch)
+
+    def apply_critic(state: AgentState, grads) -> AgentState:
+        learner = _learner(state.params)
+        updates, opt_state = critic_opt.update(grads, state.critic_opt_state, learner)
+        new = optax.apply_updates(learner, updates).replace(actor=state.params.actor)
+        return state.replace(params=new, critic_opt_state=opt_state)
+
+    def apply_actor(state: AgentState, grads) -> AgentState:
+        updates, opt_state = actor_opt.update(grads, state.actor_opt_state, state.params.actor)
+        new = state.params.replace(actor=optax.apply_updates(state.params.actor, updates))
+        return state.replace(params=new, actor_opt_state=opt_state)
+
+    def update_targets(state: AgentState, tau: float | jax.Array = cfg.tau) -> AgentState:
+        return state.replace(
+            target_params=soft_update(state.target_params, _target_of(state.params), tau)
         )
 
-        critic_updates, critic_opt_state = critic_opt.update(
-            critic_grads, state.critic_opt_state, learner
-        )
-        actor_updates, actor_opt_state = actor_opt.update(
-            actor_grads, state.actor_opt_state, params.actor
-        )
-        new_params = optax.apply_updates(learner, critic_updates).replace(
-            actor=optax.apply_updates(params.actor, actor_updates)
-        )
-        new_state = AgentState(
-            params=new_params,
-            target_params=soft_update(state.target_params, _target_of(new_params), cfg.tau),
-            critic_opt_state=critic_opt_state,
-            actor_opt_state=actor_opt_state,
-            steps=state.steps + 1,
-        )
+    def finish(state: AgentState) -> AgentState:
+        state = state.replace(steps=state.steps + 1)
+        if cfg.target_update == "per_gradient_step":
+            state = update_targets(state)
+        return state
+
+    def update(state: AgentState, batch: Transition) -> tuple[AgentState, dict[str, jax.Array]]:
+        """One step of L_combined and the actor's rule, both at the step's starting params."""
+        c_grads, aux = critic_grads(state, batch)
+        actor_loss, a_grads = actor_grads(state, batch, aux["phi_tm1"], aux["y"])
+        new_state = finish(apply_actor(apply_critic(state, c_grads), a_grads))
         metrics = {
             "critic_loss": aux["critic_loss"],
             "actor_loss": actor_loss,
             "rec_loss": aux["rec_loss"],
         }
         return new_state, metrics
+
+    def update_critic(state: AgentState, batch: Transition):
+        """One step of L_combined alone (critic and autoencoder)."""
+        c_grads, aux = critic_grads(state, batch)
+        new_state = finish(apply_critic(state, c_grads))
+        return new_state, {"critic_loss": aux["critic_loss"], "rec_loss": aux["rec_loss"]}
+
+    def update_actor(state: AgentState, batch: Transition):
+        """One step of the actor's rule alone (phi_s from the current encoder, stopped)."""
+        actor_loss, a_grads = actor_grads(state, batch)
+        return apply_actor(state, a_grads), {"actor_loss": actor_loss}
 
     return Agent(
         networks=nets,
@@ -254,4 +301,7 @@ def build_agent(
         q=q,
         decode=decode,
         update=jax.jit(update),
+        update_critic=jax.jit(update_critic),
+        update_actor=jax.jit(update_actor),
+        update_targets=jax.jit(update_targets),
     )

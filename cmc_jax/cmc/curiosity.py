@@ -13,11 +13,15 @@ chosen from the sign of LP_t (`select_action`, Algorithm 1 line 12).
 Decisions where the paper is silent:
   * Not enough history: LP_t needs sigma + W errors. Until then LP_t stays at its initial value
     l < 0 (Algorithm 1 line 7), so the actor keeps acting, and r^int_t = 0.
-  * Scaling to [-1, 1]: r^int_t = -LP_t / max_{s <= t} |LP_s|, the running maximum over every valid
-    LP seen so far, including LP_t itself. The bound is exact from the first valid step on and
-    keeps the sign; r^int_t = 0 while that maximum is still 0. By default the maximum never
-    decays, so one early large LP keeps later intrinsic rewards small; cfg.r_int_forget = rho < 1
-    makes it forget, M_t = max(|LP_t|, rho M_{t-1}), still an exact bound on |LP_t|.
+  * Scaling to [-1, 1] (cfg.r_int_scale), both exact bounds that keep the sign:
+    'max_abs_lp': r^int_t = -LP_t / M_t with M_t = max(|LP_t|, rho M_{t-1}) over the valid LPs
+    (LP_t itself included), rho = cfg.r_int_forget; r^int_t = 0 while M_t is still 0. rho = 1 is
+    the running maximum, which never forgets: one early transient kept r^int at ~1e-3 for the
+    rest of a run. rho < 1 forgets it with a half-life of ln 2 / -ln rho steps, so r^int stays
+    O(0.1-1). 'window_max_error' (the authors' cmc.py): r^int_t = -LP_t / max_{0<=k<=W}
+    <e^prd_{t-k}>, the largest of the moving averages that LP's window spans; since errors are
+    >= 0, |LP_t| <= that maximum. It measures progress relative to the error's size, so it does
+    not fade as the model's error shrinks.
 
 Everything is for one seed; `jax.vmap` the functions over a leading seed axis.
 """
@@ -74,13 +78,18 @@ def moving_average(state: CuriosityState, cfg: CMCConfig, lag: int = 0) -> jax.A
 
 
 def update(
-    state: CuriosityState, e_prd: jax.Array, cfg: CMCConfig
+    state: CuriosityState,
+    e_prd: jax.Array,
+    cfg: CMCConfig,
+    forget: float | jax.Array | None = None,
 ) -> tuple[CuriosityState, jax.Array, jax.Array]:
     """Push e^prd_t and return (state, LP_t (eq. 10), r^int_t in [-1, 1]).
 
     LP_t = <e^prd_{t-W}> - <e^prd_t> once sigma + W errors exist, else l; see the module docstring
-    for the scaling of r^int_t = -LP_t.
+    for the scaling of r^int_t = -LP_t. `forget` is rho of 'max_abs_lp' (default
+    cfg.r_int_forget; a traced per-run value in a sweep).
     """
+    rho = cfg.r_int_forget if forget is None else forget
     chex.assert_rank(e_prd, 0)
     capacity = cfg.sigma + cfg.window
     state = state.replace(
@@ -93,9 +102,16 @@ def update(
         moving_average(state, cfg, lag=cfg.window) - moving_average(state, cfg),
         jnp.asarray(cfg.lp_init, jnp.float32),
     )
-    kept = cfg.r_int_forget * state.lp_abs_max
-    lp_abs_max = jnp.where(ready, jnp.maximum(kept, jnp.abs(lp_t)), state.lp_abs_max)
-    r_int_t = jnp.where(lp_abs_max > 0, -lp_t / jnp.where(lp_abs_max > 0, lp_abs_max, 1.0), 0.0)
+    if cfg.r_int_scale == "max_abs_lp":
+        scale = jnp.where(ready, jnp.maximum(rho * state.lp_abs_max, jnp.abs(lp_t)), 0.0)
+        lp_abs_max = jnp.where(ready, scale, state.lp_abs_max)
+    elif cfg.r_int_scale == "window_max_error":
+        averages = jnp.stack([moving_average(state, cfg, lag=k) for k in range(cfg.window + 1)])
+        scale = jnp.where(ready, jnp.max(averages), 0.0)
+        lp_abs_max = state.lp_abs_max
+    else:
+        raise ValueError(f"unknown r_int_scale {cfg.r_int_scale!r}")
+    r_int_t = jnp.where(scale > 0, -lp_t / jnp.where(scale > 0, scale, 1.0), 0.0)
     return state.replace(lp=lp_t, lp_abs_max=lp_abs_max), lp_t, r_int_t
 
 

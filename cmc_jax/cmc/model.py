@@ -32,13 +32,16 @@ class _DynamicsNet(nn.Module):
 
     hidden: int
     latent_dim: int
+    bounded: bool = False
 
     @nn.compact
     def __call__(self, phi: jax.Array, a: jax.Array) -> tuple[jax.Array, jax.Array]:
         h = nn.tanh(nn.Dense(self.hidden, name="hidden")(jnp.concatenate([phi, a], axis=-1)))
         phi_next = nn.Dense(self.latent_dim, name="P_hat")(h)
-        r = nn.Dense(1, name="R_hat")(h)
-        return phi_next, r[..., 0]
+        r = nn.Dense(1, name="R_hat")(h)[..., 0]
+        if self.bounded:  # the authors' heads: sigmoid next latent, tanh reward
+            return nn.sigmoid(phi_next), jnp.tanh(r)
+        return phi_next, r
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,10 +54,12 @@ class LatentModel:
     latent_dim: int
     action_size: int
     hidden: int
+    bounded: bool = False
+    """Heads: linear (the paper) or sigmoid P_hat / tanh R_hat (CMCConfig.model_heads)."""
 
     @property
     def _net(self) -> _DynamicsNet:
-        return _DynamicsNet(hidden=self.hidden, latent_dim=self.latent_dim)
+        return _DynamicsNet(hidden=self.hidden, latent_dim=self.latent_dim, bounded=self.bounded)
 
     def init(self, key: jax.Array) -> Params:
         """Fresh parameters (Algorithm 1 line 3)."""
@@ -76,7 +81,12 @@ class LatentModel:
 
 def make_model(cfg: CMCConfig, latent_dim: int, action_size: int) -> LatentModel:
     """The paper's model: cfg.model_hidden tanh units (64), heads of latent_dim and 1 units."""
-    return LatentModel(latent_dim=latent_dim, action_size=action_size, hidden=cfg.model_hidden)
+    return LatentModel(
+        latent_dim=latent_dim,
+        action_size=action_size,
+        hidden=cfg.model_hidden,
+        bounded=cfg.model_heads == "bounded",
+    )
 
 
 def prediction_error(
@@ -86,16 +96,26 @@ def prediction_error(
     a: jax.Array,
     phi_next: jax.Array,
     r_ext: jax.Array,
+    norm: str = "squared",
 ) -> jax.Array:
-    """e^prd = ||P_hat(phi, a) - phi'||^2 + (R_hat(phi, a) - r^ext)^2, per sample.
+    """e^prd = ||P_hat(phi, a) - phi'||^2 + (R_hat(phi, a) - r^ext)^2, per sample ('squared'), or
+    ||P_hat(phi, a) - phi'|| + |R_hat(phi, a) - r^ext| ('norm', the authors' cmc.py).
 
-    The term under the sum of L_model (eq. 3) and under the moving average <e^prd_t> (eq. 9).
-    One example (phi [latent_dim], r_ext []) gives a scalar; a batch [n, ...] gives [n].
+    The squared one is the term under the sum of L_model (eq. 3) and under the moving average
+    <e^prd_t> (eq. 9). One example (phi [latent_dim], r_ext []) gives a scalar; a batch [n, ...]
+    gives [n]. `a` is in the model's units (CMCConfig.plan_units).
     """
     chex.assert_equal_shape([phi, phi_next])
     chex.assert_rank(r_ext, phi.ndim - 1)
     phi_next_hat, r_hat = model.apply(params, phi, a)
-    return jnp.sum(jnp.square(phi_next_hat - phi_next), axis=-1) + jnp.square(r_hat - r_ext)
+    sq_latent = jnp.sum(jnp.square(phi_next_hat - phi_next), axis=-1)
+    if norm == "squared":
+        return sq_latent + jnp.square(r_hat - r_ext)
+    if norm == "norm":
+        # sqrt has an infinite slope at 0; this error is only ever logged and averaged, never
+        # differentiated, but keep it finite anyway.
+        return jnp.sqrt(jnp.maximum(sq_latent, 1e-30)) + jnp.abs(r_hat - r_ext)
+    raise ValueError(f"unknown norm {norm!r}; choose 'squared' or 'norm'")
 
 
 def model_loss(

@@ -11,10 +11,21 @@ From the current encoding phi_t the planner
 The paper names the executed action a^(K-1) after "K iterations"; we read that as K gradient steps
 starting from the proposal, so K = 0 executes the actor's proposal unchanged.
 
-Actions are in normalised units, the box [-1, 1] of the actor's tanh output (the env multiplies by
-the maximum step). Plain gradient steps can leave the box, where the model was never trained and
-the env would saturate anyway, so every iterate is clipped back to it (projected gradient
-descent). The proposal is clipped too; for a tanh actor that changes nothing.
+Units. The actor's tanh output a lies in the box [-1, 1]; the planner and the latent model work in
+u = s a, `action_scale` s. The paper plans in the units sent to the environment, s = the maximum
+step of 20 ("The actor's scaled output is multiplied by a maximum step of 20 units before being
+sent to the model-based planner or the environment"); s = 1 plans in the box itself (the authors'
+code). For a model M of u, the same function of a is M(s a), its gradient in a is s times that in
+u, and a step alpha in u moves a by alpha / s^2 times the step in a: a plan in units s with alpha
+equals a plan in the box with alpha / s^2 (tested). The returned action is in the box, a = u / s.
+
+Plain gradient steps can leave the box, where the model was never trained and the env would
+saturate anyway, so by default every iterate is clipped back to it (projected gradient descent;
+`clip=False` is the authors' unclipped step). The proposal is clipped too; for a tanh actor that
+changes nothing.
+
+The loss is eq. 4's (R* - sum_h r_hat_h)^2 ('return') or the authors' 1/2 sum_h (R* - r_hat_h)^2
+('per_step', R* = 1 in their code).
 
 `plan` is for one example (phi_t [latent_dim]); vmap it over seeds or batches outside.
 """
@@ -47,33 +58,46 @@ class PlanInfo:
     loss_final: jax.Array
     """L_plan of the returned plan a^(K)."""
     actions: jax.Array
-    """[H, action_size]: the optimised plan a^(K)_{t:t+H-1}; its first row is the action taken."""
+    """[H, action_size]: the optimised plan a^(K)_{t:t+H-1} in the box (u / s); its first row is
+    the action taken."""
 
 
-def _clip(actions: jax.Array) -> jax.Array:
-    return jnp.clip(actions, ACTION_LOW, ACTION_HIGH)
+def _clip(actions: jax.Array, bound: float | jax.Array = ACTION_HIGH) -> jax.Array:
+    return jnp.clip(actions, -bound, bound)
 
 
 def propose(
-    model: LatentModel, params: Params, actor: Actor, phi_t: jax.Array, horizon: int
+    model: LatentModel,
+    params: Params,
+    actor: Actor,
+    phi_t: jax.Array,
+    horizon: int,
+    action_scale: float = 1.0,
 ) -> jax.Array:
-    """The actor's proposal a^(0)_{t:t+H-1} [H, action_size], a^(0)_h = mu(phi_hat_h) (Fig. 2)."""
+    """The actor's proposal u^(0)_{t:t+H-1} [H, action_size] in the model's units, u^(0)_h =
+    s mu(phi_hat_h) (Fig. 2)."""
     chex.assert_rank(phi_t, 1)
 
     def step(phi_h, _):
-        a_h = _clip(actor(phi_h))
-        phi_next, _ = model.apply(params, phi_h, a_h)
-        return phi_next, a_h
+        u_h = action_scale * _clip(actor(phi_h))
+        phi_next, _ = model.apply(params, phi_h, u_h)
+        return phi_next, u_h
 
     _, actions = jax.lax.scan(step, phi_t, None, length=horizon)
     return actions
 
 
 def plan_loss(
-    model: LatentModel, params: Params, phi_t: jax.Array, actions: jax.Array, r_star: float
+    model: LatentModel,
+    params: Params,
+    phi_t: jax.Array,
+    actions: jax.Array,
+    r_star: float | jax.Array,
+    kind: str = "return",
 ) -> jax.Array:
-    """L_plan = (R* - sum_{h=t}^{t+H-1} r_hat_h)^2 (eq. 4), with r_hat_h = R_hat(phi_hat_h, a_h)
-    along the model's own unroll phi_hat_{h+1} = P_hat(phi_hat_h, a_h) from phi_hat_t = phi_t."""
+    """L_plan = (R* - sum_{h=t}^{t+H-1} r_hat_h)^2 (eq. 4, 'return') or 1/2 sum_h (R* - r_hat_h)^2
+    ('per_step', the authors'), with r_hat_h = R_hat(phi_hat_h, a_h) along the model's own unroll
+    phi_hat_{h+1} = P_hat(phi_hat_h, a_h) from phi_hat_t = phi_t (actions in the model's units)."""
     chex.assert_rank([phi_t, actions], [1, 2])
 
     def step(phi_h, a_h):
@@ -81,7 +105,11 @@ def plan_loss(
         return phi_next, r_h
 
     _, r_hat = jax.lax.scan(step, phi_t, actions)
-    return jnp.square(r_star - jnp.sum(r_hat))
+    if kind == "return":
+        return jnp.square(r_star - jnp.sum(r_hat))
+    if kind == "per_step":
+        return 0.5 * jnp.sum(jnp.square(r_star - r_hat))
+    raise ValueError(f"unknown plan loss {kind!r}; choose 'return' or 'per_step'")
 
 
 def plan(
@@ -94,30 +122,40 @@ def plan(
     iters: int,
     lr: float | jax.Array,
     r_star: float | jax.Array,
+    action_scale: float = 1.0,
+    loss: str = "return",
+    clip: bool = True,
 ) -> tuple[jax.Array, PlanInfo]:
     """Plan from phi_t and return (a_t [action_size], PlanInfo): the first action of the plan
-    after K = `iters` steps of eq. 5 with alpha_plan = `lr` on L_plan (eq. 4) over H = `horizon`.
+    after K = `iters` steps of eq. 5 with alpha_plan = `lr` on L_plan (`loss`: eq. 4 or the
+    authors') over H = `horizon`, in units u = `action_scale` a (module docstring); a_t = u_t / s.
 
-    `model` needs only `apply(params, phi, a) -> (phi_next_hat, r_hat)`; `actor` maps one latent
-    [latent_dim] to one action [action_size]. Jittable with model, actor, horizon and iters static.
+    `model` needs only `apply(params, phi, u) -> (phi_next_hat, r_hat)`; `actor` maps one latent
+    [latent_dim] to one action [action_size] in the box. Jittable with model, actor, horizon,
+    iters, action_scale, loss and clip static; lr and r_star may be traced (a per-run value).
     """
     chex.assert_rank(phi_t, 1)
     if horizon < 1 or iters < 0:
         raise ValueError(f"need horizon >= 1 and iters >= 0, got H={horizon}, K={iters}")
-    loss_fn = functools.partial(plan_loss, model, model_params, phi_t, r_star=r_star)
+    if action_scale <= 0:
+        raise ValueError(f"action_scale must be > 0, got {action_scale}")
+    loss_fn = functools.partial(plan_loss, model, model_params, phi_t, r_star=r_star, kind=loss)
 
     def descend(actions, _):
-        grad = jax.grad(loss_fn)(actions)
-        return _clip(actions - lr * grad), None
+        stepped = actions - lr * jax.grad(loss_fn)(actions)
+        return (_clip(stepped, action_scale) if clip else stepped), None
 
-    proposal = propose(model, model_params, actor, phi_t, horizon)
+    proposal = propose(model, model_params, actor, phi_t, horizon, action_scale)
     actions, _ = jax.lax.scan(descend, proposal, None, length=iters)
-    info = PlanInfo(loss_init=loss_fn(proposal), loss_final=loss_fn(actions), actions=actions)
-    return actions[0], info
+    info = PlanInfo(
+        loss_init=loss_fn(proposal), loss_final=loss_fn(actions), actions=actions / action_scale
+    )
+    return actions[0] / action_scale, info
 
 
-def make_planner(cfg: CMCConfig, model: LatentModel):
-    """`plan` with H, K, alpha_plan and R* bound from cfg: `planner(model_params, actor, phi_t)`."""
+def make_planner(cfg: CMCConfig, model: LatentModel, action_scale: float = 1.0):
+    """`plan` with H, K, alpha_plan, R*, the loss and clipping bound from cfg and the units' scale
+    s (config.plan_action_scale): `planner(model_params, actor, phi_t)`."""
     return functools.partial(
         plan,
         model,
@@ -125,4 +163,7 @@ def make_planner(cfg: CMCConfig, model: LatentModel):
         iters=cfg.plan_iters,
         lr=cfg.plan_lr,
         r_star=cfg.r_star,
+        action_scale=action_scale,
+        loss=cfg.plan_loss,
+        clip=cfg.plan_clip,
     )
