@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -30,6 +31,7 @@ from cmc_jax.config import (
     EnvConfig,
     TrainConfig,
 )
+from cmc_jax.config import replace as replace_config
 
 CSV_COLUMNS = ("episode", "seed", *train.METRIC_NAMES, "wall_s")
 LOSSES = ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error")
@@ -153,13 +155,22 @@ class _Loggers:
             wandb.teardown()
 
 
-def _check_finite(metrics: dict[str, np.ndarray], first_episode: int, checkpoint: bool) -> None:
-    """Stop on the first NaN/inf loss, naming the loss, the episode and the seed."""
+def _check_finite(
+    metrics: dict[str, np.ndarray],
+    first_episode: int,
+    checkpoint: bool,
+    variants: Sequence[str] = ("",),
+) -> None:
+    """Stop on the first NaN/inf loss, naming the loss, the episode, the seed (and the sweep's
+    variant: runs are variant-major, `variants` names them)."""
     for name in LOSSES:
-        vals = metrics[name]  # [episodes, seeds]
+        vals = metrics[name]  # [episodes, runs]
         bad = ~np.isfinite(vals)
         if bad.any():
-            ep, seed = np.argwhere(bad)[0]
+            ep, run_index = np.argwhere(bad)[0]
+            seeds = vals.shape[1] // len(variants)
+            seed = run_index % seeds
+            where = f" of variant {variants[run_index // seeds]}" if variants[0] else ""
             kept = (
                 "the last good checkpoint is kept: resume with --resume after fixing the cause "
                 "(e.g. lower learning rates)"
@@ -168,8 +179,8 @@ def _check_finite(metrics: dict[str, np.ndarray], first_episode: int, checkpoint
                 "previous chunk is all that is kept"
             )
             raise RunError(
-                f"non-finite {name} ({vals[ep, seed]}) at episode {first_episode + ep + 1}, "
-                f"seed {seed}; {kept}"
+                f"non-finite {name} ({vals[ep, run_index]}) at episode {first_episode + ep + 1}, "
+                f"seed {seed}{where}; {kept}"
             )
 
 
@@ -196,6 +207,45 @@ def prepare_out_dir(out: str, resume: bool, overwrite: bool) -> None:
     os.makedirs(os.path.join(out, "plots"), exist_ok=True)
 
 
+def parse_sweep(specs: Sequence[str]) -> dict[str, tuple[float, ...]]:
+    """`["cmc.plan_lr=0.01,0.1,1", ...]` -> {"cmc.plan_lr": (0.01, 0.1, 1.0), ...}, checked."""
+    sweep: dict[str, tuple[float, ...]] = {}
+    for spec in specs:
+        field, sep, values = spec.partition("=")
+        field = field.strip().removeprefix("config.").replace("-", "_")
+        if not sep or not values:
+            raise RunError(f"--sweep {spec!r}: write FIELD=V1,V2,... e.g. cmc.plan_lr=0.01,0.1")
+        if field not in train.SWEEPABLE:
+            raise RunError(
+                f"--sweep {spec!r}: {field!r} cannot vary inside one program; per-run fields are "
+                f"{sorted(train.SWEEPABLE)}"
+            )
+        if field in sweep:
+            raise RunError(f"--sweep names {field!r} twice")
+        try:
+            sweep[field] = tuple(float(v) for v in values.split(","))
+        except ValueError:
+            raise RunError(f"--sweep {spec!r}: the values must be numbers") from None
+    return sweep
+
+
+def sweep_variants(cfg: Config, sweep: dict[str, tuple[float, ...]]) -> list[tuple[str, Config]]:
+    """(name, config) of every point of the sweep's grid, in the order of the runs axis; the name
+    is the directory of its metrics ("plan_lr=0.01_decay=0.1"). No sweep: one unnamed variant."""
+    if not sweep:
+        return [("", cfg)]
+    variants = []
+    for values in itertools.product(*sweep.values()):
+        over: dict[str, dict] = {}
+        parts = []
+        for field, v in zip(sweep, values, strict=True):
+            section, name = field.split(".")
+            over.setdefault(section, {})[name] = v
+            parts.append(f"{name}={v:g}")
+        variants.append(("_".join(parts), replace_config(cfg, **over)))
+    return variants
+
+
 def run(
     cfg: Config,
     out: str,
@@ -208,18 +258,24 @@ def run(
     devices: int | None = None,
     time_limit_s: float | None = None,
     checkpoint: bool = True,
+    sweep: dict[str, tuple[float, ...]] | None = None,
 ) -> dict[str, Any]:
     """Train cfg.train.seeds seeds for cfg.train.episodes episodes into `out`; returns a summary.
 
-    `devices`: local devices the seed axis is split over (None: as many as divide the seeds).
+    `devices`: local devices the runs axis is split over (None: as many as divide the runs).
     `time_limit_s`: stop at the last chunk boundary before this many seconds (predicted from the
     chunk just run; the first chunk, with the compile, always runs), with a checkpoint,
     so that `resume=True` continues (for machines lent by the command, as our GPU is).
     `checkpoint=False` writes none (metrics.csv still grows chunk by chunk): for a last run that
     nothing will resume, where the replay would make each checkpoint gigabytes.
+    `sweep` ({"cmc.plan_lr": (0.01, 0.1)}, fields of train.SWEEPABLE): every point of the grid
+    runs its seeds inside the same program, one runs axis of points x seeds; each point writes
+    out/<name>/ (config.json with its values, metrics.csv, plots/) as a run alone would, and the
+    sweep's checkpoints and out/sweep.json sit in out.
     """
     prepare_out_dir(out, resume, overwrite)
     cfg_path = os.path.join(out, "config.json")
+    sweep_path = os.path.join(out, "sweep.json")
     if resume and os.path.exists(cfg_path):
         with open(cfg_path) as f:
             saved = config_from_dict(json.load(f))
@@ -227,33 +283,54 @@ def run(
         cfg = dataclasses.replace(
             saved, train=dataclasses.replace(saved.train, episodes=cfg.train.episodes)
         )
+        if os.path.exists(sweep_path):
+            with open(sweep_path) as f:
+                sweep = {k: tuple(v) for k, v in json.load(f)["sweep"].items()}
     with open(cfg_path, "w") as f:
         json.dump(config_to_dict(cfg), f, indent=2)
+    variants = sweep_variants(cfg, sweep or {})
+    if sweep:
+        with open(sweep_path, "w") as f:
+            json.dump({"sweep": sweep, "variants": [n for n, _ in variants]}, f, indent=2)
     device = jax.devices()[0]
-    with open(os.path.join(out, "run_info.json"), "w") as f:
-        info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
-        json.dump(info, f)
+    info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+    dirs = []
+    for name, vcfg in variants:
+        vdir = os.path.join(out, name) if name else out
+        os.makedirs(os.path.join(vdir, "plots"), exist_ok=True)
+        if name:
+            with open(os.path.join(vdir, "config.json"), "w") as f:
+                json.dump(config_to_dict(vcfg), f, indent=2)
+        with open(os.path.join(vdir, "run_info.json"), "w") as f:
+            json.dump({**info, "sweep": sweep_path if name else None}, f)
+        dirs.append(vdir)
 
     program = train.make_program(cfg)
     tc = cfg.train
-    n_dev = num_devices(tc.seeds, devices)
+    seeds, runs = tc.seeds, tc.seeds * len(variants)
+    n_dev = num_devices(runs, devices)
     episode_fn = program.sharded(n_dev, tc.seed_axis)
-    state = program.place(program.init_seeds(tc.seed, tc.seeds), n_dev)
+    hp = None
+    if sweep:
+        per_variant = [train.run_params(v) for _, v in variants]
+        hp = jax.tree.map(lambda *xs: jnp.stack(xs), *per_variant)
+    state = program.place(program.init_seeds(tc.seed, seeds, run_params=hp), n_dev)
     ckpt = Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
 
     done, wall0 = 0, 0.0
-    rows_kept: list[dict] = []
+    kept: list[list[dict]] = [[] for _ in dirs]
     if resume:
         latest = ckpt.latest()
         if latest is not None:
             state = ckpt.restore(latest, state)
             done = latest
-        rows_kept = [
-            r for r in _read_rows(os.path.join(out, "metrics.csv")) if int(r["episode"]) <= done
+        kept = [
+            [r for r in _read_rows(os.path.join(d, "metrics.csv")) if int(r["episode"]) <= done]
+            for d in dirs
         ]
-        if rows_kept:
-            wall0 = float(rows_kept[-1]["wall_s"])
-    loggers = _Loggers(out, rows_kept, logger)
+        if kept[0]:
+            wall0 = float(kept[0][-1]["wall_s"])
+    loggers = [_Loggers(d, rows, logger) for d, rows in zip(dirs, kept, strict=True)]
 
     t_start = time.perf_counter()
     bar = tqdm(total=tc.episodes, initial=done, disable=not progress, unit="ep", dynamic_ncols=True)
@@ -268,19 +345,21 @@ def run(
                 chunk.append(m)
             chunk = jax.device_get(chunk)
             metrics = {k: np.stack([c[k] for c in chunk]) for k in train.METRIC_NAMES}
-            _check_finite(metrics, done, checkpoint)
+            _check_finite(metrics, done, checkpoint, [name for name, _ in variants])
             wall = wall0 + time.perf_counter() - t_start
-            rows = [
-                {
-                    "episode": done + e + 1,
-                    "seed": s,
-                    **{k: float(metrics[k][e, s]) for k in train.METRIC_NAMES},
-                    "wall_s": round(wall, 3),
-                }
-                for e in range(n)
-                for s in range(tc.seeds)
-            ]
-            loggers.write(rows)
+            for v, lg in enumerate(loggers):
+                lg.write(
+                    [
+                        {
+                            "episode": done + e + 1,
+                            "seed": s,
+                            **{k: float(metrics[k][e, v * seeds + s]) for k in train.METRIC_NAMES},
+                            "wall_s": round(wall, 3),
+                        }
+                        for e in range(n)
+                        for s in range(seeds)
+                    ]
+                )
             done += n
             steps_total += float(metrics["env_steps"].sum())
             bar.update(n)
@@ -303,14 +382,18 @@ def run(
                 break
     finally:
         bar.close()
-        loggers.close()
+        for lg in loggers:
+            lg.close()
         ckpt.close()
 
     summary = {"episodes": done, "wall_s": wall0 + time.perf_counter() - t_start, "out": out}
     if plot:
         from cmc_jax import plotting
 
-        plotting.learning_curves([out], os.path.join(out, "plots", "learning_curve.png"))
+        names = [name for name, _ in variants] if sweep else None
+        plotting.learning_curves(
+            dirs, os.path.join(out, "plots", "learning_curve.png"), labels=names
+        )
     return summary
 
 

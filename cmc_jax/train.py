@@ -385,7 +385,7 @@ class Program:
     def over_seeds(self, seed_axis: str) -> Callable[[TrainState], tuple[TrainState, dict]]:
         """run_episode over a leading seed axis: vmap (all at once) or lax.map (one after
         another); see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
-        seed_axis = resolve_seed_axis(seed_axis)
+        seed_axis = resolve_seed_axis(seed_axis, self.cfg.env.obs)
         if seed_axis == "vmap":
             return jax.vmap(self.run_episode)
         return lambda state: jax.lax.map(self.run_episode, state)
@@ -430,17 +430,24 @@ class Program:
         )
         if run_params is None:
             return jax.jit(jax.vmap(self.init))(keys)
-        variants = jax.tree.leaves(run_params)[0].shape[0]
-        hp = jax.tree.map(lambda x: jnp.repeat(jnp.asarray(x, jnp.float32), num_seeds), run_params)
+        variants = max(jnp.size(x) for x in jax.tree.leaves(run_params))
+        hp = jax.tree.map(
+            lambda x: jnp.repeat(
+                jnp.broadcast_to(jnp.asarray(x, jnp.float32), (variants,)), num_seeds
+            ),
+            run_params,
+        )
         return jax.jit(jax.vmap(self.init))(jnp.tile(keys, (variants, 1)), hp)
 
 
-def resolve_seed_axis(seed_axis: str) -> str:
-    """'auto' -> what measured fastest: 'map' on a CPU (2.3x over vmap, ci reach, 5 seeds) and on
-    an H100 too (6.5 vs 7.5 s per fast-preset episode, 5 seeds; BENCHMARKS.md): vmap turns the
-    per-seed convs into grouped convs, which neither backend runs well. Others pass unchanged."""
+def resolve_seed_axis(seed_axis: str, obs: str = "pixels") -> str:
+    """'auto' -> what measured fastest. Pixels: 'map' on a CPU (2.3x over vmap, ci reach, 5 seeds)
+    and on an H100 too (6.5 vs 7.5 s per fast-preset episode, 5 seeds; BENCHMARKS.md): vmap turns
+    the per-seed convs into grouped convs, which neither backend runs well. State observations
+    have no convs, and vmap batches the runs' small dense layers: 'vmap' (2-core CPU, paper
+    schedule, 5 seeds: 2.03 vs 2.89 s an episode; NOTES.md). Others pass unchanged."""
     if seed_axis == "auto":
-        return "map"
+        return "vmap" if obs == "state" else "map"
     return seed_axis
 
 

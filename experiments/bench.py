@@ -10,6 +10,7 @@ Sections (see BENCHMARKS.md for the latest table):
             on a GPU also the optimised HLO of each update, in hlo/ beside --out
   planner   planner latency per call (H = 3, K = 10), single and vmapped
   train     env steps/s of the whole episode program for 1 and 5 seeds (vmap, map), per preset
+  readings  seconds an episode of each reading (paper, authors), pixels and state, 1 to 40 runs
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -376,8 +377,9 @@ def bench_planner(batches) -> list[dict]:
 
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
 def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
-    """runs: (preset, task[, agent overrides[, episode length]]); a shorter episode times the
-    same per-step cost where a whole one would take minutes (the paper preset).
+    """runs: (preset, task[, agent overrides[, episode length[, obs]]]); a shorter episode times
+    the same per-step cost where a whole one would take minutes (the paper preset). An axis of
+    'auto' times what the runner would pick (train.resolve_seed_axis).
 
     Warm-up is 1 transition unless a row overrides it: the timed episodes are the first of a
     fresh program, and warm-up steps skip the updates (under map), so with a preset's warm-up
@@ -386,6 +388,8 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
     for name, task, *rest in runs:
         agent_over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
+        if len(rest) > 2:
+            env_over["obs"] = rest[2]
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else ("vmap",))]:
             cfg = C.replace(C.preset(name), env=env_over, agent=agent_over, train={"seeds": seeds})
             program = train.make_program(cfg)
@@ -404,10 +408,11 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
                 times.append(time.perf_counter() - t0)
             t = statistics.median(times)
             T = cfg.env.episode_length
-            key = (name, task, tuple(sorted(agent_over.items())), T)
+            key = (name, task, tuple(sorted(agent_over.items())), T, cfg.env.obs)
             row = {
                 "preset": name,
                 "task": task,
+                "obs": cfg.env.obs,
                 **agent_over,
                 "seeds": seeds,
                 "seed_axis": axis,
@@ -446,7 +451,7 @@ def main(argv=None):
     p.add_argument(
         "--sections",
         default="updates,planner,train,env",
-        help="comma-separated, of: updates planner train env breakdown",
+        help="comma-separated, of: updates planner train env breakdown readings",
     )
     a = p.parse_args(argv)
     OUT_PATH = a.out
@@ -487,6 +492,17 @@ def main(argv=None):
                 bench_env(sizes, sizes, steps=10 if a.quick else 20)
             else:
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
+        elif section == "readings":
+            # What each reading of the method costs an episode, and a sweep of N runs against
+            # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20
+            # runs), both presets on state observations (1, 20, 40 runs, vmap). The paper's
+            # pixel rows are in `train` (its episodes take minutes: T = 10 there).
+            n_pix = (1, 5, 20) if gpu else (1, 5)
+            bench_train([("authors", "reach"), ("authors", "grasp")], n_pix, 2, ("map",))
+            n_state = (1, 20, 40) if gpu else (1, 20)
+            state = [(p, t, {}, 50, "state") for p in ("authors", "paper") for t in ("reach",)]
+            state += [("authors", "grasp", {}, 50, "state")]
+            bench_train(state, n_state, 2, ("vmap",))
         elif section == "train":
             if gpu and a.quick:
                 # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the

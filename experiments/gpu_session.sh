@@ -18,7 +18,13 @@
 #     replays would write ~25 GB at the time limit). A run that should go on in the next
 #     command on the same warm machine: CKPT=" " ROOT=runs/repro (runs/ is git-ignored, so the
 #     device keeps it between commands; the next command with the same ROOT resumes each run)
-# Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints).
+#   experiments/gpu_session.sh sens OUT SECONDS PRESET:TASK ...   the alpha_plan sensitivity
+#     studies (experiments/sensitivity.py) side by side, each bounded by SECONDS; they checkpoint
+#     under runs/sens (git-ignored, kept by the warm machine), so the same command resumes them
+#   experiments/gpu_session.sh readings OUT [SECONDS]   bench's `readings` rows: what an episode
+#     of each preset costs, pixels and state, 1 to 40 runs in one program
+# Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
+# sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
 phase=$1 out=$2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
@@ -49,10 +55,26 @@ repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of
   for f in $root/short/*/*.log; do echo "== $f"; grep -v -i warp "$f" | tail -n 4; done
   tar czf "$out/runs.tgz" -C $root --exclude=checkpoints short
 }
+sens() {  # $1: seconds for each study; then PRESET:TASK ...
+  limit=$1
+  shift
+  mkdir -p runs/sens_results
+  for pt in "$@"; do
+    timeout -k 10 $(($limit + 60)) python -m experiments.sensitivity --preset "${pt%%:*}" \
+      --task "${pt#*:}" --root runs/sens --results runs/sens_results --time-limit "$limit" \
+      --no-progress >"runs/sens_${pt%%:*}_${pt#*:}.log" 2>&1 &
+  done
+  sleep 60; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
+  wait
+  for f in runs/sens_*.log; do echo "== $f"; quiet <"$f" | tail -n 25; done
+  tar czf "$out/sens.tgz" -C runs --exclude=checkpoints sens sens_results $(cd runs && ls sens_*.log)
+}
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
 repro) repro "${3:-420}" "${@:4}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
+sens) sens "$3" "${@:4}" ;;
+readings) bench "${3:-300}" readings norender ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac

@@ -23,7 +23,9 @@ class Args:
     config: C.Config
     """The full config; its defaults come from --preset."""
     preset: str = "fast"
-    """paper | fast | ci: the config every other flag starts from."""
+    """paper | authors | fast | ci: the config every other flag starts from (paper: the paper's
+    text, 15 + 10 updates per step; authors: the authors' public code, learning once per
+    episode; see cmc_jax/config.py)."""
     task: str | None = None
     """reach | grasp | playground:<EnvName> (a Playground env, --obs state) (default: reach)."""
     algo: str | None = None
@@ -52,6 +54,10 @@ class Args:
     """Local devices to split the seeds over (default: all that divide --seeds)."""
     time_limit: float | None = None
     """Seconds after which the run stops at a chunk boundary, checkpointed (--resume goes on)."""
+    sweep: tuple[str, ...] = ()
+    """Per-run values as one program: FIELD=V1,V2,... (several make a grid), e.g. `--sweep
+    cmc.plan_lr=0.01,0.1,1 agent.noise_std=1,20`; each point writes OUT/<field=value...>/.
+    Fields: cmc.plan_lr, agent.noise_std, cmc.r_star, cmc.decay, cmc.r_int_forget."""
 
 
 def resolve(args: Args) -> C.Config:
@@ -95,6 +101,8 @@ def main(argv: list[str] | None = None) -> None:
             devices=args.devices,
             time_limit_s=args.time_limit,
         )
+        if args.sweep:
+            kw["sweep"] = runner.parse_sweep(args.sweep)
         if args.algo == "all":
             runner.run_all(cfg, args.out, C.ALGOS, **kw)
         else:

@@ -124,20 +124,78 @@ def test_update_metrics_equal_the_losses_of_the_paper(algo):
     np.testing.assert_allclose(metrics["actor_loss"], expected_actor, rtol=1e-5, atol=1e-7)
 
 
-def test_update_moves_targets_by_tau():
+def _assert_targets_moved_once(cfg, old_target, new_params, new_target):
+    """theta'_new = tau theta_new + (1 - tau) theta'_old for omega', theta^Q', theta^mu'."""
+    for part in ("encoder", "critic", "actor"):
+        old_t, new_p, new_t = (getattr(x, part) for x in (old_target, new_params, new_target))
+        expected = jax.tree.map(lambda t, o: cfg.tau * o + (1 - cfg.tau) * t, old_t, new_p)
+        for e, got in zip(jax.tree.leaves(expected), jax.tree.leaves(new_t), strict=True):
+            np.testing.assert_allclose(got, e, rtol=1e-6, atol=1e-7)
+
+
+def test_per_phase_targets_stay_through_the_steps_then_move_once():
+    # Algorithm 1 line 26: the targets move once after the step's training (line 25).
     agent, cfg = agent_for("cacla+cmc")
+    assert cfg.target_update == "per_phase"
+    state = state_with_distinct_targets(agent)
+    new = state
+    for seed in range(3):
+        new, _ = agent.update(new, synthetic_batch(seed))
+        new, _ = agent.update_critic(new, synthetic_batch(seed))
+        new, _ = agent.update_actor(new, synthetic_batch(seed))
+    assert tree_equal(new.target_params, state.target_params)
+    moved = agent.update_targets(new, cfg.tau)
+    _assert_targets_moved_once(cfg, state.target_params, new.params, moved.target_params)
+    assert tree_equal(moved.params, new.params)
+
+
+def test_critic_only_and_actor_only_steps_touch_only_their_parameters():
+    agent, _ = agent_for("cacla+cmc")
+    state = state_with_distinct_targets(agent)
+    after_critic, m = agent.update_critic(state, synthetic_batch())
+    assert set(m) == {"critic_loss", "rec_loss"}
+    assert tree_equal(after_critic.params.actor, state.params.actor)
+    assert tree_equal(after_critic.actor_opt_state, state.actor_opt_state)
+    for part in ("encoder", "decoder", "critic"):
+        assert not tree_equal(getattr(after_critic.params, part), getattr(state.params, part))
+    after_actor, m = agent.update_actor(state, synthetic_batch())
+    assert set(m) == {"actor_loss"}
+    assert not tree_equal(after_actor.params.actor, state.params.actor)
+    for part in ("encoder", "decoder", "critic"):
+        assert tree_equal(getattr(after_actor.params, part), getattr(state.params, part))
+    assert tree_equal(after_actor.critic_opt_state, state.critic_opt_state)
+
+
+def test_cacla_td_error_advantage_over_positives_by_hand():
+    """The authors' CACLA: A_hat = y - Q(s, a) (target nets' y, the stored action), the loss
+    averaged over the positive samples only."""
+    agent, cfg = agent_for("cacla", cacla_advantage="td_error", cacla_mean="positives")
+    state = state_with_distinct_targets(agent)
+    b = synthetic_batch()
+    p, tp = state.params, state.target_params
+    _, metrics = agent.update_actor(state, b)
+    phi_next_t = agent.encode(tp, b.next_obs)
+    y = b.reward + cfg.gamma * b.discount * agent.q(tp, phi_next_t, agent.act(tp, phi_next_t))
+    phi = agent.encode(p, b.obs)
+    adv = np.asarray(y - agent.q(p, phi, b.action))
+    positive = adv > 0
+    assert 0 < positive.sum() < B
+    sq = 0.5 * np.sum(np.square(np.asarray(b.action) - np.asarray(agent.act(p, phi))), -1)
+    np.testing.assert_allclose(metrics["actor_loss"], sq[positive].mean(), rtol=1e-5)
+    # With no positive sample the loss (and so the step) is zero, not a division by zero.
+    none = cacla_actor_loss(jnp.zeros((3, 2)), jnp.ones((3, 2)), -jnp.ones(3), "positives")
+    assert float(none) == 0.0
+
+
+def test_update_moves_targets_by_tau():
+    agent, cfg = agent_for("cacla+cmc", target_update="per_gradient_step")
     state = state_with_distinct_targets(agent)
     new, _ = agent.update(state, synthetic_batch())
     assert new.target_params.decoder is None
     assert int(new.steps) == 1
     for part in ("encoder", "critic", "actor"):
-        old_t, new_p, new_t = (
-            getattr(x, part) for x in (state.target_params, new.params, new.target_params)
-        )
-        assert not tree_equal(new_p, getattr(state.params, part))
-        expected = jax.tree.map(lambda t, o: cfg.tau * o + (1 - cfg.tau) * t, old_t, new_p)
-        for e, got in zip(jax.tree.leaves(expected), jax.tree.leaves(new_t), strict=True):
-            np.testing.assert_allclose(got, e, rtol=1e-6, atol=1e-7)
+        assert not tree_equal(getattr(new.params, part), getattr(state.params, part))
+    _assert_targets_moved_once(cfg, state.target_params, new.params, new.target_params)
 
 
 def test_ddpg_actor_step_touches_only_the_actor():

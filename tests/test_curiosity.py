@@ -58,7 +58,7 @@ def _run(cfg, errors):
 
 @pytest.mark.parametrize("sigma,window", [(5, 3), (40, 20)], ids=["small", "paper"])
 def test_lp_windows_and_intrinsic_reward_match_numpy(sigma, window):
-    cfg = CMCConfig(sigma=sigma, window=window, lp_init=-0.5)
+    cfg = CMCConfig(sigma=sigma, window=window, lp_init=-0.5, r_int_forget=1.0)
     errors = _made_up_errors()
     state, (lp, r_int, avg, avg_lag) = _run(cfg, errors)
     ref_lp, ref_r_int, ref_avg, ref_avg_lag = _numpy_reference(errors, sigma, window, -0.5)
@@ -91,9 +91,33 @@ def test_forgetting_scale_matches_numpy_and_lets_r_int_recover():
     ref_lp, ref_r_int, _, _ = _numpy_reference(errors, 5, 3, -0.5, rho=0.95)
     np.testing.assert_allclose(lp, ref_lp, rtol=1e-4, atol=1e-6)
     np.testing.assert_allclose(r_int, ref_r_int, rtol=1e-4, atol=1e-5)
-    _, (_, r_keep, _, _) = _run(CMCConfig(sigma=5, window=3, lp_init=-0.5), errors)
+    _, (_, r_keep, _, _) = _run(
+        CMCConfig(sigma=5, window=3, lp_init=-0.5, r_int_forget=1.0), errors
+    )
     assert np.all(np.abs(r_int) <= 1.0 + 1e-6)
     assert np.mean(np.abs(r_int[150:])) > 2 * np.mean(np.abs(r_keep[150:]))
+
+
+@pytest.mark.parametrize("sigma,window", [(5, 3), (40, 19)], ids=["small", "authors"])
+def test_window_max_error_scale_matches_numpy(sigma, window):
+    """The authors' scaling: r_int = -LP_t / max_{0<=k<=W} <e_{t-k}>, exactly in [-1, 1]; the
+    switch's LP itself is unchanged."""
+    cfg = CMCConfig(sigma=sigma, window=window, lp_init=-0.5, r_int_scale="window_max_error")
+    errors = _made_up_errors()
+    _, (lp, r_int, _, _) = _run(cfg, errors)
+    ref_lp, _, _, _ = _numpy_reference(errors, sigma, window, -0.5)
+    e = errors.astype(np.float64)
+    ref = np.zeros(STEPS)
+    for t in range(sigma + window, STEPS + 1):  # 1-based t with a full window
+        averages = [e[t - k - sigma : t - k].mean() for k in range(window + 1)]
+        ref[t - 1] = -ref_lp[t - 1] / max(averages)
+    np.testing.assert_allclose(lp, ref_lp, rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(r_int, ref, rtol=1e-4, atol=1e-6)
+    assert np.all(np.abs(r_int) <= 1.0)
+    # Relative progress: a stream 100x smaller gives the same r_int (a max |LP| scale would too,
+    # but the running max of |LP| would not after a transient: see the forgetting test).
+    _, (_, r_small, _, _) = _run(cfg, errors / 100)
+    np.testing.assert_allclose(r_small, r_int, rtol=1e-3, atol=1e-5)
 
 
 def test_constant_errors_give_zero_progress_and_reward():
@@ -104,7 +128,7 @@ def test_constant_errors_give_zero_progress_and_reward():
 
 
 def test_update_vmaps_over_seeds():
-    cfg = CMCConfig(sigma=5, window=3)
+    cfg = CMCConfig(sigma=5, window=3, r_int_forget=1.0)
     seeds = 3
     errors = np.stack([_made_up_errors(seed, 30) for seed in range(seeds)])
     states = jax.vmap(lambda _: curiosity.init(cfg))(jnp.arange(seeds))

@@ -135,3 +135,29 @@ def test_update_vmaps_over_seeds(latent_model):
             new_states.params,
             ref_state.params,
         )
+
+
+def test_norm_prediction_error_and_bounded_heads_by_hand():
+    """The authors' e = ||P_hat - phi'|| + |R_hat - r| and their sigmoid / tanh heads."""
+    cfg = CMCConfig(model_hidden=5, model_heads="bounded")
+    m = cmc_model.make_model(cfg, 3, 2)
+    params = m.init(jax.random.PRNGKey(0))
+    phi = jax.random.normal(jax.random.PRNGKey(1), (6, 3)) * 3
+    a = jax.random.normal(jax.random.PRNGKey(2), (6, 2)) * 3
+    phi_next = jax.random.normal(jax.random.PRNGKey(3), (6, 3))
+    r = jnp.linspace(-2, 2, 6)
+    p_hat, r_hat = m.apply(params, phi, a)
+    assert float(p_hat.min()) >= 0.0 and float(p_hat.max()) <= 1.0
+    assert float(jnp.abs(r_hat).max()) <= 1.0
+    # The bounded heads are the linear ones squashed.
+    lin = cmc_model.make_model(CMCConfig(model_hidden=5), 3, 2)
+    p_lin, r_lin = lin.apply(params, phi, a)
+    np.testing.assert_allclose(p_hat, jax.nn.sigmoid(p_lin), rtol=1e-6)
+    np.testing.assert_allclose(r_hat, jnp.tanh(r_lin), rtol=1e-6)
+    got = cmc_model.prediction_error(m, params, phi, a, phi_next, r, "norm")
+    pn, rn = np.asarray(p_hat, np.float64), np.asarray(r_hat, np.float64)
+    expected = np.linalg.norm(pn - np.asarray(phi_next), axis=-1) + np.abs(rn - np.asarray(r))
+    np.testing.assert_allclose(got, expected, rtol=1e-5)
+    sq = cmc_model.prediction_error(m, params, phi, a, phi_next, r)
+    expected_sq = np.sum((pn - np.asarray(phi_next)) ** 2, -1) + (rn - np.asarray(r)) ** 2
+    np.testing.assert_allclose(sq, expected_sq, rtol=1e-5)

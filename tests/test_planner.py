@@ -244,3 +244,63 @@ def test_make_planner_jits_and_vmaps_over_seeds(latent_model):
         np.testing.assert_allclose(actions[i], ref_action, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(infos.loss_final[i], ref_info.loss_final, rtol=1e-5, atol=1e-7)
     assert np.all(infos.loss_final < infos.loss_init)
+
+
+@dataclasses.dataclass(frozen=True)
+class InBoxUnits:
+    """The same function of the box action a as `inner` is of u = s a: M'(phi, a) = M(phi, s a)."""
+
+    inner: cmc_model.LatentModel
+    scale: float
+
+    def apply(self, params, phi, a):
+        return self.inner.apply(params, phi, self.scale * a)
+
+
+@pytest.mark.parametrize("loss", ["return", "per_step"])
+def test_a_plan_in_env_units_with_alpha_is_a_box_plan_with_alpha_over_s_squared(latent_model, loss):
+    # The paper plans in the units sent to the env (s = 20): for the same function of the action,
+    # a step alpha there moves the box action by alpha / s^2 times the box gradient.
+    model, params = latent_model, latent_model.init(jax.random.PRNGKey(3))
+    s, alpha = 20.0, 4.0
+    phi_t = jnp.linspace(-0.5, 0.5, 4)
+    kw = dict(horizon=H, iters=5, r_star=1.0, loss=loss)
+    a_env, info_env = planner.plan(
+        model, params, _tanh_actor, phi_t, lr=alpha, action_scale=s, **kw
+    )
+    a_box, info_box = planner.plan(
+        InBoxUnits(model, s), params, _tanh_actor, phi_t, lr=alpha / s**2, **kw
+    )
+    np.testing.assert_allclose(a_env, a_box, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(info_env.actions, info_box.actions, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(info_env.loss_final, info_box.loss_final, rtol=1e-5)
+    # ... and the steps moved the plan, so this is not the equality of two untouched proposals.
+    assert not np.allclose(info_env.loss_final, info_env.loss_init, rtol=1e-3)
+
+
+def test_per_step_loss_is_half_the_sum_of_squares_by_hand():
+    params = _linear_params()
+    actions = jnp.asarray(_numpy_proposal(), jnp.float32)
+    A, B, w, u, b = (LINEAR[k] for k in "ABwub")
+    phi, r = PHI_T, []
+    for a_h in np.asarray(actions, np.float64):
+        r.append(w @ phi + u @ a_h + b)
+        phi = A @ phi + B @ a_h
+    expected = 0.5 * np.sum(np.square(0.7 - np.array(r)))
+    got = planner.plan_loss(LinearModel(), params, jnp.asarray(PHI_T), actions, 0.7, "per_step")
+    np.testing.assert_allclose(got, expected, rtol=1e-5)
+    with pytest.raises(ValueError, match="unknown plan loss"):
+        planner.plan_loss(LinearModel(), params, jnp.asarray(PHI_T), actions, 0.7, "huber")
+
+
+def test_unclipped_steps_may_leave_the_box_and_clipped_ones_stay_in_it():
+    # A linear reward with a steep slope pushes the plan far out in a few steps.
+    params = _linear_params()
+    params = {**params, "u": jnp.array([40.0, -40.0])}
+    kw = dict(horizon=H, iters=5, lr=1.0, r_star=1e3)
+    free, _ = planner.plan(
+        LinearModel(), params, encoding_actor, jnp.asarray(PHI_T), clip=False, **kw
+    )
+    boxed, _ = planner.plan(LinearModel(), params, encoding_actor, jnp.asarray(PHI_T), **kw)
+    assert float(jnp.max(jnp.abs(free))) > 1.0
+    assert float(jnp.max(jnp.abs(boxed))) <= 1.0

@@ -213,7 +213,8 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
         for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error"):
             x, y = float(a[k]), float(b[k])
             assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
-    assert train.resolve_seed_axis("auto") == "map"  # the suite runs on a CPU backend
+    assert train.resolve_seed_axis("auto") == "map"  # pixels, on a CPU backend
+    assert train.resolve_seed_axis("auto", "state") == "vmap"
 
 
 def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():

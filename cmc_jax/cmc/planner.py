@@ -76,15 +76,21 @@ def propose(
 ) -> jax.Array:
     """The actor's proposal u^(0)_{t:t+H-1} [H, action_size] in the model's units, u^(0)_h =
     s mu(phi_hat_h) (Fig. 2)."""
+    return _propose(model, params, actor, phi_t, horizon, action_scale)[1]
+
+
+def _propose(model, params, actor, phi_t, horizon, action_scale):
+    """(a^(0) in the box, u^(0) = s a^(0)), both [H, action_size]."""
     chex.assert_rank(phi_t, 1)
 
     def step(phi_h, _):
-        u_h = action_scale * _clip(actor(phi_h))
+        a_h = _clip(actor(phi_h))
+        u_h = action_scale * a_h
         phi_next, _ = model.apply(params, phi_h, u_h)
-        return phi_next, u_h
+        return phi_next, (a_h, u_h)
 
-    _, actions = jax.lax.scan(step, phi_t, None, length=horizon)
-    return actions
+    _, (a, u) = jax.lax.scan(step, phi_t, None, length=horizon)
+    return a, u
 
 
 def plan_loss(
@@ -145,12 +151,13 @@ def plan(
         stepped = actions - lr * jax.grad(loss_fn)(actions)
         return (_clip(stepped, action_scale) if clip else stepped), None
 
-    proposal = propose(model, model_params, actor, phi_t, horizon, action_scale)
+    box_proposal, proposal = _propose(model, model_params, actor, phi_t, horizon, action_scale)
     actions, _ = jax.lax.scan(descend, proposal, None, length=iters)
-    info = PlanInfo(
-        loss_init=loss_fn(proposal), loss_final=loss_fn(actions), actions=actions / action_scale
-    )
-    return actions[0] / action_scale, info
+    # Back in the box as the proposal plus the plan's change, so that K = 0 returns the actor's
+    # action exactly (u / s would differ from it by a rounding).
+    in_box = box_proposal + (actions - proposal) / action_scale
+    info = PlanInfo(loss_init=loss_fn(proposal), loss_final=loss_fn(actions), actions=in_box)
+    return in_box[0], info
 
 
 def make_planner(cfg: CMCConfig, model: LatentModel, action_scale: float = 1.0):

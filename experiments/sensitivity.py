@@ -1,0 +1,254 @@
+"""alpha_plan chosen "empirically", as the paper did: `python -m experiments.sensitivity --preset
+paper --task reach`.
+
+For one preset (the paper's text, or the authors' code) and one sparse task, on state
+observations:
+  1. tune: CACLA+CMC with every alpha_plan of VALUES[preset] x 5 tuning seeds (base seed 0), ONE
+     program (a sweep over the runs axis), `--episodes` episodes (1000 by default);
+  2. pick: the value with the highest success over the last 10% of episodes, mean over the tuning
+     seeds (ties: the smaller step);
+  3. fresh: the pick against CACLA without CMC on 5 fresh seeds (base seed 100: runs 100-104 of
+     the sweep's key scheme), same episodes.
+Every stage resumes what `--root` already holds, so a study that does not fit one 10-minute GPU
+command goes on in the next; `--time-limit` bounds this command. `--no-run` only writes the
+report (results/sensitivity_<preset>_<task>.md and .png) from the metrics on disk: every value
+tried, with success, plan_shift and the planner's share, and the fresh comparison with a one-sided
+exact permutation test over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import time
+
+import numpy as np
+
+from cmc_jax import config as C
+from cmc_jax import plotting, runner
+
+VALUES = {
+    # Two decades and more either side of each preset's starting value, in the planner's units:
+    # the paper's (env units, 20x the box: alpha there is alpha / 400 in the box) and the authors'
+    # (the box itself).
+    "paper": (0.01, 0.1, 0.3, 1.0, 3.0, 10.0, 100.0, 1000.0),
+    "authors": (1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0),
+}
+TUNING_SEED, FRESH_SEED, SEEDS = 0, 100, 5
+TAIL = 0.1  # success is read over the last 10% of episodes
+REPORT_METRICS = ("success", "plan_shift", "planner_fraction", "r_int_abs", "return_ext")
+
+
+def study_dir(root: str, preset: str, task: str) -> str:
+    return os.path.join(root, f"{preset}_{task}_sparse_state")
+
+
+def base_config(preset: str, task: str, episodes: int, algo: str = "cacla+cmc") -> C.Config:
+    return C.replace(
+        C.preset(preset),
+        env={"task": task, "reward": "sparse", "obs": "state"},
+        agent={"algo": algo},
+        train={
+            "episodes": episodes,
+            "seeds": SEEDS,
+            "seed": TUNING_SEED,
+            "episodes_per_chunk": 50,
+            "checkpoint_every": 250,
+        },
+    )
+
+
+def _done(out: str, episodes: int) -> bool:
+    """Whether the run (or every point of the sweep) in `out` has its episodes."""
+    if os.path.exists(os.path.join(out, "sweep.json")):
+        return all(_done(d, episodes) for _, d in variant_dirs(out))
+    path = os.path.join(out, "metrics.csv")
+    if not os.path.exists(path):
+        return False
+    return plotting.load_run(out)["episodes"].max() >= episodes
+
+
+def tail_stats(run_dir: str) -> dict:
+    """Per metric: the per-seed means over the last 10% of episodes, and episodes done."""
+    r = plotting.load_run(run_dir)
+    n = len(r["episodes"])
+    k = max(1, int(round(TAIL * n)))
+    stats = {m: np.nanmean(r["data"][m][-k:], axis=0) for m in REPORT_METRICS}
+    return {"episodes": int(r["episodes"].max()), "tail": k, **stats}
+
+
+def variant_dirs(tune: str) -> list[tuple[float, str]]:
+    with open(os.path.join(tune, "sweep.json")) as f:
+        sweep = json.load(f)
+    values = sweep["sweep"]["cmc.plan_lr"]
+    return [
+        (v, os.path.join(tune, name)) for v, name in zip(values, sweep["variants"], strict=True)
+    ]
+
+
+def pick(tune: str) -> float:
+    """The alpha of the highest mean tail success over the tuning seeds (the smaller on ties)."""
+    scored = [(float(np.mean(tail_stats(d)["success"])), -v, v) for v, d in variant_dirs(tune)]
+    return max(scored)[2]
+
+
+def permutation_p(a: np.ndarray, b: np.ndarray) -> float:
+    """One-sided exact permutation test of mean(a) > mean(b) over all splits of the pooled seeds."""
+    pooled = np.concatenate([a, b])
+    observed = a.mean() - b.mean()
+    count = total = 0
+    for idx in itertools.combinations(range(len(pooled)), len(a)):
+        mask = np.zeros(len(pooled), bool)
+        mask[list(idx)] = True
+        total += 1
+        count += pooled[mask].mean() - pooled[~mask].mean() >= observed - 1e-12
+    return count / total
+
+
+def run_study(args) -> None:
+    out = study_dir(args.root, args.preset, args.task)
+    t0 = time.perf_counter()
+
+    def left():
+        return None if args.time_limit is None else args.time_limit - (time.perf_counter() - t0)
+
+    tune = os.path.join(out, "tune")
+    if not _done(tune, args.episodes):
+        cfg = base_config(args.preset, args.task, args.episodes)
+        runner.run(
+            cfg,
+            tune,
+            resume=os.path.isdir(tune),
+            sweep={"cmc.plan_lr": VALUES[args.preset]},
+            time_limit_s=left(),
+            progress=args.progress,
+        )
+    if not _done(tune, args.episodes):
+        print(f"tune: out of time; run again to resume {tune}")
+        return
+    alpha = pick(tune)
+    print(f"pick: alpha_plan = {alpha:g}")
+    for algo in ("cacla+cmc", "cacla"):
+        d = os.path.join(out, f"fresh_{algo}")
+        if _done(d, args.episodes):
+            continue
+        if left() is not None and left() < 30:
+            print(f"fresh: out of time; run again to resume {d}")
+            return
+        cfg = C.replace(
+            base_config(args.preset, args.task, args.episodes, algo),
+            cmc={"plan_lr": alpha},
+            train={"seed": FRESH_SEED},
+        )
+        runner.run(cfg, d, resume=os.path.isdir(d), time_limit_s=left(), progress=args.progress)
+
+
+def report(root: str, preset: str, task: str, results: str) -> str | None:
+    """Write results/sensitivity_<preset>_<task>.md and .png; the markdown (None: no runs)."""
+    out = study_dir(root, preset, task)
+    tune = os.path.join(out, "tune")
+    if not os.path.exists(os.path.join(tune, "sweep.json")):
+        return None
+    import matplotlib.pyplot as plt
+
+    rows, curves = [], []
+    for v, d in variant_dirs(tune):
+        if not os.path.exists(os.path.join(d, "metrics.csv")):
+            continue
+        s = tail_stats(d)
+        rows.append((v, s))
+        curves.append(d)
+    if not rows:
+        return None
+    units = "env units (the box step is alpha / 400)" if preset == "paper" else "the box [-1, 1]"
+    eps = rows[0][1]["episodes"]
+    lines = [
+        f"### alpha_plan sensitivity: `{preset}` preset, sparse {task}, state observations",
+        "",
+        f"CACLA+CMC, {SEEDS} tuning seeds (base seed {TUNING_SEED}), {eps} episodes each, alpha in "
+        f"{units}; every value tried. Means over the last {rows[0][1]['tail']} episodes "
+        "(10%), then mean +- std over seeds.",
+        "",
+        "| alpha_plan | success | per seed | plan_shift | planner share | abs r_int |",
+        "|---|---|---|---|---|---|",
+    ]
+    for v, s in rows:
+        per_seed = " ".join(f"{x:.2f}" for x in s["success"])
+        lines.append(
+            f"| {v:g} | {s['success'].mean():.3f} +- {s['success'].std():.3f} | {per_seed} | "
+            f"{s['plan_shift'].mean():.4f} | {s['planner_fraction'].mean():.3f} | "
+            f"{s['r_int_abs'].mean():.3f} |"
+        )
+    fresh = {
+        a: os.path.join(out, f"fresh_{a}")
+        for a in ("cacla+cmc", "cacla")
+        if os.path.exists(os.path.join(out, f"fresh_{a}", "metrics.csv"))
+    }
+    if eps >= _episodes_of(tune):
+        lines += ["", f"Pick (highest mean tuning success, smaller on ties): **{pick(tune):g}**."]
+    if len(fresh) == 2:
+        a, b = (tail_stats(fresh[k]) for k in ("cacla+cmc", "cacla"))
+        p = permutation_p(a["success"], b["success"])
+        lines += [
+            "",
+            f"Fresh seeds (base seed {FRESH_SEED}), {a['episodes']} / {b['episodes']} episodes: "
+            f"CACLA+CMC {a['success'].mean():.3f} +- {a['success'].std():.3f} "
+            f"({' '.join(f'{x:.2f}' for x in a['success'])}) vs CACLA "
+            f"{b['success'].mean():.3f} +- {b['success'].std():.3f} "
+            f"({' '.join(f'{x:.2f}' for x in b['success'])}); one-sided exact permutation test "
+            f"of CMC > no CMC over seeds: p = {p:.3f}.",
+        ]
+    md = "\n".join(lines) + "\n"
+    base = os.path.join(results, f"sensitivity_{preset}_{task}")
+    with open(base + ".md", "w") as f:
+        f.write(md)
+
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 3.6), constrained_layout=True)
+    vs = np.array([v for v, _ in rows])
+    for ax, m, label in zip(
+        axes,
+        ("success", "plan_shift", "planner_fraction"),
+        ("success (last 10%)", "plan_shift", "planner share"),
+        strict=True,
+    ):
+        mean = np.array([s[m].mean() for _, s in rows])
+        std = np.array([s[m].std() for _, s in rows])
+        ax.errorbar(vs, mean, yerr=std, marker="o", capsize=3, label="CACLA+CMC (tuning)")
+        if m == "success" and "cacla" in fresh:
+            c = tail_stats(fresh["cacla"])["success"]
+            ax.axhline(c.mean(), color="k", ls="--", lw=1, label="CACLA, fresh seeds")
+        ax.set(xscale="log", xlabel=f"alpha_plan ({units.split(' (')[0]})", title=label)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"{preset} preset, sparse {task}, state, {eps} episodes x {SEEDS} seeds")
+    fig.savefig(base + ".png", dpi=110)
+    plt.close(fig)
+    return md
+
+
+def _episodes_of(run_dir: str) -> int:
+    with open(os.path.join(run_dir, "config.json")) as f:
+        return int(json.load(f)["train"]["episodes"])
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--preset", choices=tuple(VALUES), required=True)
+    p.add_argument("--task", choices=("reach", "grasp"), required=True)
+    p.add_argument("--episodes", type=int, default=1000)
+    p.add_argument("--root", default="results/sensitivity")
+    p.add_argument("--results", default="results")
+    p.add_argument("--time-limit", type=float, default=None)
+    p.add_argument("--no-run", action="store_true", help="only write the report")
+    p.add_argument("--no-progress", dest="progress", action="store_false")
+    args = p.parse_args(argv)
+    if not args.no_run:
+        run_study(args)
+    md = report(args.root, args.preset, args.task, args.results)
+    print(md if md else f"no runs under {study_dir(args.root, args.preset, args.task)}")
+
+
+if __name__ == "__main__":
+    main()

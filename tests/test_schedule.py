@@ -1,0 +1,166 @@
+"""The two readings' learning schedules (per time step, per episode), the target update, every
+preset on both tasks and observation types, and per-run values (a sweep) inside one program."""
+
+import csv
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cmc_jax import config as C
+from cmc_jax import replay, runner, train
+
+
+def _leaves_close(a, b, rtol=1e-6, atol=1e-7):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+def _state_after_one_episode(cfg):
+    """One run (no seed axis) after one episode, its replay holding T transitions."""
+    prog = train.make_program(cfg)
+    state, _ = jax.jit(prog.run_episode)(prog.init(jax.random.PRNGKey(0)))
+    return prog, state
+
+
+def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
+    """Algorithm 1 lines 25-26: U actor-critic updates, then theta' <- tau theta + (1-tau) theta'
+    once, whatever U is."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, agent={"updates_per_step": 3})
+    prog, state = _state_after_one_episode(cfg)
+    new, _ = jax.jit(prog._learn)(state, jax.random.PRNGKey(7))
+    tau = cfg.agent.tau
+    assert int(new.agent.steps) - int(state.agent.steps) == 3
+    online = new.agent.params.replace(decoder=None)
+    expected = jax.tree.map(lambda t, o: tau * o + (1 - tau) * t, state.agent.target_params, online)
+    _leaves_close(new.agent.target_params, expected)
+    # The old reading (after every gradient step) moves them three times: a different target.
+    old = C.replace(cfg, agent={"target_update": "per_gradient_step"})
+    prog_old, state_old = _state_after_one_episode(old)
+    new_old, _ = jax.jit(prog_old._learn)(state_old, jax.random.PRNGKey(7))
+    online_old = new_old.agent.params.replace(decoder=None)
+    once = jax.tree.map(
+        lambda t, o: tau * o + (1 - tau) * t, state_old.agent.target_params, online_old
+    )
+    diffs = [
+        float(jnp.max(jnp.abs(x - y)))
+        for x, y in zip(
+            jax.tree.leaves(once), jax.tree.leaves(new_old.agent.target_params), strict=True
+        )
+    ]
+    assert max(diffs) > 1e-7
+
+
+def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_targets():
+    """The authors' phase by hand: ONE minibatch; U critic steps, A actor steps, model steps on
+    it; one target update."""
+    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"})
+    a = cfg.agent
+    prog, state = _state_after_one_episode(cfg)
+    key = jax.random.PRNGKey(3)
+    new, losses = jax.jit(prog._learn)(state, key)
+
+    _, _, _, k_one = jax.random.split(key, 4)
+    batch = replay.sample(state.replay, k_one, a.batch_size)
+    agent = prog.agent
+    s = state.agent
+    for _ in range(a.updates_per_step):
+        s, m_c = agent.update_critic(s, batch)
+    for _ in range(a.actor_updates):
+        s, m_a = agent.update_actor(s, batch)
+    s = agent.update_targets(s, a.tau)
+    _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
+    assert int(new.agent.steps) == int(state.agent.steps) + a.updates_per_step
+    assert float(losses["actor_loss"]) > 0 and float(losses["model_loss"]) > 0
+
+
+def test_authors_schedule_learns_once_per_episode_from_the_first_one_on():
+    """No warm-up: the phase after episode 1 already trains; the steps inside an episode do not
+    (the model that rates them is the one of the episode's start, as in their code)."""
+    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"})
+    prog = train.make_program(cfg)
+    run = jax.jit(prog.run_episode)
+    s0 = prog.init(jax.random.PRNGKey(0))
+    s1, m1 = run(s0)
+    s2, _ = run(s1)
+    u = cfg.agent.updates_per_step
+    assert (int(s1.agent.steps), int(s2.agent.steps)) == (u, 2 * u)
+    assert float(m1["critic_loss"]) > 0 and float(m1["model_loss"]) > 0
+    assert not np.array_equal(
+        s0.agent.target_params.critic["params"]["Dense_0"]["kernel"],
+        s1.agent.target_params.critic["params"]["Dense_0"]["kernel"],
+    )
+
+
+PRESET_CASES = [
+    ("authors", "reach", "pixels"),
+    ("authors", "reach", "state"),
+    ("authors", "grasp", "pixels"),
+    ("authors", "grasp", "state"),
+    ("paper", "reach", "state"),
+    ("paper", "grasp", "state"),
+]
+
+
+@pytest.mark.parametrize(("preset", "task", "obs"), PRESET_CASES)
+def test_each_reading_runs_on_each_task_and_observation(preset, task, obs, tmp_path):
+    """ci-sized variants of both presets (paper pixels: test_train and test_grasp)."""
+    cfg = C.replace(
+        C.tiny(C.preset(preset)),
+        env={"task": task, "obs": obs},
+        train={"seeds": 1, "episodes": 2},
+    )
+    out = str(tmp_path / "run")
+    runner.run(cfg, out, progress=False, plot=False)
+    with open(f"{out}/metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    for r in rows:
+        for k in train.METRIC_NAMES:
+            assert np.isfinite(float(r[k])), (k, r)
+        assert abs(float(r["r_int"])) <= 1.0
+    assert float(rows[-1]["critic_loss"]) > 0 and float(rows[-1]["model_loss"]) > 0
+    with open(f"{out}/config.json") as f:
+        assert runner.config_from_dict(json.load(f)) == cfg
+
+
+def test_runs_inside_a_sweep_equal_the_same_runs_alone():
+    """Two alpha_plan values x 2 seeds as one program: each run's metrics are those of the same
+    config run alone (exact under lax.map for counts and returns, 1e-5 for losses)."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seed_axis": "map"})
+    alphas = (0.01, 3.0)
+    prog = train.make_program(cfg)
+    hp = train.run_params(cfg).replace(plan_lr=jnp.asarray(alphas, jnp.float32))
+    swept = prog.init_seeds(0, 2, run_params=hp)
+    run = jax.jit(prog.over_seeds("map"))
+    for _ in range(2):
+        swept, m_swept = run(swept)
+    for v, alpha in enumerate(alphas):
+        alone_cfg = C.replace(cfg, cmc={"plan_lr": alpha})
+        alone_prog = train.make_program(alone_cfg)
+        alone = alone_prog.init_seeds(0, 2)
+        alone_run = jax.jit(alone_prog.over_seeds("map"))
+        for _ in range(2):
+            alone, m_alone = alone_run(alone)
+        for k, x in m_alone.items():
+            got = np.asarray(m_swept[k])[2 * v : 2 * v + 2]
+            if k in ("env_steps", "success", "return_ext", "planner_fraction"):
+                np.testing.assert_array_equal(got, np.asarray(x), err_msg=k)
+            else:
+                np.testing.assert_allclose(got, np.asarray(x), rtol=1e-5, atol=1e-7, err_msg=k)
+    # The two alphas really differ in what the planner did.
+    shift = np.asarray(m_swept["plan_shift"])
+    assert not np.allclose(shift[:2], shift[2:])
+
+
+def test_config_json_from_before_the_new_fields_reads_as_what_it_ran():
+    d = runner.config_to_dict(C.fast())
+    for section, fields in runner.LEGACY_DEFAULTS.items():
+        for name in fields:
+            del d[section][name]
+    old = runner.config_from_dict(d)
+    assert old.cmc.plan_units == "normalised" and old.cmc.r_int_forget == 1.0
+    assert old.agent.target_update == "per_gradient_step"
+    assert runner.config_from_dict(runner.config_to_dict(C.fast())) == C.fast()
