@@ -2,10 +2,12 @@
 optional loggers. Needs the ecosystem extra; each test skips without the package it is about.
 
 Step counts are tiny: every MJX step compiles for seconds on the 2-core CPU, so the tests keep
-to one or two compiled programs each.
+to one or two compiled programs each, and Brax's trainers (run with `compat.install_brax_shims()`)
+to their three: reset, the training epoch and the evaluation.
 """
 
 import csv
+import functools
 import glob
 import os
 
@@ -16,8 +18,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
+from cmc_jax import compat, envs, runner, train  # noqa: E402
 from cmc_jax import config as C  # noqa: E402
-from cmc_jax import envs, runner, train  # noqa: E402
 
 CARTPOLE = "playground:CartpoleBalance"
 # Longer than any Brax episode below: Brax's EpisodeWrapper reads an env's own done as a
@@ -117,35 +119,101 @@ def test_brax_evaluator_runs_our_env_through_playground_wrapper(name):
         assert np.isfinite(metrics[k]), k
 
 
-def test_brax_ppo_trains_on_reach_state():
-    """Skips only while the installed Brax still calls jax.device_put_replicated (removed from
-    our JAX); any other failure fails, and the test runs as soon as a fixed Brax is installed."""
-    pytest.importorskip("brax")
+T_TRAIN = 10  # Brax's episode length in the trainer runs
+
+
+def _brax_trainer_metrics(train_fn, env, num_timesteps, **kw):
+    """Run a Brax trainer with our shim installed; its one progress report and its params."""
     wrapper = pytest.importorskip("mujoco_playground").wrapper
+    compat.install_brax_shims()  # Brax 0.14.2 calls jax.device_put_replicated (see compat)
+    reports = []
+    _, params, _ = train_fn(
+        env,
+        num_timesteps=num_timesteps,
+        episode_length=T_TRAIN,
+        wrap_env_fn=wrapper.wrap_for_brax_training,
+        num_envs=4,
+        num_eval_envs=2,
+        num_evals=1,
+        seed=0,
+        progress_fn=lambda step, metrics: reports.append((step, dict(metrics))),
+        **kw,
+    )
+    assert [step for step, _ in reports] == [num_timesteps]  # one report, after all the env steps
+    metrics = reports[0][1]
+    assert 0 < metrics["eval/avg_episode_length"] <= T_TRAIN
+    for k in ("eval/episode_reward", "eval/episode_success", "eval/episode_distance"):
+        assert np.isfinite(metrics[k]), (k, metrics)
+    for leaf in jax.tree.leaves(params):
+        assert np.isfinite(np.asarray(leaf)).all()
+    return metrics, params
+
+
+def test_brax_ppo_trains_on_reach_state():
+    """Brax's own PPO on our state reach: 5 updates of 40 env steps, 8-unit networks."""
+    pytest.importorskip("brax")
+    from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
 
     env = envs.make("reach", pixels=False, episode_length=LONG)
-    try:
-        _, _, metrics = ppo.train(
-            env,
-            num_timesteps=200,
-            episode_length=10,
-            wrap_env_fn=wrapper.wrap_for_brax_training,
-            num_envs=4,
-            unroll_length=5,
-            batch_size=4,
-            num_minibatches=2,
-            num_updates_per_batch=1,
-            num_evals=1,
-            num_eval_envs=2,
-            use_pmap_on_reset=False,
-            seed=0,
-        )
-    except AttributeError as e:
-        if "device_put_replicated" in str(e):
-            pytest.skip(f"the installed Brax needs a JAX it was written for: {e}")
-        raise
-    assert np.isfinite(metrics["eval/episode_reward"])
+    metrics, (_, policy, value) = _brax_trainer_metrics(
+        ppo.train,
+        env,
+        num_timesteps=200,  # batch_size * unroll_length * num_minibatches = 40 per update
+        unroll_length=5,
+        batch_size=4,
+        num_minibatches=2,
+        num_updates_per_batch=1,
+        use_pmap_on_reset=False,
+        network_factory=functools.partial(
+            ppo_networks.make_ppo_networks,
+            policy_hidden_layer_sizes=(8,),
+            value_hidden_layer_sizes=(8,),
+        ),
+    )
+    assert np.isfinite(metrics["training/policy_loss"])
+    # The obs dict's "state" entry in, a Gaussian's loc and scale per action out.
+    assert policy["params"]["hidden_0"]["kernel"].shape == (*env.observation_size["state"], 8)
+    assert policy["params"]["hidden_1"]["kernel"].shape == (8, 2 * env.action_size)
+    assert value["params"]["hidden_1"]["kernel"].shape == (8, 1)
+
+
+def test_brax_sac_trains_on_reach_state():
+    """Brax's own SAC on our state reach: 16 env steps of prefill, then 12 actor steps on 4
+    worlds with one update each, 8-unit networks."""
+    pytest.importorskip("brax")
+    wrapper = pytest.importorskip("mujoco_playground").wrapper
+    from brax.training.agents.sac import networks as sac_networks
+    from brax.training.agents.sac import train as sac
+
+    class StateObs(wrapper.Wrapper):
+        """Brax's SAC takes an array observation, not a dict: our state vector."""
+
+        def reset(self, rng):
+            s = self.env.reset(rng)
+            return s.replace(obs=s.obs["state"])
+
+        def step(self, state, action):
+            s = self.env.step(state, action)
+            return s.replace(obs=s.obs["state"])
+
+        @property
+        def observation_size(self):
+            return self.env.observation_size["state"][0]
+
+    env = StateObs(envs.make("reach", pixels=False, episode_length=LONG))
+    metrics, (_, policy) = _brax_trainer_metrics(
+        sac.train,
+        env,
+        num_timesteps=64,
+        batch_size=8,
+        min_replay_size=16,
+        max_replay_size=64,
+        network_factory=functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=(8,)),
+    )
+    assert np.isfinite(metrics["training/critic_loss"])
+    assert np.isfinite(metrics["training/actor_loss"])
+    assert policy["params"]["hidden_1"]["kernel"].shape == (8, 2 * env.action_size)
 
 
 # -- Playground's tasks in our trainer ------------------------------------------------------------
