@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import abc
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -22,6 +23,22 @@ from flax import struct
 from cmc_jax.envs.render import Renderer
 
 Observation = dict[str, jax.Array]
+
+_PACKAGE = Path(__file__).resolve().parents[1]
+# Where each task's MJCF is: inside the package in a wheel (pyproject.toml maps the top-level
+# assets/mjcf/ there), the top-level folder itself in a checkout (and so in an editable install).
+MJCF_DIRS = (_PACKAGE / "assets" / "mjcf", _PACKAGE.parent / "assets" / "mjcf")
+
+
+def mjcf_path(name: str) -> Path:
+    """The MJCF file `name` (e.g. "reach.xml") from the first of `MJCF_DIRS` that has it."""
+    for d in MJCF_DIRS:
+        if (d / name).is_file():
+            return d / name
+    raise FileNotFoundError(
+        f"no MJCF {name!r} in {[str(d) for d in MJCF_DIRS]}: a checkout keeps it in assets/mjcf/, "
+        "a wheel in cmc_jax/assets/mjcf/; reinstall from a checkout (pip install .)"
+    )
 
 
 @struct.dataclass

@@ -1,6 +1,6 @@
 """Vision-based grasping (Hafez et al., "Curious Meta-Controller", Sec. V-B), simulated with MJX.
 
-A seated child-sized humanoid (`cmc_jax/assets/mjcf/grasp.xml`) sweeps its right hand over a
+A seated child-sized humanoid (`assets/mjcf/grasp.xml`) sweeps its right hand over a
 table with one shoulder hinge and closes two index fingers and a thumb around a red glass, seen in
 64x32 RGB images (obs["pixels/view_0"], uint8 [32, 64, 3]) from behind and above its head.
 
@@ -73,7 +73,6 @@ discards those states.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -84,7 +83,7 @@ from mujoco import mjx
 from cmc_jax.config import REWARDS
 from cmc_jax.envs import base
 
-XML_PATH = Path(__file__).resolve().parents[1] / "assets" / "mjcf" / "grasp.xml"
+XML_PATH = base.mjcf_path("grasp.xml")
 
 IMAGE_HEIGHT, IMAGE_WIDTH = 32, 64
 """The paper's 64x32 (width x height) vision sensor."""

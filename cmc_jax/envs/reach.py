@@ -1,7 +1,7 @@
 """Vision-based random target reaching (Hafez et al., "Curious Meta-Controller", Sec. V-A).
 
 A planar 3-DoF arm with a two-finger gripper on a table reaches a red cylinder seen from a ceiling
-camera (84x84 RGB, the observation s_t). Model: `cmc_jax/assets/mjcf/reach.xml`.
+camera (84x84 RGB, the observation s_t). Model: `assets/mjcf/reach.xml`.
 
 Task:
   action a_t in [-1, 1]^3 (clipped), scaled by `max_step_deg` (20 degrees) and added to the joint
@@ -36,7 +36,6 @@ derived fields of `data` (xpos, site_xpos) are those at the start of the last su
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -45,9 +44,9 @@ import numpy as np
 from mujoco import mjx
 
 from cmc_jax.config import REWARDS
-from cmc_jax.envs.base import Env, State
+from cmc_jax.envs.base import Env, State, mjcf_path
 
-XML_PATH = Path(__file__).resolve().parents[1] / "assets" / "mjcf" / "reach.xml"
+XML_PATH = mjcf_path("reach.xml")
 
 N_SUBSTEPS = 5
 """Physics steps per env step: enough for a 20-degree target step to settle within 0.4 degrees."""
