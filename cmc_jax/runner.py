@@ -57,6 +57,54 @@ def config_from_dict(d: dict) -> Config:
     )
 
 
+def load_config(path: str) -> Config:
+    with open(path) as f:
+        return config_from_dict(json.load(f))
+
+
+# The fields a resume may change; every other field, one added tomorrow included, must be the
+# run's. None of these enters the jitted program (train.make_program reads env, agent and cmc only)
+# or the state restored from the checkpoint, so the resumed run still writes the rows of an
+# uninterrupted one.
+RESUMABLE_FIELDS = frozenset(
+    {
+        # The run's total: a larger one extends the run from its last checkpoint.
+        "train.episodes",
+        # Episodes between two logs; each episode is its own jitted call, so only the cadence of
+        # metrics.csv (and where --time-limit can stop) moves.
+        "train.episodes_per_chunk",
+        # When the host saves and how many saves it keeps: a save reads the state, never changes
+        # it, and a resume from any checkpoint gives the same rows.
+        "train.checkpoint_every",
+        "train.keep_checkpoints",
+    }
+)
+
+
+def config_diff(saved: Any, given: Any, prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """(dotted field, saved value, given value) of every leaf field where two configs differ,
+    read from the dataclasses themselves, so that a field added to a section is compared too."""
+    if dataclasses.is_dataclass(saved) and type(saved) is type(given):
+        return [
+            d
+            for f in dataclasses.fields(saved)
+            for d in config_diff(
+                getattr(saved, f.name), getattr(given, f.name), prefix + f.name + "."
+            )
+        ]
+    return [] if saved == given else [(prefix.rstrip("."), saved, given)]
+
+
+def check_resume(saved: Config, given: Config, cfg_path: str) -> None:
+    """Refuse a resume that would change the run: outside RESUMABLE_FIELDS, `given` must be the
+    config the run started with (the one in cfg_path)."""
+    changed = [d for d in config_diff(saved, given) if d[0] not in RESUMABLE_FIELDS]
+    if changed:
+        what = "; ".join(f"{f} is {a!r} in {cfg_path} but {b!r} was given" for f, a, b in changed)
+        flags = "the flag" if len(changed) == 1 else "the flags"
+        raise RunError(f"--resume: {what}; drop {flags} or start a new run")
+
+
 def _read_rows(path: str) -> list[dict]:
     if not os.path.exists(path):
         return []
@@ -204,18 +252,15 @@ def run(
     `time_limit_s`: stop at the last chunk boundary before this many seconds (predicted from the
     chunk just run; the first chunk, with the compile, always runs), with a checkpoint,
     so that `resume=True` continues (for machines lent by the command, as our GPU is).
+    `resume=True` continues the run in `out`; cfg must then be its config.json but for
+    RESUMABLE_FIELDS (RunError otherwise, before anything is written).
     `checkpoint=False` writes none (metrics.csv still grows chunk by chunk): for a last run that
     nothing will resume, where the replay would make each checkpoint gigabytes.
     """
-    prepare_out_dir(out, resume, overwrite)
     cfg_path = os.path.join(out, "config.json")
     if resume and os.path.exists(cfg_path):
-        with open(cfg_path) as f:
-            saved = config_from_dict(json.load(f))
-        # The run's total may grow on resume; everything else must be what the run started with.
-        cfg = dataclasses.replace(
-            saved, train=dataclasses.replace(saved.train, episodes=cfg.train.episodes)
-        )
+        check_resume(load_config(cfg_path), cfg, cfg_path)
+    prepare_out_dir(out, resume, overwrite)
     with open(cfg_path, "w") as f:
         json.dump(config_to_dict(cfg), f, indent=2)
     device = jax.devices()[0]

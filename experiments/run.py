@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from typing import Literal
 
@@ -39,7 +40,10 @@ class Args:
     out: str = "runs/default"
     """Output directory: config.json, metrics.csv, checkpoints/, plots/."""
     resume: bool = False
-    """Continue from the latest checkpoint in --out."""
+    """Continue from the latest checkpoint in --out, with the config in its config.json: a flag
+    that would change the run is refused; --episodes (to extend it), --time-limit, --logger,
+    --progress, --video, the chunk and checkpoint cadence, and --devices (rows equal to float
+    rounding) may change."""
     overwrite: bool = False
     """Delete a non-empty --out first (without it such a directory is refused)."""
     logger: Literal["csv", "tensorboard", "wandb"] = "csv"
@@ -72,21 +76,65 @@ def resolve(args: Args) -> C.Config:
     return C.replace(args.config, env=env, agent=agent, train=train)
 
 
-def parse(argv: list[str]) -> Args:
+def _preset_flag(argv: list[str]) -> str | None:
+    """The --preset passed on the command line (None when none was)."""
     pre = argparse.ArgumentParser(add_help=False)
-    pre.add_argument("--preset", default="fast")
-    known, _ = pre.parse_known_args(argv)
+    pre.add_argument("--preset", default=None)
+    return pre.parse_known_args(argv)[0].preset
+
+
+def parse(argv: list[str], base: C.Config | None = None) -> Args:
+    """The flags on top of `base` (default: the --preset's config)."""
+    name = _preset_flag(argv) or "fast"
     try:
-        base = C.preset(known.preset)
+        base = C.preset(name) if base is None else base
     except C.ConfigError as e:
         raise SystemExit(f"error: {e}") from None
-    return tyro.cli(Args, args=argv, default=Args(config=base, preset=known.preset))
+    return tyro.cli(Args, args=argv, default=Args(config=base, preset=name))
+
+
+def _saved_config_path(args: Args) -> str | None:
+    """The config.json of the run(s) that --resume continues (None when there is none yet)."""
+    dirs = [os.path.join(args.out, a) for a in C.ALGOS] if args.algo == "all" else [args.out]
+    paths = [os.path.join(d, "config.json") for d in dirs]
+    return next((p for p in paths if os.path.exists(p)), None)
+
+
+def resume_config(argv: list[str], args: Args) -> C.Config:
+    """The config a --resume asks for: the run's config.json with only the flags passed on top,
+    so that a default (the preset's included) never counts as a change; runner.run then refuses
+    any change outside runner.RESUMABLE_FIELDS. A --preset passed is a change wherever its config
+    differs from the run's: that is refused here, naming the preset; otherwise it changes
+    nothing (the preset's episodes included: only --episodes extends a run)."""
+    path = _saved_config_path(args)
+    if path is None:
+        return resolve(args)
+    saved = runner.load_config(path)
+    flags = resolve(parse(argv, base=saved))
+    preset = _preset_flag(argv)
+    if preset is None:
+        return flags
+    given = resolve(args)
+    flagged = {f for f, _, _ in runner.config_diff(saved, flags)}
+    by_preset = [
+        f"{f} {a!r} -> {b!r}"
+        for f, a, b in runner.config_diff(saved, given)
+        if f not in flagged and f not in runner.RESUMABLE_FIELDS
+    ]
+    if by_preset:
+        raise runner.RunError(
+            f"--resume: --preset {preset} changes {len(by_preset)} field(s) of the run in {path} "
+            f"(the run's value -> the preset's): {', '.join(by_preset)}; drop --preset or start "
+            "a new run"
+        )
+    return flags
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse(sys.argv[1:] if argv is None else argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse(argv)
     try:
-        cfg = resolve(args)
+        cfg = resume_config(argv, args) if args.resume else resolve(args)
         kw = dict(
             resume=args.resume,
             overwrite=args.overwrite,

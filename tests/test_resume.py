@@ -1,0 +1,198 @@
+"""--resume continues the run in --out unchanged: flags that would change it are refused.
+
+Every run here is the ci preset's reach CACLA+CMC with state observations (2 seeds, T = 10), so
+the tests share one compiled episode.
+"""
+
+import csv
+import dataclasses
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from cmc_jax import config as C
+from cmc_jax import runner
+from cmc_jax.checkpoint import Checkpointer
+from experiments import run
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def _argv(out, episodes):
+    return (
+        f"--preset ci --obs state --task reach --algo cacla+cmc --episodes {episodes} "
+        f"--out {out} --no-progress"
+    ).split()
+
+
+def _rows(out):
+    with open(os.path.join(out, "metrics.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _files(out):
+    """Every file of a run directory with its bytes: what a refused resume must leave alone."""
+    found = {}
+    for root, _, names in os.walk(out):
+        for name in names:
+            path = os.path.join(root, name)
+            with open(path, "rb") as f:
+                found[os.path.relpath(path, out)] = f.read()
+    return found
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished 2-episode run (tests that resume it work on a copy)."""
+    out = str(tmp_path_factory.mktemp("resume") / "run")
+    run.main(_argv(out, 2))
+    return out
+
+
+@pytest.mark.parametrize(
+    "flags, field, was, given",
+    [
+        ("--task grasp", "env.task", "'reach'", "'grasp'"),
+        ("--algo ddpg", "agent.algo", "'cacla+cmc'", "'ddpg'"),
+        ("--seeds 3", "train.seeds", "2", "3"),
+        ("--config.cmc.horizon 5", "cmc.horizon", "3", "5"),
+        ("--config.train.seed 7", "train.seed", "0", "7"),
+    ],
+)
+def test_a_flag_that_changes_the_run_is_refused_before_any_work(finished, flags, field, was, given):
+    before = _files(finished)
+    with pytest.raises(SystemExit) as e:
+        run.main(["--resume", "--out", finished, *flags.split()])
+    path = os.path.join(finished, "config.json")
+    # A string code: the process prints it and exits with status 1.
+    assert e.value.code == (
+        f"error: --resume: {field} is {was} in {path} but {given} was given; "
+        "drop the flag or start a new run"
+    )
+    assert _files(finished) == before
+
+
+def test_the_new_users_command_exits_non_zero_naming_every_change(finished):
+    before = _files(finished)
+    proc = subprocess.run(
+        [sys.executable, "-m", "experiments.run", "--resume", "--out", finished]
+        + ["--task", "grasp", "--algo", "ddpg", "--seeds", "3"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    err = proc.stderr.strip().splitlines()[-1]
+    for change in (
+        "env.task is 'reach'",
+        "but 'grasp' was given",
+        "agent.algo is 'cacla+cmc'",
+        "but 'ddpg' was given",
+        "train.seeds is 2",
+        "but 3 was given",
+    ):
+        assert change in err, err
+    assert _files(finished) == before
+
+
+def test_a_preset_that_changes_the_run_is_refused_naming_it(finished):
+    before = _files(finished)
+    with pytest.raises(SystemExit) as e:
+        run.main(["--resume", "--out", finished, "--preset", "fast"])
+    msg = e.value.code
+    assert msg.startswith("error: --resume: --preset fast changes"), msg
+    assert "env.obs 'state' -> 'pixels'" in msg and "env.episode_length 10 -> 50" in msg, msg
+    # The run's total is no change: a preset's episodes only extend (or keep) the run.
+    assert "train.episodes " not in msg
+    assert msg.endswith("drop --preset or start a new run")
+    assert _files(finished) == before
+
+
+def test_only_host_settings_change_and_the_run_goes_on_where_it_stopped(finished, tmp_path):
+    out = str(tmp_path / "run")
+    shutil.copytree(finished, out)
+    before = _rows(out)
+    saved = runner.load_config(os.path.join(out, "config.json"))
+    # No --preset and no --obs (their defaults are fast and pixels: a default must not count as
+    # a change); the same task, algo, seeds and preset again (the run's values: no change).
+    run.main(
+        ["--resume", "--out", out, "--episodes", "4", "--time-limit", "600", "--no-progress"]
+        + ["--config.train.checkpoint-every", "2", "--config.train.episodes-per-chunk", "2"]
+        + ["--task", "reach", "--algo", "cacla+cmc", "--seeds", "2"]
+    )
+    after = _rows(out)
+    assert after[: len(before)] == before
+    assert [(r["episode"], r["seed"]) for r in after[len(before) :]] == [
+        ("3", "0"),
+        ("3", "1"),
+        ("4", "0"),
+        ("4", "1"),
+    ]
+    resumed = runner.load_config(os.path.join(out, "config.json"))
+    assert resumed == C.replace(
+        saved, train={"episodes": 4, "checkpoint_every": 2, "episodes_per_chunk": 2}
+    )
+    assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 4
+    # The run's own preset and obs passed again are no change either, and the preset's episodes
+    # (2) do not shrink the run's total.
+    run.main(["--resume", "--out", out, *_argv(out, 4)[:4]])
+    assert runner.load_config(os.path.join(out, "config.json")) == resumed
+    assert _rows(out) == after
+
+
+def test_runner_refuses_a_changed_config_on_resume(finished):
+    saved = runner.load_config(os.path.join(finished, "config.json"))
+    before = _files(finished)
+    with pytest.raises(runner.RunError, match=r"env\.reward is 'sparse' .* but 'dense' was given"):
+        runner.run(C.replace(saved, env={"reward": "dense"}), finished, resume=True, plot=False)
+    assert _files(finished) == before
+
+
+def test_algo_all_resumes_each_variant_from_its_own_config(tmp_path):
+    saved = C.replace(C.ci(), env={"obs": "state"}, agent={"algo": "ddpg"})
+    os.makedirs(tmp_path / "ddpg")
+    with open(tmp_path / "ddpg" / "config.json", "w") as f:
+        json.dump(runner.config_to_dict(saved), f)
+    argv = ["--resume", "--algo", "all", "--out", str(tmp_path)]
+    assert run.resume_config(argv, run.parse(argv)) == saved
+    argv += ["--seeds", "3"]
+    given = run.resume_config(argv, run.parse(argv))
+    with pytest.raises(runner.RunError, match="train.seeds is 2 .* but 3 was given"):
+        runner.check_resume(saved, given, "config.json")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Section:
+    old: int = 1
+    added_later: tuple[int, ...] = (1,)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Config:
+    env: _Section = _Section()
+    train: _Section = _Section()
+
+
+def test_the_check_reads_the_fields_from_the_dataclasses():
+    """A field added to a config section tomorrow is compared without being listed anywhere."""
+    changed = _Config(env=_Section(added_later=(1, 2)), train=_Section(old=2))
+    assert runner.config_diff(_Config(), _Config()) == []
+    assert runner.config_diff(_Config(), changed) == [
+        ("env.added_later", (1,), (1, 2)),
+        ("train.old", 1, 2),
+    ]
+
+
+def test_every_resumable_field_is_a_config_field():
+    cfg = C.Config()
+    leaves = {
+        f"{s.name}.{f.name}"
+        for s in dataclasses.fields(cfg)
+        for f in dataclasses.fields(getattr(cfg, s.name))
+    }
+    assert leaves >= runner.RESUMABLE_FIELDS, runner.RESUMABLE_FIELDS - leaves
