@@ -273,6 +273,9 @@ def run(
     n_dev = num_devices(tc.seeds, devices)
     episode_fn = program.sharded(n_dev, tc.seed_axis)
     state = program.place(program.init_seeds(tc.seed, tc.seeds), n_dev)
+    # A restored state comes committed to its device(s); commit a fresh one too, so that both
+    # are one jit cache entry (else a resume compiles the episode again, in memory and on disk).
+    state = jax.device_put(state, jax.tree.map(lambda x: x.sharding, state))
     ckpt = Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
 
     done, wall0 = 0, 0.0

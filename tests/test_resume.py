@@ -15,7 +15,7 @@ import sys
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import runner
+from cmc_jax import runner, train
 from cmc_jax.checkpoint import Checkpointer
 from experiments import run
 
@@ -143,6 +143,18 @@ def test_only_host_settings_change_and_the_run_goes_on_where_it_stopped(finished
     run.main(["--resume", "--out", out, *_argv(out, 4)[:4]])
     assert runner.load_config(os.path.join(out, "config.json")) == resumed
     assert _rows(out) == after
+
+
+def test_a_resume_runs_the_compiled_episode_of_the_fresh_run(tmp_path):
+    """A restored state comes committed to its device; the fresh one must be too, or the resume
+    is a second jit cache entry and compiles the episode again (in memory and on disk)."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"episodes": 1})
+    episode_fn = train.make_program(cfg).sharded(1, cfg.train.seed_axis)
+    out = str(tmp_path / "run")
+    runner.run(cfg, out, progress=False, plot=False)
+    compiled = episode_fn._cache_size()
+    runner.run(C.replace(cfg, train={"episodes": 2}), out, resume=True, progress=False, plot=False)
+    assert episode_fn._cache_size() == compiled
 
 
 def test_runner_refuses_a_changed_config_on_resume(finished):
