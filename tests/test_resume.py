@@ -1,4 +1,5 @@
-"""--resume continues the run in --out unchanged: flags that would change it are refused.
+"""--resume continues the run in --out unchanged: flags that would change it are refused, and a run
+killed by SIGKILL in the middle of a checkpoint write resumes to the rows of an uninterrupted run.
 
 Every run here is the ci preset's reach CACLA+CMC with state observations (2 seeds, T = 10), so
 the tests share one compiled episode.
@@ -9,9 +10,12 @@ import dataclasses
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 
+import jax
 import pytest
 
 from cmc_jax import config as C
@@ -208,3 +212,78 @@ def test_every_resumable_field_is_a_config_field():
         for f in dataclasses.fields(getattr(cfg, s.name))
     }
     assert leaves >= runner.RESUMABLE_FIELDS, runner.RESUMABLE_FIELDS - leaves
+
+
+def _kill_during_a_save(proc, ckpt_dir, after, deadline):
+    """SIGKILL `proc` as soon as orbax's temporary folder of a checkpoint past episode `after`
+    appears; the episode of that checkpoint (None if the run ended first)."""
+    while proc.poll() is None and time.monotonic() < deadline:
+        names = os.listdir(ckpt_dir) if os.path.isdir(ckpt_dir) else []
+        steps = [int(n.split(".")[0]) for n in names if ".orbax-checkpoint-tmp" in n]
+        if steps and max(steps) > after:
+            proc.send_signal(signal.SIGKILL)
+            proc.wait()
+            return max(steps)
+        time.sleep(0.001)
+    proc.kill()
+    proc.wait()
+    return None
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGKILL"), reason="no SIGKILL on this platform")
+def test_sigkill_during_a_checkpoint_write_resumes_to_the_uninterrupted_rows(tmp_path):
+    """A real training process, killed while orbax writes a checkpoint (its temporary folder is
+    there for the tenths of a second a save takes; it is polled every ms), then resumed. The
+    fake leftover folder of test_train's test_resume_drops_rows_after_the_last_checkpoint is what
+    this kill really leaves."""
+    episodes = 6
+    out = str(tmp_path / "killed")
+    ckpt_dir = os.path.join(out, "checkpoints")
+    env = {
+        **os.environ,
+        "PYTHONPATH": REPO,
+        # The compile cache of the tests (conftest.py), so that the child compiles once ever.
+        "JAX_COMPILATION_CACHE_DIR": jax.config.jax_compilation_cache_dir,
+        "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0.5",
+    }
+    deadline = time.monotonic() + 240
+    # The ci preset saves after every episode. A kill that lands just after the rename completed
+    # the save misses the write: then the run is resumed and killed again at a later save.
+    killed, complete = None, 2
+    for attempt in range(3):
+        with open(tmp_path / f"child{attempt}.log", "w") as log:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", "experiments.run", *_argv(out, episodes)]
+                + (["--resume"] if attempt else []),
+                cwd=REPO,
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+            step = _kill_during_a_save(proc, ckpt_dir, complete, deadline)
+        assert step is not None, (tmp_path / f"child{attempt}.log").read_text()[-3000:]
+        complete = max(int(n) for n in os.listdir(ckpt_dir) if n.isdigit())
+        if complete < step:
+            killed = step
+            break
+    assert killed is not None, "every kill landed after its save had completed"
+    # Orbax's half-written folder is left behind and the latest complete checkpoint is the one
+    # before it, while metrics.csv already holds the killed episode's rows.
+    assert any(n.startswith(f"{killed}.orbax-checkpoint-tmp") for n in os.listdir(ckpt_dir))
+    ckpt = Checkpointer(ckpt_dir)
+    assert ckpt.latest() == complete == killed - 1
+    ckpt.close()
+    assert max(int(r["episode"]) for r in _rows(out)) == killed
+
+    run.main([*_argv(out, episodes), "--resume"])
+    straight = str(tmp_path / "straight")
+    run.main(_argv(straight, episodes))
+    a, b = _rows(straight), _rows(out)
+    assert [(r["episode"], r["seed"]) for r in a] == [(r["episode"], r["seed"]) for r in b]
+    assert len(a) == episodes * 2
+    for ra, rb in zip(a, b, strict=True):
+        for k in ("env_steps", "success", "return_ext", "planner_fraction"):
+            assert ra[k] == rb[k], (k, ra, rb)
+        for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error", "lp"):
+            x, y = float(ra[k]), float(rb[k])
+            assert abs(x - y) <= 1e-5 * max(abs(x), 1e-12), (k, ra, rb)
