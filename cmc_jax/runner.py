@@ -255,31 +255,42 @@ def prepare_out_dir(out: str, resume: bool, overwrite: bool) -> None:
     os.makedirs(os.path.join(out, "plots"), exist_ok=True)
 
 
-def parse_sweep(specs: Sequence[str]) -> dict[str, tuple[float, ...]]:
-    """`["cmc.plan_lr=0.01,0.1,1", ...]` -> {"cmc.plan_lr": (0.01, 0.1, 1.0), ...}, checked."""
-    sweep: dict[str, tuple[float, ...]] = {}
+def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
+    """`["cmc.plan_lr=0.01,0.1,1", "agent.algo=ddpg,cacla+cmc"]` -> {"cmc.plan_lr": (0.01, 0.1,
+    1.0), "agent.algo": ("ddpg", "cacla+cmc")}, checked against train.SWEEPABLE (numbers) and
+    train.CHOICES (named choices)."""
+    sweep: dict[str, tuple] = {}
     for spec in specs:
         field, sep, values = spec.partition("=")
         field = field.strip().removeprefix("config.").replace("-", "_")
         if not sep or not values:
             raise RunError(f"--sweep {spec!r}: write FIELD=V1,V2,... e.g. cmc.plan_lr=0.01,0.1")
-        if field not in train.SWEEPABLE:
-            raise RunError(
-                f"--sweep {spec!r}: {field!r} cannot vary inside one program; per-run fields are "
-                f"{sorted(train.SWEEPABLE)}"
-            )
         if field in sweep:
             raise RunError(f"--sweep names {field!r} twice")
+        items = tuple(v.strip() for v in values.split(","))
+        if field in train.CHOICES:
+            bad = [v for v in items if v not in train.CHOICES[field]]
+            if bad:
+                raise RunError(f"--sweep {spec!r}: {bad} not among {train.CHOICES[field]}")
+            sweep[field] = items
+            continue
+        if field not in train.SWEEPABLE:
+            per_run = sorted(train.SWEEPABLE) + sorted(train.CHOICES)
+            raise RunError(
+                f"--sweep {spec!r}: {field!r} cannot vary inside one program; per-run fields are "
+                f"{per_run}"
+            )
         try:
-            sweep[field] = tuple(float(v) for v in values.split(","))
+            sweep[field] = tuple(float(v) for v in items)
         except ValueError:
             raise RunError(f"--sweep {spec!r}: the values must be numbers") from None
     return sweep
 
 
-def sweep_variants(cfg: Config, sweep: dict[str, tuple[float, ...]]) -> list[tuple[str, Config]]:
-    """(name, config) of every point of the sweep's grid, in the order of the runs axis; the name
-    is the directory of its metrics ("plan_lr=0.01_decay=0.1"). No sweep: one unnamed variant."""
+def sweep_variants(cfg: Config, sweep: dict[str, tuple]) -> list[tuple[str, Config]]:
+    """(name, config) of every point of the sweep's grid, in the order of the runs axis. The name
+    is the point's directory under the sweep's: a choice by its value, a number as field=value,
+    nested in the sweep's order ("sparse/cacla+cmc/plan_lr=0.01"). No sweep: one unnamed point."""
     if not sweep:
         return [("", cfg)]
     variants = []
@@ -289,9 +300,14 @@ def sweep_variants(cfg: Config, sweep: dict[str, tuple[float, ...]]) -> list[tup
         for field, v in zip(sweep, values, strict=True):
             section, name = field.split(".")
             over.setdefault(section, {})[name] = v
-            parts.append(f"{name}={v:g}")
-        variants.append(("_".join(parts), replace_config(cfg, **over)))
+            parts.append(v if field in train.CHOICES else f"{name}={v:g}")
+        variants.append((os.path.join(*parts), replace_config(cfg, **over)))
     return variants
+
+
+def is_mixed(sweep: dict[str, tuple] | None) -> bool:
+    """Whether the sweep's runs differ in a choice (train.Program.mixed)."""
+    return any(f in train.CHOICES and len(v) > 1 for f, v in (sweep or {}).items())
 
 
 def run(
@@ -318,10 +334,11 @@ def run(
     RESUMABLE_FIELDS (RunError otherwise, before anything is written).
     `checkpoint=False` writes none (metrics.csv still grows chunk by chunk): for a last run that
     nothing will resume, where the replay would make each checkpoint gigabytes.
-    `sweep` ({"cmc.plan_lr": (0.01, 0.1)}, fields of train.SWEEPABLE): every point of the grid
-    runs its seeds inside the same program, one runs axis of points x seeds; each point writes
-    out/<name>/ (config.json with its values, metrics.csv, plots/) as a run alone would, and the
-    sweep's checkpoints and out/sweep.json sit in out.
+    `sweep` ({"cmc.plan_lr": (0.01, 0.1), "agent.algo": ("ddpg", "cacla+cmc")}: fields of
+    train.SWEEPABLE and train.CHOICES): every point of the grid runs its seeds inside the same
+    program, one runs axis of points x seeds; each point writes out/<name>/ (config.json with its
+    values, metrics.csv, plots/) as a run alone would, and the sweep's checkpoints and
+    out/sweep.json sit in out.
     """
     cfg_path = os.path.join(out, "config.json")
     sweep_path = os.path.join(out, "sweep.json")
@@ -356,7 +373,7 @@ def run(
             json.dump({**info, "sweep": sweep_path if name else None}, f)
         dirs.append(vdir)
 
-    program = train.make_program(cfg)
+    program = train.make_program(cfg, mixed=is_mixed(sweep))
     tc = cfg.train
     seeds, runs = tc.seeds, tc.seeds * len(variants)
     n_dev = num_devices(runs, devices)
@@ -492,12 +509,3 @@ def rollout_video(cfg: Config, out: str, path: str, seed_index: int = 0, fps: in
     frames = frames.repeat(scale, axis=1).repeat(scale, axis=2)
     imageio.mimsave(path, list(frames), duration=1.0 / fps, loop=0)
     return path
-
-
-def run_all(cfg: Config, out: str, algos: Sequence[str], **kw) -> list[dict]:
-    """`--algo all`: each variant one after another into out/<algo>/."""
-    summaries = []
-    for algo in algos:
-        c = dataclasses.replace(cfg, agent=dataclasses.replace(cfg.agent, algo=algo))
-        summaries.append(run(c, os.path.join(out, algo), **kw))
-    return summaries

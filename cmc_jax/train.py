@@ -45,7 +45,7 @@ from flax import struct
 
 from cmc_jax import agents, envs, replay
 from cmc_jax.cmc import curiosity, model, planner
-from cmc_jax.config import Config, plan_action_scale
+from cmc_jax.config import ALGOS, REWARDS, Config, plan_action_scale
 
 PIXELS = "pixels/view_0"
 
@@ -82,6 +82,13 @@ class RunParams:
     """D of eq. 11 (CMCConfig.decay)."""
     r_int_forget: jax.Array
     """rho of the 'max_abs_lp' scaling (CMCConfig.r_int_forget)."""
+    actor_rule: jax.Array
+    """int32: agents.RULE_INDEX of the run's actor rule (AgentConfig.algo: DDPG or CACLA)."""
+    cmc: jax.Array
+    """bool: CMC on (AgentConfig.algo '+cmc'). Off: the planner is never chosen, r_int is not
+    added, the latent model and LP stay at their start (the rows of a model-free run)."""
+    sparse: jax.Array
+    """bool: the sparse reward setting (EnvConfig.reward), else the dense one."""
 
 
 SWEEPABLE = {
@@ -91,17 +98,24 @@ SWEEPABLE = {
     "cmc.decay": "decay",
     "cmc.r_int_forget": "r_int_forget",
 }
-"""Config fields (section.field) a sweep may vary inside one program -> their RunParams field."""
+"""Numeric config fields (section.field) a sweep may vary inside one program -> RunParams."""
+CHOICES = {"agent.algo": ALGOS, "env.reward": REWARDS}
+"""Choice fields a sweep may vary inside one program (a 'mixed' Program: both actor rules, the
+CMC parts for every run, both rewards), with their values."""
 
 
 def run_params(cfg: Config) -> RunParams:
     """The RunParams that cfg gives (one run)."""
     section = {"agent": cfg.agent, "cmc": cfg.cmc}
+    numeric = {
+        name: jnp.asarray(getattr(section[key.split(".")[0]], key.split(".")[1]), jnp.float32)
+        for key, name in SWEEPABLE.items()
+    }
     return RunParams(
-        **{
-            name: jnp.asarray(getattr(section[key.split(".")[0]], key.split(".")[1]), jnp.float32)
-            for key, name in SWEEPABLE.items()
-        }
+        **numeric,
+        actor_rule=jnp.asarray(agents.RULE_INDEX[cfg.agent.actor_rule], jnp.int32),
+        cmc=jnp.asarray(cfg.agent.uses_cmc),
+        sparse=jnp.asarray(cfg.env.reward == "sparse"),
     )
 
 
@@ -144,6 +158,14 @@ class Program:
     agent: agents.Agent
     latent_model: model.LatentModel
     obs_key: str
+    mixed: bool = False
+    """Runs differ in their actor rule, CMC switch or reward (RunParams): the program computes
+    both actor losses, the CMC parts and both rewards for every run and selects by its values."""
+
+    @property
+    def with_cmc(self) -> bool:
+        """Whether the program computes the planner, the model and LP (for some run)."""
+        return self.cfg.agent.uses_cmc or self.mixed
 
     # -- construction --------------------------------------------------------------------------
     @property
@@ -156,8 +178,9 @@ class Program:
         k_agent, k_model, k_rng = jax.random.split(key, 3)
         obs_spec = jax.eval_shape(self.env.reset, k_rng).obs[self.obs_key]
         a = self.cfg.agent
+        hp = run_params(self.cfg) if hp is None else hp
         return TrainState(
-            agent=self.agent.init(k_agent),
+            agent=self.agent.init(k_agent).replace(actor_rule=hp.actor_rule),
             model=model.init_state(self.latent_model, self.cfg.cmc, k_model),
             curiosity=curiosity.init(self.cfg.cmc),
             replay=replay.init(
@@ -166,7 +189,7 @@ class Program:
             rng=k_rng,
             episode=jnp.zeros((), jnp.int32),
             global_step=jnp.zeros((), jnp.int32),
-            hp=run_params(self.cfg) if hp is None else hp,
+            hp=hp,
         )
 
     # -- one step's pieces ---------------------------------------------------------------------
@@ -182,7 +205,7 @@ class Program:
         whether or not the planner acts (zeros without CMC)."""
         params = state.agent.params
         actor_action = self.agent.act(params, phi[None])[0]
-        if self.cfg.agent.uses_cmc:
+        if self.with_cmc:
             c = self.cfg.cmc
             plan_action, info = planner.plan(
                 self.latent_model,
@@ -197,12 +220,16 @@ class Program:
                 loss=c.plan_loss,
                 clip=c.plan_clip,
             )
+            # A run with CMC off keeps LP at l < 0 (its curiosity never updates), so this switch
+            # never picks its planner.
             use_plan = state.curiosity.lp >= 0.0
             action = curiosity.select_action(state.curiosity.lp, plan_action, actor_action)
             diag = {
                 "plan_shift": jnp.linalg.norm(plan_action - actor_action),
                 "plan_gain": 1.0 - info.loss_final / jnp.maximum(info.loss_init, 1e-12),
             }
+            if self.mixed:
+                diag = {k: jnp.where(state.hp.cmc, v, 0.0) for k, v in diag.items()}
         else:
             use_plan = jnp.zeros((), bool)
             action = actor_action
@@ -244,7 +271,7 @@ class Program:
         if a.target_update == "per_phase":
             agent_state = self.agent.update_targets(agent_state, a.tau)
         new = state.replace(agent=agent_state)
-        if a.uses_cmc and c.model_updates_per_step > 0:
+        if self.with_cmc and c.model_updates_per_step > 0:
             update_model = model.make_model_update(self.latent_model, c)
             scale = self.action_scale
 
@@ -262,8 +289,11 @@ class Program:
             model_state, model_losses = jax.lax.scan(
                 model_step, state.model, jax.random.split(k_m, c.model_updates_per_step)
             )
-            new = new.replace(model=model_state)
             losses["model_loss"] = jnp.mean(model_losses)
+            if self.mixed:  # a run with CMC off keeps its model untouched
+                model_state = _select(state.hp.cmc, model_state, state.model)
+                losses["model_loss"] = jnp.where(state.hp.cmc, losses["model_loss"], 0.0)
+            new = new.replace(model=model_state)
         else:
             losses["model_loss"] = jnp.zeros(())
         return new, losses
@@ -307,11 +337,14 @@ class Program:
             next_env = self.env.step(env_state, action)
             next_obs = next_env.obs[self.obs_key]
             r_ext = next_env.reward
+            if self.mixed and "reward/sparse" in next_env.metrics:
+                m = next_env.metrics
+                r_ext = jnp.where(state.hp.sparse, m["reward/sparse"], m["reward/dense"])
             # Terminal (no bootstrap) on success or topple; a time-limit truncation bootstraps.
             truncated = next_env.info.get("truncation", jnp.zeros(()))
             discount = 1.0 - next_env.done * (1.0 - truncated)
 
-            if cfg.agent.uses_cmc:
+            if self.with_cmc:
                 phi_next = self._encode1(state.agent.params, next_obs)
                 e_prd = model.prediction_error(
                     self.latent_model,
@@ -327,6 +360,11 @@ class Program:
                 )
                 t_decay = curiosity.decay_time(t + 1, state.global_step + 1, cfg.cmc)
                 reward = curiosity.total_reward(r_ext, r_int, t_decay, state.hp.decay)
+                if self.mixed:  # CMC off: what a model-free run computes (the else below)
+                    on = state.hp.cmc
+                    cur = _select(on, cur, state.curiosity)
+                    lp, e_prd = jnp.where(on, lp, lp_init), jnp.where(on, e_prd, 0.0)
+                    r_int, reward = jnp.where(on, r_int, 0.0), jnp.where(on, reward, r_ext)
             else:
                 cur, lp, e_prd = state.curiosity, lp_init, jnp.zeros(())
                 r_int, reward = jnp.zeros(()), r_ext
@@ -432,9 +470,7 @@ class Program:
             return jax.jit(jax.vmap(self.init))(keys)
         variants = max(jnp.size(x) for x in jax.tree.leaves(run_params))
         hp = jax.tree.map(
-            lambda x: jnp.repeat(
-                jnp.broadcast_to(jnp.asarray(x, jnp.float32), (variants,)), num_seeds
-            ),
+            lambda x: jnp.repeat(jnp.broadcast_to(jnp.asarray(x), (variants,)), num_seeds),
             run_params,
         )
         return jax.jit(jax.vmap(self.init))(jnp.tile(keys, (variants, 1)), hp)
@@ -486,21 +522,23 @@ def _episode_metrics(s: dict[str, jax.Array]) -> dict[str, jax.Array]:
     return out
 
 
-def make_program(cfg: Config) -> Program:
+def make_program(cfg: Config, mixed: bool = False) -> Program:
     """The program of cfg. Only env, agent and cmc settings shape it, so runs that differ in their
-    train settings (episodes, seeds, ...) share one Program and its compiled episode."""
-    return _make_program(cfg.env, cfg.agent, cfg.cmc)
+    train settings (episodes, seeds, ...) share one Program and its compiled episode. `mixed`:
+    runs may differ in actor rule, CMC and reward too (Program.mixed)."""
+    return _make_program(cfg.env, cfg.agent, cfg.cmc, mixed)
 
 
 @functools.lru_cache(maxsize=8)
-def _make_program(env_cfg, agent_cfg, cmc_cfg) -> Program:
+def _make_program(env_cfg, agent_cfg, cmc_cfg, mixed=False) -> Program:
     cfg = Config(env=env_cfg, agent=agent_cfg, cmc=cmc_cfg)
     env = make_env(cfg)
     obs_key = PIXELS if cfg.env.obs == "pixels" else "state"
     obs_spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[obs_key]
-    agent = agents.make_agent(cfg.agent, tuple(obs_spec.shape), obs_spec.dtype, env.action_size)
+    make = agents.make_mixed_agent if mixed else agents.make_agent
+    agent = make(cfg.agent, tuple(obs_spec.shape), obs_spec.dtype, env.action_size)
     latent = model.make_model(cfg.cmc, cfg.agent.latent_dim, env.action_size)
-    return Program(cfg=cfg, env=env, agent=agent, latent_model=latent, obs_key=obs_key)
+    return Program(cfg=cfg, env=env, agent=agent, latent_model=latent, obs_key=obs_key, mixed=mixed)
 
 
 clear_program_cache = _make_program.cache_clear

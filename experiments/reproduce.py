@@ -1,6 +1,6 @@
 """Reproduce the paper's experiments: `python -m experiments.reproduce --figure 5 --budget short`.
 
-Runs the sweeps a figure needs (the four algos, 5 seeds in one program each), resuming any run
+Runs the sweeps a figure needs (a setting's four algos x 5 seeds as ONE program), resuming any run
 already in `--root` (so a budget that does not fit one 10-minute GPU command continues in the
 next), then writes `results/figN.png` and updates `results/REPRODUCTION.md` with a table of the
 paper's value against ours for every claim of that figure.
@@ -115,6 +115,29 @@ def _run(cfg, out, progress, time_limit, checkpoint=True) -> None:
         plot=False,
         time_limit_s=time_limit,
         checkpoint=checkpoint,
+    )
+
+
+def _settings(todo):
+    """(setting directory, its first config, its algos) of the runs, in order: the algos of one
+    setting are the points of one sweep, whose directories are exactly the runs' (run_dir)."""
+    groups: dict[str, tuple[C.Config, list[str]]] = {}
+    for cfg, out in todo:
+        groups.setdefault(os.path.dirname(out), (cfg, []))[1].append(cfg.agent.algo)
+    return [(d, cfg, algos) for d, (cfg, algos) in groups.items()]
+
+
+def _run_sweep(cfg, setting_dir, algos, time_limit, checkpoint=True) -> None:
+    """A setting's algos x seeds as ONE program (runner.run's sweep over agent.algo)."""
+    runner.run(
+        cfg,
+        setting_dir,
+        resume=os.path.exists(os.path.join(setting_dir, "sweep.json")),
+        progress=True,
+        plot=False,
+        time_limit_s=time_limit,
+        checkpoint=checkpoint,
+        sweep={"agent.algo": tuple(algos)},
     )
 
 
@@ -299,7 +322,11 @@ def main(argv=None):
     p.add_argument("--only", default=None, help="comma-separated task_reward settings to run")
     p.add_argument("--no-run", action="store_true", help="only plot and tabulate existing runs")
     p.add_argument("--episodes", type=int, default=None, help="override the budget's episodes")
-    p.add_argument("--parallel", action="store_true", help="all runs at once, one process each")
+    p.add_argument(
+        "--parallel",
+        action="store_true",
+        help="all runs at once, one process each (default: each setting's algos one program)",
+    )
     p.add_argument("--time-limit", type=float, default=None, help="seconds per run (resumable)")
     p.add_argument(
         "--no-checkpoint",
@@ -327,9 +354,14 @@ def main(argv=None):
             todo.append((cfg, out))
         if a.parallel:
             _run_parallel(todo, a.time_limit, checkpoint=not a.no_checkpoint)
-        for cfg, out in [] if a.parallel else todo:
-            print(f"== {cfg.env.task}_{cfg.env.reward} {cfg.agent.algo} -> {out}", flush=True)
-            _run(cfg, out, progress=True, time_limit=a.time_limit, checkpoint=not a.no_checkpoint)
+        elif a.figure == "10":  # H shapes the program: one program per horizon
+            for cfg, out in todo:
+                print(f"== grasp_sparse H={cfg.cmc.horizon} -> {out}", flush=True)
+                _run(cfg, out, True, a.time_limit, checkpoint=not a.no_checkpoint)
+        else:
+            for setting_dir, cfg, algos in _settings(todo):
+                print(f"== {setting_dir}: {', '.join(algos)} as one program", flush=True)
+                _run_sweep(cfg, setting_dir, algos, a.time_limit, not a.no_checkpoint)
     png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, f"fig{a.figure}.png"))
     md = os.path.join(a.results, "REPRODUCTION.md")
     write_table(md, a.budget, table(a.budget, a.root))

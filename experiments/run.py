@@ -30,9 +30,9 @@ class Args:
     task: str | None = None
     """reach | grasp | playground:<EnvName> (a Playground env, --obs state) (default: reach)."""
     algo: str | None = None
-    """ddpg | cacla | ddpg+cmc | cacla+cmc | all (the four one after another, into OUT/<algo>)."""
+    """ddpg | cacla | ddpg+cmc | cacla+cmc | all (the four as ONE program, into OUT/<algo>)."""
     reward: str | None = None
-    """dense | sparse (default: the preset's, sparse)."""
+    """dense | sparse | both (both as one program, into OUT/<reward>/) (default: the preset's)."""
     obs: str | None = None
     """pixels | state (default: the preset's, pixels)."""
     seeds: int | None = None
@@ -69,7 +69,7 @@ def resolve(args: Args) -> C.Config:
     env, agent, train = {}, {}, {}
     if args.task is not None:
         env["task"] = args.task
-    if args.reward is not None:
+    if args.reward is not None and args.reward != "both":
         env["reward"] = args.reward
     if args.obs is not None:
         env["obs"] = args.obs
@@ -100,10 +100,9 @@ def parse(argv: list[str], base: C.Config | None = None) -> Args:
 
 
 def _saved_config_path(args: Args) -> str | None:
-    """The config.json of the run(s) that --resume continues (None when there is none yet)."""
-    dirs = [os.path.join(args.out, a) for a in C.ALGOS] if args.algo == "all" else [args.out]
-    paths = [os.path.join(d, "config.json") for d in dirs]
-    return next((p for p in paths if os.path.exists(p)), None)
+    """The config.json of the run (or sweep) that --resume continues (None when none yet)."""
+    path = os.path.join(args.out, "config.json")
+    return path if os.path.exists(path) else None
 
 
 def resume_config(argv: list[str], args: Args) -> C.Config:
@@ -149,17 +148,17 @@ def main(argv: list[str] | None = None) -> None:
             devices=args.devices,
             time_limit_s=args.time_limit,
         )
-        if args.sweep:
-            kw["sweep"] = runner.parse_sweep(args.sweep)
+        specs = list(args.sweep)
         if args.algo == "all":
-            runner.run_all(cfg, args.out, C.ALGOS, **kw)
-        else:
-            summary = runner.run(cfg, args.out, **kw)
-            print(
-                f"done: {summary['episodes']} episodes in {summary['wall_s']:.1f} s -> {args.out}"
-            )
-            if args.video:
-                print("video:", runner.rollout_video(cfg, args.out, args.video))
+            specs.append("agent.algo=" + ",".join(C.ALGOS))
+        if args.reward == "both":
+            specs.append("env.reward=" + ",".join(C.REWARDS))
+        if specs:
+            kw["sweep"] = runner.parse_sweep(specs)
+        summary = runner.run(cfg, args.out, **kw)
+        print(f"done: {summary['episodes']} episodes in {summary['wall_s']:.1f} s -> {args.out}")
+        if args.video and not specs:
+            print("video:", runner.rollout_video(cfg, args.out, args.video))
     except (C.ConfigError, runner.RunError) as e:
         raise SystemExit(f"error: {e}") from None
 

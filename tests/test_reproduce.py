@@ -100,3 +100,27 @@ def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
     assert [c.cmc.horizon for c, _ in ten] == list(reproduce.HORIZONS)
     assert len({out for _, out in ten}) == 5  # one directory per horizon
     assert np.all([c.env.task == "grasp" for c, _ in ten])
+
+
+def test_a_settings_four_algos_run_as_one_program_into_the_run_dirs(tmp_path, monkeypatch):
+    """reproduce runs each setting's algos as one sweep whose points are the run directories the
+    table and figures read (smoke budget, state observations to stay cheap)."""
+    root, res = str(tmp_path / "runs"), str(tmp_path / "results")
+    real = reproduce._config
+
+    def state_config(*args, **kw):
+        return C.replace(real(*args, **kw), env={"obs": "state"})
+
+    monkeypatch.setattr(reproduce, "_config", state_config)
+    argv = ["--figure", "5", "--budget", "smoke", "--only", "reach_sparse"]
+    reproduce.main([*argv, "--episodes", "2", "--root", root, "--results", res])
+    setting = os.path.dirname(reproduce.run_dir(root, "smoke", "reach", "sparse", "ddpg"))
+    with open(os.path.join(setting, "sweep.json")) as f:
+        assert json.load(f)["sweep"] == {"agent.algo": list(C.ALGOS)}
+    for algo in C.ALGOS:
+        d = reproduce.run_dir(root, "smoke", "reach", "sparse", algo)
+        with open(os.path.join(d, "config.json")) as f:
+            assert json.load(f)["agent"]["algo"] == algo
+        assert reproduce.final_reward(d)["episodes"] == 2
+    with open(os.path.join(res, "REPRODUCTION.md")) as f:
+        assert f.read().count("| 5 | reach | sparse |") == 4

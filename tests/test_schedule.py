@@ -3,6 +3,7 @@ preset on both tasks and observation types, and per-run values (a sweep) inside 
 
 import csv
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -164,3 +165,43 @@ def test_config_json_from_before_the_new_fields_reads_as_what_it_ran():
     assert old.cmc.plan_units == "normalised" and old.cmc.r_int_forget == 1.0
     assert old.agent.target_update == "per_gradient_step"
     assert runner.config_from_dict(runner.config_to_dict(C.fast())) == C.fast()
+
+
+def _metrics(out):
+    with open(os.path.join(out, "metrics.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_mixed_sweep_gives_each_run_the_rows_it_has_alone(tmp_path):
+    """Actor rule, CMC on/off, reward and alpha as per-run data in ONE program: each point's rows
+    are those of the same config run alone (counts and returns exactly, losses to 1e-5)."""
+    cfg = C.replace(
+        C.ci(), env={"obs": "state"}, train={"seeds": 1, "episodes": 2, "seed_axis": "map"}
+    )
+    sweep = {
+        "agent.algo": ("ddpg", "cacla+cmc"),
+        "env.reward": ("dense", "sparse"),
+        "cmc.plan_lr": (0.01, 3.0),
+    }
+    root = str(tmp_path / "sweep")
+    runner.run(cfg, root, progress=False, plot=False, sweep=sweep)
+    names = [n for n, _ in runner.sweep_variants(cfg, sweep)]
+    assert names[0] == os.path.join("ddpg", "dense", "plan_lr=0.01") and len(names) == 8
+    for algo, reward, alpha in (
+        ("ddpg", "dense", 0.01),
+        ("cacla+cmc", "sparse", 0.01),
+        ("cacla+cmc", "sparse", 3.0),
+        ("cacla+cmc", "dense", 3.0),
+    ):
+        alone = str(tmp_path / f"{algo}_{reward}_{alpha}")
+        one = C.replace(cfg, agent={"algo": algo}, env={"reward": reward}, cmc={"plan_lr": alpha})
+        runner.run(one, alone, progress=False, plot=False)
+        point = os.path.join(root, algo, reward, f"plan_lr={alpha:g}")
+        with open(os.path.join(point, "config.json")) as f:
+            assert runner.config_from_dict(json.load(f)) == one
+        for a, b in zip(_metrics(alone), _metrics(point), strict=True):
+            for k in ("episode", "seed", "env_steps", "success", "return_ext", "planner_fraction"):
+                assert a[k] == b[k], (algo, reward, alpha, k, a[k], b[k])
+            for k in train.METRIC_NAMES:
+                x, y = float(a[k]), float(b[k])
+                assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (algo, reward, alpha, k, x, y)

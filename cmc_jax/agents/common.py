@@ -34,6 +34,9 @@ from cmc_jax.config import AgentConfig
 from cmc_jax.networks import Networks, make_networks, preprocess
 from cmc_jax.replay import Transition
 
+RULE_INDEX = {"ddpg": 0, "cacla": 1}
+"""AgentState.actor_rule of each actor rule."""
+
 
 @struct.dataclass
 class Params:
@@ -58,6 +61,9 @@ class AgentState:
     critic_opt_state: optax.OptState  # over params with actor=None: omega, omega~, theta^Q
     actor_opt_state: optax.OptState  # over theta^mu
     steps: jax.Array
+    actor_rule: jax.Array
+    """int32 []: RULE_INDEX of this run's actor rule; only an agent of both rules reads it
+    (agents.make_mixed_agent: the rule is per-run data in a sweep)."""
 
 
 @struct.dataclass
@@ -75,6 +81,7 @@ class ActorBatch:
     discount_t: jax.Array
     phi_t: jax.Array | None
     y_t: jax.Array | None = None
+    rule: jax.Array | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -199,6 +206,7 @@ def build_agent(
             critic_opt_state=critic_opt.init(_learner(params)),
             actor_opt_state=actor_opt.init(params.actor),
             steps=jnp.zeros((), jnp.int32),
+            actor_rule=jnp.asarray(RULE_INDEX[cfg.actor_rule], jnp.int32),
         )
 
     def td_target_of(target: Params, batch: Transition) -> jax.Array:
@@ -245,6 +253,7 @@ def build_agent(
             discount_t=batch.discount,
             phi_t=phi_t,
             y_t=None if y is None else jax.lax.stop_gradient(y),
+            rule=state.actor_rule,
         )
         return jax.value_and_grad(rule.loss)(params.actor, params.critic, actor_batch)
 
