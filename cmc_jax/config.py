@@ -56,6 +56,13 @@ def _check(cond: bool, msg: str) -> None:
         raise ConfigError(msg)
 
 
+def _check_choices(section: object, **choices: tuple[str, ...]) -> None:
+    """Each named field of `section` must be one of its choices."""
+    for name, options in choices.items():
+        value = getattr(section, name)
+        _check(value in options, f"unknown {name} {value!r}; choose one of {options}")
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     task: str = "reach"
@@ -190,32 +197,17 @@ class AgentConfig:
         _check(self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}")
         _check(self.updates_per_step >= 0, "updates_per_step must be >= 0")
         _check(
-            self.learn_every in LEARN_EVERY,
-            f"unknown learn_every {self.learn_every!r}; choose one of {LEARN_EVERY}",
-        )
-        _check(
             self.actor_updates is None or self.actor_updates >= 0,
             f"actor_updates must be None or >= 0, got {self.actor_updates}",
         )
-        _check(
-            self.target_update in TARGET_UPDATES,
-            f"unknown target_update {self.target_update!r}; choose one of {TARGET_UPDATES}",
-        )
-        _check(
-            self.actor_activation in ("relu", "tanh"),
-            f"unknown actor_activation {self.actor_activation!r}; choose 'relu' or 'tanh'",
-        )
-        _check(
-            self.decoder_output in ("linear", "sigmoid"),
-            f"unknown decoder_output {self.decoder_output!r}; choose 'linear' or 'sigmoid'",
-        )
-        _check(
-            self.cacla_advantage in ("paper", "td_error"),
-            f"unknown cacla_advantage {self.cacla_advantage!r}; choose 'paper' or 'td_error'",
-        )
-        _check(
-            self.cacla_mean in ("batch", "positives"),
-            f"unknown cacla_mean {self.cacla_mean!r}; choose 'batch' or 'positives'",
+        _check_choices(
+            self,
+            learn_every=LEARN_EVERY,
+            target_update=TARGET_UPDATES,
+            actor_activation=("relu", "tanh"),
+            decoder_output=("linear", "sigmoid"),
+            cacla_advantage=("paper", "td_error"),
+            cacla_mean=("batch", "positives"),
         )
         _check(
             self.replay_capacity >= self.batch_size,
@@ -328,14 +320,14 @@ class CMCConfig:
             "decay_clock must be 'episode_step' or 'global_step'",
         )
         _check(self.model_updates_per_step >= 0, "model_updates_per_step must be >= 0")
-        for name, value, choices in (
-            ("model_heads", self.model_heads, ("linear", "bounded")),
-            ("plan_units", self.plan_units, PLAN_UNITS),
-            ("plan_loss", self.plan_loss, PLAN_LOSSES),
-            ("prediction_error", self.prediction_error, ERROR_NORMS),
-            ("r_int_scale", self.r_int_scale, R_INT_SCALES),
-        ):
-            _check(value in choices, f"unknown {name} {value!r}; choose one of {choices}")
+        _check_choices(
+            self,
+            model_heads=("linear", "bounded"),
+            plan_units=PLAN_UNITS,
+            plan_loss=PLAN_LOSSES,
+            prediction_error=ERROR_NORMS,
+            r_int_scale=R_INT_SCALES,
+        )
 
 
 @dataclasses.dataclass(frozen=True)

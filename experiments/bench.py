@@ -497,8 +497,9 @@ def main(argv=None):
             # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20
             # runs), both presets on state observations (1, 20, 40 runs, vmap). The paper's
             # pixel rows are in `train` (its episodes take minutes: T = 10 there).
-            n_pix = (1, 5, 20) if gpu else (1, 5)
-            bench_train([("authors", "reach"), ("authors", "grasp")], n_pix, 2, ("map",))
+            if gpu:  # a stride-1 84x84 phase takes minutes on the 2-core CPU: state rows there
+                pixels = [("authors", "reach"), ("authors", "grasp")]
+                bench_train(pixels, (1, 5, 20), 2, ("map",))
             n_state = (1, 20, 40) if gpu else (1, 20)
             state = [(p, t, {}, 50, "state") for p in ("authors", "paper") for t in ("reach",)]
             state += [("authors", "grasp", {}, 50, "state")]

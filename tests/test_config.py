@@ -79,3 +79,57 @@ def test_derived_values():
         C.AgentConfig(algo="cacla").actor_rule == "cacla"
         and not C.AgentConfig(algo="cacla").uses_cmc
     )
+
+
+@pytest.mark.parametrize(
+    ("section", "field", "value"),
+    [
+        ("agent", "learn_every", "batch"),
+        ("agent", "target_update", "never"),
+        ("agent", "actor_activation", "gelu"),
+        ("agent", "decoder_output", "softmax"),
+        ("agent", "cacla_advantage", "gae"),
+        ("agent", "cacla_mean", "median"),
+        ("cmc", "plan_units", "radians"),
+        ("cmc", "plan_loss", "huber"),
+        ("cmc", "prediction_error", "cubed"),
+        ("cmc", "r_int_scale", "tanh"),
+        ("cmc", "model_heads", "relu"),
+    ],
+)
+def test_the_readings_choices_name_the_bad_value_and_the_options(section, field, value):
+    with pytest.raises(C.ConfigError, match=f"unknown {field} '{value}'; choose one of"):
+        C.replace(C.paper(), **{section: {field: value}})
+
+
+def test_paper_and_authors_readings():
+    p, a = C.paper(), C.authors()
+    # The paper's text: planner in env units, targets once per step, r_int scale that forgets.
+    assert (p.cmc.plan_units, p.agent.target_update, p.agent.learn_every) == (
+        "env",
+        "per_phase",
+        "step",
+    )
+    assert C.plan_action_scale(p) == 20.0 and p.cmc.r_int_forget < 1.0
+    # The authors' code: once per episode, 5 critic + 15 actor + 10 model steps, one minibatch.
+    assert (a.agent.learn_every, a.agent.updates_per_step, a.agent.actor_updates) == (
+        "episode",
+        5,
+        15,
+    )
+    assert a.cmc.model_updates_per_step == 10 and a.agent.reuse_minibatch
+    assert a.agent.conv_features == (16, 8, 4) and a.agent.decoder_features == (4, 8, 16)
+    assert (a.agent.critic_hidden, a.agent.actor_hidden, a.cmc.model_hidden) == (20, 20, 20)
+    assert (a.cmc.plan_lr, a.cmc.plan_loss, a.cmc.plan_clip) == (0.01, "per_step", False)
+    assert C.plan_action_scale(a) == 1.0 and a.agent.noise_std == 20.0
+    assert (a.cmc.window, a.cmc.decay_clock) == (19, "global_step")
+    # Where the sources disagree, the paper's text breaks the tie.
+    assert (a.agent.tau, a.agent.lr_actor, a.agent.replay_capacity) == (1e-3, 1e-4, 100_000)
+    # tiny() keeps every method choice and shrinks only sizes.
+    t = C.tiny(a)
+    assert (t.agent.learn_every, t.cmc.plan_loss, t.cmc.r_int_scale) == (
+        "episode",
+        "per_step",
+        "window_max_error",
+    )
+    assert t.agent.batch_size == 8 and t.env.episode_length == 10
