@@ -34,15 +34,17 @@ VALUES = {
     # the paper's (env units, 20x the box: alpha there is alpha / 400 in the box) and the authors'
     # (the box itself).
     "paper": (0.01, 0.1, 0.3, 1.0, 3.0, 10.0, 100.0, 1000.0),
-    "authors": (1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0),
+    # 30-1000: the first authors grid (up to 10) picked its top value on sparse reach, so the
+    # grid goes on until the success turns down (results/REPRODUCTION.md).
+    "authors": (1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0, 30.0, 100.0, 1000.0),
 }
 TUNING_SEED, FRESH_SEED, SEEDS = 0, 100, 5
 TAIL = 0.1  # success is read over the last 10% of episodes
 REPORT_METRICS = ("success", "plan_shift", "planner_fraction", "r_int_abs", "return_ext")
 
 
-def study_dir(root: str, preset: str, task: str) -> str:
-    return os.path.join(root, f"{preset}_{task}_sparse_state")
+def study_dir(root: str, preset: str, task: str, suffix: str = "") -> str:
+    return os.path.join(root, f"{preset}_{task}_sparse_state{suffix}")
 
 
 def base_config(preset: str, task: str, episodes: int, algo: str = "cacla+cmc") -> C.Config:
@@ -60,9 +62,13 @@ def base_config(preset: str, task: str, episodes: int, algo: str = "cacla+cmc") 
     )
 
 
+def _has_sweep(out: str) -> bool:
+    return os.path.exists(os.path.join(out, "sweep.json"))
+
+
 def _done(out: str, episodes: int) -> bool:
     """Whether the run (or every point of the sweep) in `out` has its episodes."""
-    if os.path.exists(os.path.join(out, "sweep.json")):
+    if _has_sweep(out):
         return all(_done(d, episodes) for _, d in variant_dirs(out))
     path = os.path.join(out, "metrics.csv")
     if not os.path.exists(path):
@@ -117,11 +123,13 @@ def run_study(args) -> None:
     tune = os.path.join(out, "tune")
     if not _done(tune, args.episodes):
         cfg = base_config(args.preset, args.task, args.episodes)
+        # A study resumes with the grid it started with (VALUES may have grown since).
+        values = [v for v, _ in variant_dirs(tune)] if _has_sweep(tune) else VALUES[args.preset]
         runner.run(
             cfg,
             tune,
             resume=os.path.isdir(tune),
-            sweep={"cmc.plan_lr": VALUES[args.preset]},
+            sweep={"cmc.plan_lr": tuple(values)},
             time_limit_s=left(),
             progress=args.progress,
         )
@@ -145,9 +153,10 @@ def run_study(args) -> None:
         runner.run(cfg, d, resume=os.path.isdir(d), time_limit_s=left(), progress=args.progress)
 
 
-def report(root: str, preset: str, task: str, results: str) -> str | None:
-    """Write results/sensitivity_<preset>_<task>.md and .png; the markdown (None: no runs)."""
-    out = study_dir(root, preset, task)
+def report(root: str, preset: str, task: str, results: str, suffix: str = "") -> str | None:
+    """Write results/sensitivity_<preset>_<task><suffix>.md and .png; the markdown (None: no
+    runs). `suffix` names an earlier study kept beside the current one (e.g. "_grid1")."""
+    out = study_dir(root, preset, task, suffix)
     tune = os.path.join(out, "tune")
     if not os.path.exists(os.path.join(tune, "sweep.json")):
         return None
@@ -201,7 +210,7 @@ def report(root: str, preset: str, task: str, results: str) -> str | None:
             f"of CMC > no CMC over seeds: p = {p:.3f}.",
         ]
     md = "\n".join(lines) + "\n"
-    base = os.path.join(results, f"sensitivity_{preset}_{task}")
+    base = os.path.join(results, f"sensitivity_{preset}_{task}{suffix}")
     with open(base + ".md", "w") as f:
         f.write(md)
 
@@ -243,11 +252,15 @@ def main(argv=None) -> None:
     p.add_argument("--time-limit", type=float, default=None)
     p.add_argument("--no-run", action="store_true", help="only write the report")
     p.add_argument("--no-progress", dest="progress", action="store_false")
+    p.add_argument("--suffix", default="", help="with --no-run: report an earlier study")
     args = p.parse_args(argv)
     if not args.no_run:
+        if args.suffix:
+            raise SystemExit("--suffix is for --no-run reports of earlier studies")
         run_study(args)
-    md = report(args.root, args.preset, args.task, args.results)
-    print(md if md else f"no runs under {study_dir(args.root, args.preset, args.task)}")
+    md = report(args.root, args.preset, args.task, args.results, args.suffix)
+    where = study_dir(args.root, args.preset, args.task, args.suffix)
+    print(md if md else f"no runs under {where}")
 
 
 if __name__ == "__main__":
