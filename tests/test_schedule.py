@@ -205,3 +205,21 @@ def test_a_mixed_sweep_gives_each_run_the_rows_it_has_alone(tmp_path):
             for k in train.METRIC_NAMES:
                 x, y = float(a[k]), float(b[k])
                 assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (algo, reward, alpha, k, x, y)
+
+
+def test_a_sweep_resumes_to_the_rows_of_an_uninterrupted_one_and_refuses_another_grid(tmp_path):
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seeds": 1, "episodes": 4})
+    sweep = {"cmc.plan_lr": (0.01, 1.0)}
+    straight, split = str(tmp_path / "straight"), str(tmp_path / "split")
+    runner.run(cfg, straight, progress=False, plot=False, sweep=sweep)
+    half = C.replace(cfg, train={"episodes": 2})
+    runner.run(half, split, progress=False, plot=False, sweep=sweep)
+    with pytest.raises(runner.RunError, match="the sweep is"):
+        runner.run(cfg, split, resume=True, progress=False, sweep={"cmc.plan_lr": (0.5,)})
+    runner.run(cfg, split, resume=True, progress=False, plot=False)  # the saved grid
+    for name, _ in runner.sweep_variants(cfg, sweep):
+        a, b = _metrics(os.path.join(straight, name)), _metrics(os.path.join(split, name))
+        assert len(a) == len(b) == 4
+        for ra, rb in zip(a, b, strict=True):
+            ra.pop("wall_s"), rb.pop("wall_s")
+            assert ra == rb
