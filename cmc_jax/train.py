@@ -82,6 +82,14 @@ class RunParams:
     """D of eq. 11 (CMCConfig.decay)."""
     r_int_forget: jax.Array
     """rho of the 'max_abs_lp' scaling (CMCConfig.r_int_forget)."""
+    tau: jax.Array
+    """tau of the soft target updates (AgentConfig.tau)."""
+    lr_critic: jax.Array
+    """Adam learning rate of the critic and autoencoder (AgentConfig.lr_critic)."""
+    lr_actor: jax.Array
+    """Adam learning rate of the actor (AgentConfig.lr_actor)."""
+    lr_model: jax.Array
+    """Adam learning rate of the latent model (CMCConfig.lr_model)."""
     actor_rule: jax.Array
     """int32: agents.RULE_INDEX of the run's actor rule (AgentConfig.algo: DDPG or CACLA)."""
     cmc: jax.Array
@@ -97,6 +105,10 @@ SWEEPABLE = {
     "cmc.r_star": "r_star",
     "cmc.decay": "decay",
     "cmc.r_int_forget": "r_int_forget",
+    "agent.tau": "tau",
+    "agent.lr_critic": "lr_critic",
+    "agent.lr_actor": "lr_actor",
+    "cmc.lr_model": "lr_model",
 }
 """Numeric config fields (section.field) a sweep may vary inside one program -> RunParams."""
 CHOICES = {"agent.algo": ALGOS, "env.reward": REWARDS}
@@ -179,9 +191,12 @@ class Program:
         obs_spec = jax.eval_shape(self.env.reset, k_rng).obs[self.obs_key]
         a = self.cfg.agent
         hp = run_params(self.cfg) if hp is None else hp
+        agent_state = agents.with_run_values(
+            self.agent.init(k_agent), hp.lr_critic, hp.lr_actor, hp.tau
+        ).replace(actor_rule=hp.actor_rule)
         return TrainState(
-            agent=self.agent.init(k_agent).replace(actor_rule=hp.actor_rule),
-            model=model.init_state(self.latent_model, self.cfg.cmc, k_model),
+            agent=agent_state,
+            model=model.init_state(self.latent_model, self.cfg.cmc, k_model, hp.lr_model),
             curiosity=curiosity.init(self.cfg.cmc),
             replay=replay.init(
                 a.replay_capacity, obs_spec.shape, obs_spec.dtype, self.env.action_size
@@ -269,7 +284,7 @@ class Program:
             )
             losses.update(_means(actor_metrics, ("actor_loss",)))
         if a.target_update == "per_phase":
-            agent_state = self.agent.update_targets(agent_state, a.tau)
+            agent_state = self.agent.update_targets(agent_state)
         new = state.replace(agent=agent_state)
         if self.with_cmc and c.model_updates_per_step > 0:
             update_model = model.make_model_update(self.latent_model, c)

@@ -61,7 +61,8 @@ class Args:
     sweep: tuple[str, ...] = ()
     """Per-run values as one program: FIELD=V1,V2,... (several make a grid), e.g. `--sweep
     cmc.plan_lr=0.01,0.1,1 agent.noise_std=1,20`; each point writes OUT/<field=value...>/.
-    Fields: cmc.plan_lr, agent.noise_std, cmc.r_star, cmc.decay, cmc.r_int_forget."""
+    Numbers: cmc.plan_lr, agent.noise_std, cmc.r_star, cmc.decay, cmc.r_int_forget, agent.tau,
+    agent.lr_critic, agent.lr_actor, cmc.lr_model; choices: agent.algo, env.reward."""
 
 
 def resolve(args: Args) -> C.Config:

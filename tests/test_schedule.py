@@ -128,18 +128,22 @@ def test_each_reading_runs_on_each_task_and_observation(preset, task, obs, tmp_p
 
 
 def test_runs_inside_a_sweep_equal_the_same_runs_alone():
-    """Two alpha_plan values x 2 seeds as one program: each run's metrics are those of the same
-    config run alone (exact under lax.map for counts and returns, 1e-5 for losses)."""
+    """Two points (alpha_plan, tau, the critic's and the model's learning rates) x 2 seeds as one
+    program: each run's metrics are those of the same config run alone (exact under lax.map for
+    counts and returns, 1e-5 for losses)."""
     cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seed_axis": "map"})
-    alphas = (0.01, 3.0)
+    points = [
+        {"cmc": {"plan_lr": 0.01, "lr_model": 1e-3}, "agent": {"tau": 1e-3, "lr_critic": 1e-3}},
+        {"cmc": {"plan_lr": 3.0, "lr_model": 1e-2}, "agent": {"tau": 0.5, "lr_critic": 1e-2}},
+    ]
+    configs = [C.replace(cfg, **p) for p in points]
     prog = train.make_program(cfg)
-    hp = train.run_params(cfg).replace(plan_lr=jnp.asarray(alphas, jnp.float32))
+    hp = jax.tree.map(lambda *xs: jnp.stack(xs), *[train.run_params(c) for c in configs])
     swept = prog.init_seeds(0, 2, run_params=hp)
     run = jax.jit(prog.over_seeds("map"))
     for _ in range(2):
         swept, m_swept = run(swept)
-    for v, alpha in enumerate(alphas):
-        alone_cfg = C.replace(cfg, cmc={"plan_lr": alpha})
+    for v, alone_cfg in enumerate(configs):
         alone_prog = train.make_program(alone_cfg)
         alone = alone_prog.init_seeds(0, 2)
         alone_run = jax.jit(alone_prog.over_seeds("map"))
@@ -151,9 +155,11 @@ def test_runs_inside_a_sweep_equal_the_same_runs_alone():
                 np.testing.assert_array_equal(got, np.asarray(x), err_msg=k)
             else:
                 np.testing.assert_allclose(got, np.asarray(x), rtol=1e-5, atol=1e-7, err_msg=k)
-    # The two alphas really differ in what the planner did.
+        _leaves_close(jax.tree.map(lambda x, v=v: x[2 * v : 2 * v + 2], swept.agent), alone.agent)
+    # The points really differ in what the planner did and how far the targets moved.
     shift = np.asarray(m_swept["plan_shift"])
     assert not np.allclose(shift[:2], shift[2:])
+    np.testing.assert_allclose(swept.agent.tau, [1e-3, 1e-3, 0.5, 0.5], rtol=1e-7)
 
 
 def test_config_json_from_before_the_new_fields_reads_as_what_it_ran():

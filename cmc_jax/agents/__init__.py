@@ -20,6 +20,7 @@ from cmc_jax.agents.common import (
     AgentState,
     Params,
     build_agent,
+    with_run_values,
 )
 from cmc_jax.config import AgentConfig
 from cmc_jax.networks import Networks
@@ -33,6 +34,7 @@ __all__ = [
     "Params",
     "make_agent",
     "make_mixed_agent",
+    "with_run_values",
 ]
 
 _RULES = {"ddpg": ddpg.make_agent, "cacla": cacla.make_agent}

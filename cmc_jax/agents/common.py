@@ -64,6 +64,9 @@ class AgentState:
     actor_rule: jax.Array
     """int32 []: RULE_INDEX of this run's actor rule; only an agent of both rules reads it
     (agents.make_mixed_agent: the rule is per-run data in a sweep)."""
+    tau: jax.Array
+    """float32 []: tau of the soft target update (per-run data; the learning rates are too, in
+    the Adam states' hyperparams: `with_run_values`)."""
 
 
 @struct.dataclass
@@ -105,7 +108,8 @@ class Agent:
     update(state, batch: Transition) -> (state, {"critic_loss", "actor_loss", "rec_loss"})
     update_critic(state, batch) -> (state, {"critic_loss", "rec_loss"})
     update_actor(state, batch) -> (state, {"actor_loss"})
-    update_targets(state, tau) -> state, theta' <- tau theta + (1 - tau) theta'
+    update_targets(state[, tau]) -> state, theta' <- tau theta + (1 - tau) theta' (tau:
+        the state's own by default)
     """
 
     networks: Networks
@@ -149,6 +153,23 @@ def soft_update(target: chex.ArrayTree, online: chex.ArrayTree, tau: float) -> c
     return jax.tree.map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
 
 
+def with_run_values(
+    state: AgentState, lr_critic: jax.Array, lr_actor: jax.Array, tau: jax.Array
+) -> AgentState:
+    """The state with this run's learning rates (in the Adam states) and tau: per-run values of a
+    sweep (train.RunParams)."""
+
+    def lr(opt_state, value):
+        hp = {**opt_state.hyperparams, "learning_rate": jnp.asarray(value, jnp.float32)}
+        return opt_state._replace(hyperparams=hp)
+
+    return state.replace(
+        critic_opt_state=lr(state.critic_opt_state, lr_critic),
+        actor_opt_state=lr(state.actor_opt_state, lr_actor),
+        tau=jnp.asarray(tau, jnp.float32),
+    )
+
+
 def _learner(params: Params) -> Params:
     # The critic optimiser's pytree: everything L_combined trains, the actor left out.
     return params.replace(actor=None)
@@ -168,8 +189,9 @@ def build_agent(
     """The agent for one actor rule; the critic, autoencoder and targets are the same for all."""
     nets = make_networks(cfg, obs_shape, action_size)
     rule = make_actor_rule(nets, cfg)
-    critic_opt = optax.adam(cfg.lr_critic)
-    actor_opt = optax.adam(cfg.lr_actor)
+    # The learning rate lives in the optimiser state, so that each run of a sweep has its own.
+    critic_opt = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.lr_critic)
+    actor_opt = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.lr_actor)
 
     def encode(params: Params, obs: jax.Array) -> jax.Array:
         chex.assert_rank(obs, len(nets.obs_shape) + 1)
@@ -207,6 +229,7 @@ def build_agent(
             actor_opt_state=actor_opt.init(params.actor),
             steps=jnp.zeros((), jnp.int32),
             actor_rule=jnp.asarray(RULE_INDEX[cfg.actor_rule], jnp.int32),
+            tau=jnp.asarray(cfg.tau, jnp.float32),
         )
 
     def td_target_of(target: Params, batch: Transition) -> jax.Array:
@@ -268,7 +291,8 @@ def build_agent(
         new = state.params.replace(actor=optax.apply_updates(state.params.actor, updates))
         return state.replace(params=new, actor_opt_state=opt_state)
 
-    def update_targets(state: AgentState, tau: float | jax.Array = cfg.tau) -> AgentState:
+    def update_targets(state: AgentState, tau: float | jax.Array | None = None) -> AgentState:
+        tau = state.tau if tau is None else tau
         return state.replace(
             target_params=soft_update(state.target_params, _target_of(state.params), tau)
         )

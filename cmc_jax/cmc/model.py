@@ -140,12 +140,20 @@ class ModelState:
 
 
 def _optimizer(cfg: CMCConfig) -> optax.GradientTransformation:
-    return optax.adam(cfg.lr_model)
+    # The learning rate lives in the optimiser state: each run of a sweep may have its own.
+    return optax.inject_hyperparams(optax.adam)(learning_rate=cfg.lr_model)
 
 
-def init_state(model: LatentModel, cfg: CMCConfig, key: jax.Array) -> ModelState:
+def init_state(
+    model: LatentModel, cfg: CMCConfig, key: jax.Array, lr: jax.Array | None = None
+) -> ModelState:
+    """Fresh parameters and Adam state; `lr` this run's learning rate (default cfg.lr_model)."""
     params = model.init(key)
-    return ModelState(params=params, opt_state=_optimizer(cfg).init(params))
+    opt_state = _optimizer(cfg).init(params)
+    if lr is not None:
+        hp = {**opt_state.hyperparams, "learning_rate": jnp.asarray(lr, jnp.float32)}
+        opt_state = opt_state._replace(hyperparams=hp)
+    return ModelState(params=params, opt_state=opt_state)
 
 
 def make_model_update(model: LatentModel, cfg: CMCConfig):
