@@ -23,8 +23,14 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e '.[dev,ecosystem]'
 	touch $(STAMP)
 
+# The first run a newcomer sees: DDPG+CMC on the reach task's state vector, dense reward, 300
+# episodes x 2 seeds, a few minutes on the 2-core CPU; its plot shows the success rising.
+# On a GPU machine the pixel run: `make run OBS=pixels EPISODES=2000`.
+OBS      ?= state
+EPISODES ?= 300
 run: setup
-	$(PY) -m experiments.run --preset ci --episodes 40 --seeds 2 --out runs/default --overwrite
+	$(PY) -m experiments.run --preset fast --obs $(OBS) --reward dense --algo ddpg+cmc \
+	    --episodes $(EPISODES) --seeds 2 --out runs/default --overwrite
 
 test: setup
 	$(PY) -m pytest -n 2

@@ -405,6 +405,10 @@ def run(
 
     t_start = time.perf_counter()
     bar = tqdm(total=tc.episodes, initial=done, disable=not progress, unit="ep", dynamic_ncols=True)
+    if progress:
+        for line in _first_lines(cfg, runs, device):
+            bar.write(line)
+        bar.set_postfix_str("compiling the episode program")
     steps_total, last_ckpt = 0.0, done
     try:
         while done < tc.episodes:
@@ -414,6 +418,9 @@ def run(
             for _ in range(n):
                 state, m = episode_fn(state)
                 chunk.append(m)
+                if progress:  # the bar moves (and estimates) episode by episode
+                    jax.block_until_ready(m)
+                    bar.update(1)
             chunk = jax.device_get(chunk)
             metrics = {k: np.stack([c[k] for c in chunk]) for k in train.METRIC_NAMES}
             _check_finite(metrics, done, checkpoint, [name for name, _ in variants])
@@ -433,7 +440,6 @@ def run(
                 )
             done += n
             steps_total += float(metrics["env_steps"].sum())
-            bar.update(n)
             bar.set_postfix(
                 steps_s=f"{steps_total / max(time.perf_counter() - t_start, 1e-9):.0f}",
                 success=f"{metrics['success'][-min(n, 10) :].mean():.2f}",
@@ -462,10 +468,31 @@ def run(
         from cmc_jax import plotting
 
         names = [name for name, _ in variants] if sweep else None
+        # The planner's share beside the model error, where some run used CMC.
+        extra = ("planner_fraction",) if program.with_cmc else ()
         plotting.learning_curves(
-            dirs, os.path.join(out, "plots", "learning_curve.png"), labels=names
+            dirs, os.path.join(out, "plots", "learning_curve.png"), labels=names, extra=extra
         )
     return summary
+
+
+def _first_lines(cfg: Config, runs: int, device: Any) -> list[str]:
+    """What a person should know before the first episode: where it runs, that it compiles
+    first, and what a pixel run costs on a CPU."""
+    c = cfg.env
+    lines = [
+        f"{runs} run(s): {c.task} {c.reward}, {c.obs} observations, {cfg.agent.algo}, "
+        f"{cfg.train.episodes} episodes, on {getattr(device, 'device_kind', device.platform)} "
+        f"({device.platform}); the first episode compiles the program (~10-60 s)"
+    ]
+    big = sum(cfg.agent.conv_features) > 16
+    if device.platform == "cpu" and c.obs == "pixels" and big:
+        lines.append(
+            "pixels on a CPU: every episode renders and trains conv nets, minutes per episode "
+            "at this preset (README, 'Presets and what they cost'); for a quick run use "
+            "--obs state, or --preset ci"
+        )
+    return lines
 
 
 def restore_latest(cfg: Config, out: str, what: str) -> tuple[train.Program, Any, int]:

@@ -496,7 +496,8 @@ def resolve_seed_axis(seed_axis: str, obs: str = "pixels") -> str:
     and on an H100 too (6.5 vs 7.5 s per fast-preset episode, 5 seeds; BENCHMARKS.md): vmap turns
     the per-seed convs into grouped convs, which neither backend runs well. State observations
     have no convs, and vmap batches the runs' small dense layers: 'vmap' (2-core CPU, paper
-    schedule, 5 seeds: 2.03 vs 2.89 s an episode; NOTES.md). Others pass unchanged."""
+    schedule, 5 seeds: 2.03 vs 2.89 s an episode, measured 2026-12-15 and recorded in the
+    project's shared notes). Others pass unchanged."""
     if seed_axis == "auto":
         return "vmap" if obs == "state" else "map"
     return seed_axis

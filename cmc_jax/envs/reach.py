@@ -13,7 +13,7 @@ Task:
   sparse reward 1 on success, else 0. done = 1 on success or after `episode_length` steps (then
   info["truncation"] = 1).
 
-Physics (chosen for MJX speed, see NOTES.md: solver iterations dominate the cost):
+Physics (chosen for MJX speed, BENCHMARKS.md: solver iterations dominate the cost):
   no contacts and no constraints; Euler integrator, timestep dt = 0.02 s, N_SUBSTEPS = 5 per env
   step (0.1 s). The joints carry armature I = 1; the gram-weight links add at most 0.7% to the
   joint-space inertia, so each joint is decoupled: I q'' = kp (u - q) - d q' with kp = 4 I / dt^2
