@@ -229,3 +229,13 @@ def test_a_sweep_resumes_to_the_rows_of_an_uninterrupted_one_and_refuses_another
         for ra, rb in zip(a, b, strict=True):
             ra.pop("wall_s"), rb.pop("wall_s")
             assert ra == rb
+
+
+def test_the_first_lines_name_the_device_the_compile_and_a_cpu_pixel_runs_cost():
+    cpu = jax.devices("cpu")[0]
+    lines = runner._first_lines(C.fast(), 5, cpu)
+    assert "on cpu" in lines[0].lower() and "compiles" in lines[0]
+    assert any("pixels on a CPU" in line and "--obs state" in line for line in lines)
+    # A state run, or the tiny ci preset, gets no warning.
+    assert len(runner._first_lines(C.replace(C.fast(), env={"obs": "state"}), 5, cpu)) == 1
+    assert len(runner._first_lines(C.ci(), 2, cpu)) == 1
