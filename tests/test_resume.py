@@ -169,10 +169,11 @@ def test_runner_refuses_a_changed_config_on_resume(finished):
     assert _files(finished) == before
 
 
-def test_algo_all_resumes_each_variant_from_its_own_config(tmp_path):
+def test_algo_all_resumes_the_sweep_from_its_own_config(tmp_path):
+    """--algo all is one program (a sweep over agent.algo): its config.json sits in --out and a
+    resume reads the flags on top of it."""
     saved = C.replace(C.ci(), env={"obs": "state"}, agent={"algo": "ddpg"})
-    os.makedirs(tmp_path / "ddpg")
-    with open(tmp_path / "ddpg" / "config.json", "w") as f:
+    with open(tmp_path / "config.json", "w") as f:
         json.dump(runner.config_to_dict(saved), f)
     argv = ["--resume", "--algo", "all", "--out", str(tmp_path)]
     assert run.resume_config(argv, run.parse(argv)) == saved
