@@ -21,9 +21,10 @@ actor-critic steps (critic only, then `actor_updates` actor steps, when that is 
 model's `model_updates_per_step` steps, and, with target_update='per_phase', one soft target
 update (Algorithm 1 line 26).
 
-The arithmetic hyperparameters a sweep varies (alpha_plan, the noise, R*, D, rho) are per-run
-data, `RunParams` in the state, not program structure: runs that differ only in them are one
-program over the runs axis (`init_seeds(..., run_params=...)`).
+What a sweep varies is per-run data, `RunParams` in the state, not program structure: the
+arithmetic hyperparameters (alpha_plan, the noise, R*, D, rho, tau, the learning rates) and, in a
+`mixed` Program, the actor rule, CMC on or off and the reward setting. Runs that differ only in
+them are one program over the runs axis (`init_seeds(..., run_params=...)`).
 
 Steps after the episode ended (success / topple) are masked: the env, replay, curiosity and
 learners keep their state, so an episode that ends at step k gives the learners exactly k steps
@@ -70,7 +71,8 @@ METRIC_NAMES = (
 
 @struct.dataclass
 class RunParams:
-    """The per-run values of one run: what a sweep may vary without a new program (float32 [])."""
+    """The per-run values of one run: what a sweep may vary without a new program (scalars:
+    float32, but the actor rule's int32 and the two bool switches)."""
 
     plan_lr: jax.Array
     """alpha_plan (CMCConfig.plan_lr), in the planner's units."""
