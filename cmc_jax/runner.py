@@ -409,7 +409,7 @@ def run(
         for line in _first_lines(cfg, runs, device):
             bar.write(line)
         bar.set_postfix_str("compiling the episode program")
-    steps_total, last_ckpt = 0.0, done
+    steps_total, last_ckpt, compiled = 0.0, done, False
     try:
         while done < tc.episodes:
             t_chunk = time.perf_counter()
@@ -420,6 +420,9 @@ def run(
                 chunk.append(m)
                 if progress:  # the bar moves (and estimates) episode by episode
                     jax.block_until_ready(m)
+                    if not compiled:  # the first episode of this process
+                        bar.set_postfix_str("compiled; metrics at the end of each chunk")
+                        compiled = True
                     bar.update(1)
             chunk = jax.device_get(chunk)
             metrics = {k: np.stack([c[k] for c in chunk]) for k in train.METRIC_NAMES}
