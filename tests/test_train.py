@@ -184,11 +184,16 @@ def test_plot_command_writes_a_png(tmp_path):
 
 def test_planner_diagnostics_measure_the_plans_change(tmp_path):
     """K = 0 gradient steps return the actor's proposal: no shift, no gain. K > 0 moves it.
-    Model-free algos log zeros."""
+    Model-free algos log zeros. (State observations: the diagnostics do not depend on pixels, and
+    three pixel programs cost the suite ~100 s of compiling.)"""
     rows = {}
     for name, algo, iters in (("k0", "cacla+cmc", 0), ("k5", "cacla+cmc", 5), ("mf", "cacla", 5)):
         cfg = C.replace(
-            C.ci(), agent={"algo": algo}, cmc={"plan_iters": iters}, train={"episodes": 2}
+            C.ci(),
+            env={"obs": "state"},
+            agent={"algo": algo},
+            cmc={"plan_iters": iters},
+            train={"episodes": 2},
         )
         runner.run(cfg, str(tmp_path / name), progress=False, plot=False)
         rows[name] = _rows(str(tmp_path / name))
