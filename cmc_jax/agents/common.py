@@ -30,6 +30,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from cmc_jax import optim
 from cmc_jax.config import AgentConfig
 from cmc_jax.networks import Networks, make_networks, preprocess
 from cmc_jax.replay import Transition
@@ -121,7 +122,7 @@ class Agent:
     update: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
     update_critic: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
     update_actor: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
-    update_targets: Callable[[AgentState, float | jax.Array], AgentState]
+    update_targets: Callable[..., AgentState]
 
 
 def td_target(
@@ -159,13 +160,9 @@ def with_run_values(
     """The state with this run's learning rates (in the Adam states) and tau: per-run values of a
     sweep (train.RunParams)."""
 
-    def lr(opt_state, value):
-        hp = {**opt_state.hyperparams, "learning_rate": jnp.asarray(value, jnp.float32)}
-        return opt_state._replace(hyperparams=hp)
-
     return state.replace(
-        critic_opt_state=lr(state.critic_opt_state, lr_critic),
-        actor_opt_state=lr(state.actor_opt_state, lr_actor),
+        critic_opt_state=optim.with_learning_rate(state.critic_opt_state, lr_critic),
+        actor_opt_state=optim.with_learning_rate(state.actor_opt_state, lr_actor),
         tau=jnp.asarray(tau, jnp.float32),
     )
 
@@ -189,9 +186,8 @@ def build_agent(
     """The agent for one actor rule; the critic, autoencoder and targets are the same for all."""
     nets = make_networks(cfg, obs_shape, action_size)
     rule = make_actor_rule(nets, cfg)
-    # The learning rate lives in the optimiser state, so that each run of a sweep has its own.
-    critic_opt = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.lr_critic)
-    actor_opt = optax.inject_hyperparams(optax.adam)(learning_rate=cfg.lr_actor)
+    critic_opt = optim.adam(cfg.lr_critic)
+    actor_opt = optim.adam(cfg.lr_actor)
 
     def encode(params: Params, obs: jax.Array) -> jax.Array:
         chex.assert_rank(obs, len(nets.obs_shape) + 1)

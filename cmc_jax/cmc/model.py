@@ -22,6 +22,7 @@ import optax
 from flax import linen as nn
 from flax import struct
 
+from cmc_jax import optim
 from cmc_jax.config import CMCConfig
 
 Params = chex.ArrayTree
@@ -140,8 +141,7 @@ class ModelState:
 
 
 def _optimizer(cfg: CMCConfig) -> optax.GradientTransformation:
-    # The learning rate lives in the optimiser state: each run of a sweep may have its own.
-    return optax.inject_hyperparams(optax.adam)(learning_rate=cfg.lr_model)
+    return optim.adam(cfg.lr_model)
 
 
 def init_state(
@@ -151,8 +151,7 @@ def init_state(
     params = model.init(key)
     opt_state = _optimizer(cfg).init(params)
     if lr is not None:
-        hp = {**opt_state.hyperparams, "learning_rate": jnp.asarray(lr, jnp.float32)}
-        opt_state = opt_state._replace(hyperparams=hp)
+        opt_state = optim.with_learning_rate(opt_state, lr)
     return ModelState(params=params, opt_state=opt_state)
 
 
