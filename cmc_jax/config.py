@@ -20,27 +20,14 @@ Presets (two faithful readings of the method, and two cheaper ones):
 from __future__ import annotations
 
 import dataclasses
+import functools
+import typing
 from typing import Literal
 
-TASKS = ("reach", "grasp")
+from cmc_jax import tasks
+
 PLAYGROUND_PREFIX = "playground:"
 """Prefix of MuJoCo Playground task names, "playground:<EnvName>" (envs/playground_adapter.py)."""
-ALGOS = ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
-REWARDS = ("dense", "sparse")
-OBS_MODES = ("pixels", "state")
-COMPUTE_DTYPES = ("float32", "bfloat16")
-LEARN_EVERY = ("step", "episode")
-TARGET_UPDATES = ("per_phase", "per_gradient_step")
-PLAN_UNITS = ("env", "normalised")
-PLAN_LOSSES = ("return", "per_step")
-ERROR_NORMS = ("squared", "norm")
-R_INT_SCALES = ("max_abs_lp", "window_max_error")
-DECODER_UPSAMPLES = ("transpose", "repeat")
-SEED_AXES = ("auto", "vmap", "map")
-
-# Image size (height, width) of each task's camera, as in the paper: 84x84 for reach, 64x32
-# (width 64, height 32) for grasp.
-TASK_IMAGE_SHAPE = {"reach": (84, 84), "grasp": (32, 64)}
 
 
 def is_playground_task(task: str) -> bool:
@@ -56,9 +43,28 @@ def _check(cond: bool, msg: str) -> None:
         raise ConfigError(msg)
 
 
-def _check_choices(section: object, **choices: tuple[str, ...]) -> None:
-    """Each named field of `section` must be one of its choices."""
-    for name, options in choices.items():
+@functools.cache
+def _literal_fields(section: type) -> dict[str, tuple]:
+    """The `Literal` fields of a config section with their values, read from the annotations:
+    a field's annotation is the only list of its choices (the CLI's, the checks', the sweeps')."""
+    hints = typing.get_type_hints(section)
+    return {
+        f.name: typing.get_args(hints[f.name])
+        for f in dataclasses.fields(section)
+        if typing.get_origin(hints[f.name]) is Literal
+    }
+
+
+def choices(section: type, name: str) -> tuple:
+    """The values the `Literal` field `name` of a config section allows."""
+    return _literal_fields(section)[name]
+
+
+def _check_choices(section: object) -> None:
+    """Each `Literal` field of `section` must hold one of its choices: the annotation alone does
+    not check (a frozen dataclass takes any value, and configs are built from json and code too,
+    not only by tyro)."""
+    for name, options in _literal_fields(type(section)).items():
         value = getattr(section, name)
         _check(value in options, f"unknown {name} {value!r}; choose one of {options}")
 
@@ -67,42 +73,42 @@ def _check_choices(section: object, **choices: tuple[str, ...]) -> None:
 class EnvConfig:
     task: str = "reach"
     """'reach' (3-DoF arm, Sec. V-A), 'grasp' (NICO-like hand, Sec. V-B), 'playground:<EnvName>'."""
-    reward: str = "sparse"
+    reward: Literal["dense", "sparse"] = "sparse"
     """Reward setting: 'dense' (+1 success else -||c^t - c^g||) or 'sparse' (+1 success else 0)."""
-    obs: str = "pixels"
+    obs: Literal["pixels", "state"] = "pixels"
     """'pixels' (the paper: RGB image s_t) or 'state' (low-dimensional state, for baselines)."""
     episode_length: int = 50
     """T: maximum steps per episode (the paper runs 50 steps per episode)."""
     max_step_deg: float = 20.0
     """Maximum step: the actor's tanh output in [-1, 1] is multiplied by this many degrees."""
-    render_quality: str = "fast"
+    render_quality: Literal["fast", "high"] = "fast"
     """'fast' (no shadows: ~10x cheaper under Mesa's CPU rasterizer) or 'high' (shadow map)."""
 
     def __post_init__(self) -> None:
         # Playground names are checked against its registry when the env is built: importing it
         # here would make every config pay for importing Brax and Playground.
         _check(
-            self.task in TASKS or is_playground_task(self.task),
-            f"unknown task {self.task!r}; choose one of {TASKS} or "
+            self.task in tasks.names() or is_playground_task(self.task),
+            f"unknown task {self.task!r}; choose one of {tasks.names()} or "
             f"'{PLAYGROUND_PREFIX}<EnvName>' (a MuJoCo Playground env)",
         )
         _check(
             not (is_playground_task(self.task) and self.obs == "pixels"),
             f"task {self.task!r} offers state observations only: pass --obs state",
         )
-        _check(self.reward in REWARDS, f"unknown reward {self.reward!r}; choose one of {REWARDS}")
-        _check(self.obs in OBS_MODES, f"unknown obs {self.obs!r}; choose one of {OBS_MODES}")
+        _check_choices(self)
         _check(
             self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}"
         )
         _check(self.max_step_deg > 0, f"max_step_deg must be > 0, got {self.max_step_deg}")
-        _check(self.render_quality in ("fast", "high"), "render_quality must be 'fast' or 'high'")
 
 
 @dataclasses.dataclass(frozen=True)
 class AgentConfig:
-    algo: str = "cacla+cmc"
-    """'ddpg', 'cacla' (model-free only) or 'ddpg+cmc', 'cacla+cmc' (Algorithm 1)."""
+    actor: Literal["ddpg", "cacla"] = "cacla"
+    """The actor rule: 'ddpg' (the deterministic policy gradient, Sec. III-B, eq. 2) or 'cacla'
+    (off-policy CACLA, Sec. III-C: mu moves toward a_t where A_hat_t > 0). Whether the planner,
+    the latent model and LP run beside it (Algorithm 1) is CMCConfig.enabled."""
     gamma: float = 0.99
     """gamma: discount factor (the paper's eq. 7 drops it; we use it, see README)."""
     tau: float = 1e-3
@@ -117,7 +123,7 @@ class AgentConfig:
     """Adam learning rate of the actor theta^mu."""
     batch_size: int = 256
     """n: minibatch size of every update."""
-    learn_every: str = "step"
+    learn_every: Literal["step", "episode"] = "step"
     """When the learners train: 'step' (the paper's text: "15 optimization steps on the critic and
     actor networks and 10 steps on the model network per timestep", Algorithm 1 line 25) or
     'episode' (the authors' code, mbhafez/Imagination-Arbitration im2c.py and SynecFD/
@@ -133,7 +139,7 @@ class AgentConfig:
     "15 optimization steps on the critic and actor"). A number: the phase's actor-critic steps
     train the critic and autoencoder only, then this many actor-only steps follow (the authors'
     code: 5 critic steps, then 15 actor steps)."""
-    target_update: str = "per_phase"
+    target_update: Literal["per_phase", "per_gradient_step"] = "per_phase"
     """When omega', theta^Q', theta^mu' move by theta' <- tau theta + (1 - tau) theta':
     'per_phase' once after each learning phase (Algorithm 1 line 26, "Update parameters of the
     target networks", after line 25's training of the time step; once per episode in the
@@ -157,41 +163,40 @@ class AgentConfig:
     """Hidden units of the critic head Q(phi, a) (one ReLU layer, then a linear output)."""
     actor_hidden: int = 64
     """Hidden units of the actor mu(phi) (2 dense layers: hidden, then tanh output)."""
-    actor_activation: str = "relu"
+    actor_activation: Literal["relu", "tanh"] = "relu"
     """The actor's hidden activation: 'relu' (the paper: "All dense layers use ReLU activations
     except the actor's and critic's output layers") or 'tanh' (the authors' networks.py)."""
-    decoder_output: str = "linear"
+    decoder_output: Literal["linear", "sigmoid"] = "linear"
     """The decoder's last conv: 'linear' (ours, see networks.py) or 'sigmoid' (the authors'
     networks.py; the target s / 255 is in [0, 1])."""
     reuse_minibatch: bool = False
     """False: every optimisation step samples its own minibatch. True: a learning phase samples
     ONE minibatch and every step of it trains on that one (the authors' Keras
     `fit(batch, epochs=N)`, SynecFD/Master-Thesis-CMC cmc.py `replay`)."""
-    cacla_advantage: str = "paper"
+    cacla_advantage: Literal["paper", "td_error"] = "paper"
     """CACLA's A_hat: 'paper' (r + gamma Q(s', mu(s')) - Q(s, mu(s)), current networks, Sec. III-C)
     or 'td_error' (the critic's TD error at the stored action, y - Q(s, a) with y from the target
     networks: what the authors' cmc.py computes)."""
-    cacla_mean: str = "batch"
+    cacla_mean: Literal["batch", "positives"] = "batch"
     """How CACLA's loss averages: 'batch' (over all n samples, zeros included: cacla.py) or
     'positives' (over the samples with A_hat > 0 only: the authors fit the actor on those)."""
     state_hidden: int = 64
     """Hidden units of the state encoder used when obs='state' (replaces the conv encoder)."""
     noise_std: float = 1.0
     """Std of the exploration noise N(0, sigma^2), in degrees (Algorithm 1 line 19: N(0, 1))."""
-    decoder_upsample: str = "repeat"
+    decoder_upsample: Literal["repeat", "transpose"] = "repeat"
     """How the decoder g undoes a stride: 'repeat' (nearest-neighbour upsampling, then a stride-1
     conv) or 'transpose' (a strided transposed conv). The paper does not say; 'repeat' is our
-    default because the gradient of XLA's strided transposed conv is slow at fast's 32 channels:
-    its update at batch 256 takes 8.5 ms instead of 9.9 ms on an H200 (4.4 vs 8.9 ms in bfloat16)
-    and 195 instead of 647 ms on a 2-core CPU at batch 16 (BENCHMARKS.md). The tiny ci preset
-    (4 channels) is faster with 'transpose' and uses it. Stride 1 (paper preset): no upsampling,
+    default because the gradient of XLA's strided transposed conv is slow at fast's 32 channels,
+    on the GPU and the CPU alike (BENCHMARKS.md, the decoder rows). The tiny ci preset (4
+    channels) is faster with 'transpose' and uses it. Stride 1 (paper preset): no upsampling,
     both are the same network."""
-    compute_dtype: str = "float32"
+    compute_dtype: Literal["float32", "bfloat16"] = "float32"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast)."""
 
     def __post_init__(self) -> None:
-        _check(self.algo in ALGOS, f"unknown algo {self.algo!r}; choose one of {ALGOS}")
+        _check_choices(self)
         _check(0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}")
         _check(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")
         _check(self.batch_size >= 1, f"batch_size must be >= 1, got {self.batch_size}")
@@ -199,15 +204,6 @@ class AgentConfig:
         _check(
             self.actor_updates is None or self.actor_updates >= 0,
             f"actor_updates must be None or >= 0, got {self.actor_updates}",
-        )
-        _check_choices(
-            self,
-            learn_every=LEARN_EVERY,
-            target_update=TARGET_UPDATES,
-            actor_activation=("relu", "tanh"),
-            decoder_output=("linear", "sigmoid"),
-            cacla_advantage=("paper", "td_error"),
-            cacla_mean=("batch", "positives"),
         )
         _check(
             self.replay_capacity >= self.batch_size,
@@ -220,30 +216,17 @@ class AgentConfig:
         )
         _check(self.latent_dim >= 1, "latent_dim must be >= 1")
         _check(self.noise_std >= 0.0, "noise_std must be >= 0")
-        _check(
-            self.decoder_upsample in DECODER_UPSAMPLES,
-            f"unknown decoder_upsample {self.decoder_upsample!r}; "
-            f"choose one of {DECODER_UPSAMPLES}",
-        )
-        _check(
-            self.compute_dtype in COMPUTE_DTYPES,
-            f"unknown compute_dtype {self.compute_dtype!r}; choose one of {COMPUTE_DTYPES}",
-        )
-
-    @property
-    def uses_cmc(self) -> bool:
-        return self.algo.endswith("+cmc")
-
-    @property
-    def actor_rule(self) -> Literal["ddpg", "cacla"]:
-        return "ddpg" if self.algo.startswith("ddpg") else "cacla"
 
 
 @dataclasses.dataclass(frozen=True)
 class CMCConfig:
+    enabled: bool = True
+    """CMC on: the planner, the latent model P_hat, R_hat and its learning progress LP run beside
+    the actor-critic, LP switches between planner and actor, r^int joins the reward (Algorithm
+    1). Off: the model-free actor-critic of AgentConfig.actor alone (the paper's baselines)."""
     model_hidden: int = 64
     """Hidden tanh units of the latent dynamics model (P_hat, R_hat share this layer)."""
-    model_heads: str = "linear"
+    model_heads: Literal["linear", "bounded"] = "linear"
     """Output layers of P_hat and R_hat: 'linear' (the paper: "two output layers ... with 32 and 1
     linear units") or 'bounded' (the authors' networks.py: sigmoid for P_hat, tanh for R_hat)."""
     lr_model: float = 1e-3
@@ -259,13 +242,13 @@ class CMCConfig:
     """alpha_plan: update rate of the planner's gradient descent (eq. 5; the paper gives no value,
     "determined empirically"), a step in `plan_units`: the same plan takes alpha / s^2 in the
     normalised box when the planner works in units s times larger (planner.py)."""
-    plan_units: str = "env"
+    plan_units: Literal["env", "normalised"] = "env"
     """Units of the actions the planner optimises and the latent model takes as input: 'env', the
     units sent to the environment, the normalised action times max_step_deg (the paper: "The
     actor's scaled output is multiplied by a maximum step of 20 units before being sent to the
     model-based planner or the environment"), or 'normalised', the actor's box [-1, 1] (the
     authors' cmc.py; what we did before 2026-12-15)."""
-    plan_loss: str = "return"
+    plan_loss: Literal["return", "per_step"] = "return"
     """'return': L_plan = (R* - sum_h r_hat_h)^2 (eq. 4). 'per_step': 1/2 sum_h (R* - r_hat_h)^2
     (the authors' cmc.py `mpc`, with R* = 1)."""
     plan_clip: bool = True
@@ -279,14 +262,14 @@ class CMCConfig:
     """W: lag of learning progress LP_t = <e^prd_{t-W}> - <e^prd_t> (eq. 10)."""
     decay: float = 0.1
     """D: decay constant of the intrinsic reward, r_t = r^ext_t + r^int_t / (1 + D t) (eq. 11)."""
-    decay_clock: str = "episode_step"
+    decay_clock: Literal["episode_step", "global_step"] = "episode_step"
     """Which t eq. 11 uses: 'episode_step' (Algorithm 1's loop index, 1..T) or 'global_step'."""
     lp_init: float = -1.0
     """l: initial learning progress LP_0 = l < 0, so the actor acts first (Algorithm 1 line 7)."""
-    prediction_error: str = "squared"
+    prediction_error: Literal["squared", "norm"] = "squared"
     """e^prd_t: 'squared' ||P_hat - phi'||^2 + (R_hat - r)^2 (the terms of L_model, eq. 3) or
     'norm' ||P_hat - phi'|| + |R_hat - r| (the authors' cmc.py `lp`)."""
-    r_int_scale: str = "max_abs_lp"
+    r_int_scale: Literal["max_abs_lp", "window_max_error"] = "max_abs_lp"
     """How r^int = -LP_t is scaled to [-1, 1] (the paper says only that it is): 'max_abs_lp'
     divides by M_t = max(|LP_t|, rho M_{t-1}), rho = r_int_forget; 'window_max_error' divides by
     the largest of the W + 1 moving averages <e^prd_{t-W}> .. <e^prd_t> (the authors' cmc.py
@@ -315,19 +298,8 @@ class CMCConfig:
         _check(
             self.lp_init < 0.0, f"lp_init l must be < 0 (Algorithm 1 line 7), got {self.lp_init}"
         )
-        _check(
-            self.decay_clock in ("episode_step", "global_step"),
-            "decay_clock must be 'episode_step' or 'global_step'",
-        )
         _check(self.model_updates_per_step >= 0, "model_updates_per_step must be >= 0")
-        _check_choices(
-            self,
-            model_heads=("linear", "bounded"),
-            plan_units=PLAN_UNITS,
-            plan_loss=PLAN_LOSSES,
-            prediction_error=ERROR_NORMS,
-            r_int_scale=R_INT_SCALES,
-        )
+        _check_choices(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -344,18 +316,15 @@ class TrainConfig:
     """Save a checkpoint every this many episodes (and at the end)."""
     keep_checkpoints: int = 2
     """Checkpoints kept on disk."""
-    seed_axis: str = "auto"
+    seed_axis: Literal["auto", "vmap", "map"] = "auto"
     """How one program runs its seeds: 'vmap' (all at once) or 'map' (one after another, lax.map).
     Under vmap each seed's conv kernels become one grouped convolution (feature_group_count =
-    seeds), which XLA:CPU runs ~3x slower than the same convs seed by seed, and cuDNN on an H100
-    13% slower (BENCHMARKS.md). 'auto' is what measured fastest: 'map', on both. The rows are the
-    same either way (to float rounding)."""
+    seeds), which XLA:CPU and cuDNN both run slower than the same convs seed by seed; state runs
+    have no convs and batch well. 'auto' is what measured fastest (runs.resolve_seed_axis;
+    BENCHMARKS.md). The rows are the same either way (to float rounding)."""
 
     def __post_init__(self) -> None:
-        _check(
-            self.seed_axis in SEED_AXES,
-            f"unknown seed_axis {self.seed_axis!r}; choose one of {SEED_AXES}",
-        )
+        _check_choices(self)
         _check(self.episodes >= 1, f"episodes must be >= 1, got {self.episodes}")
         _check(self.seeds >= 1, f"seeds must be >= 1, got {self.seeds}")
         _check(self.episodes_per_chunk >= 1, "episodes_per_chunk must be >= 1")
@@ -371,10 +340,42 @@ class Config:
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
 
 
+REWARDS = choices(EnvConfig, "reward")
+ACTORS = choices(AgentConfig, "actor")
+
+
+def shortcut_name(actor: str, cmc: bool) -> str:
+    """The shortcut name of an actor rule and the CMC switch: 'ddpg', ..., 'cacla+cmc'."""
+    return actor + "+cmc" if cmc else actor
+
+
+ALGOS = tuple(shortcut_name(actor, cmc) for cmc in (False, True) for actor in ACTORS)
+"""Shortcut names of (AgentConfig.actor, CMCConfig.enabled), the paper's four algorithms: run
+directories, plot labels, `--algo` and the sweep field `agent.algo` use them."""
+
+
+def algo_name(cfg: Config) -> str:
+    """cfg's shortcut name (ALGOS): "cacla+cmc" for actor 'cacla' with CMC enabled."""
+    return shortcut_name(cfg.agent.actor, cfg.cmc.enabled)
+
+
+def algo_fields(name: str) -> dict[str, dict]:
+    """The fields a shortcut name sets, as `replace` takes them: {"agent": {"actor": ...},
+    "cmc": {"enabled": ...}}."""
+    _check(name in ALGOS, f"unknown algo {name!r}; choose one of {ALGOS}")
+    actor, _, cmc = name.partition("+")
+    return {"agent": {"actor": actor}, "cmc": {"enabled": cmc == "cmc"}}
+
+
+def with_algo(cfg: Config, name: str) -> Config:
+    """cfg with the actor rule and the CMC switch of a shortcut name: with_algo(c, "ddpg+cmc")."""
+    return replace(cfg, **algo_fields(name))
+
+
 def image_shape(env: EnvConfig) -> tuple[int, int]:
-    """(height, width) of the task's camera image."""
-    _check(env.task in TASK_IMAGE_SHAPE, f"task {env.task!r} has no camera image")
-    return TASK_IMAGE_SHAPE[env.task]
+    """(height, width) of the task's camera image, from its entry in the task registry."""
+    _check(env.task in tasks.names(), f"task {env.task!r} has no camera image")
+    return tasks.spec(env.task).image_shape
 
 
 def replace(cfg: Config, **sections: dict) -> Config:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import gzip
 import json
 import os
 from collections.abc import Sequence
@@ -13,11 +14,55 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from cmc_jax import config as C  # noqa: E402
+
+
+def metrics_path(run_dir: str) -> str | None:
+    """A run's metrics.csv, or the metrics.csv.gz a finished run is committed as (10K episodes x
+    5 seeds are ~8 MB of text, ~1 MB gzipped); None when it has neither."""
+    for name in ("metrics.csv", "metrics.csv.gz"):
+        path = os.path.join(run_dir, name)
+        if os.path.exists(path):
+            return path
+    return None
+
+
+def compact_metrics(run_dir: str, digits: int = 4) -> str:
+    """Rewrite a finished run's metrics.csv as metrics.csv.gz with `digits` significant digits
+    (10K episodes x 5 seeds: 11.5 MB of text -> 1.5 MB), the form results/ commits long runs in;
+    load_run reads it the same. Returns the new path; the csv is removed."""
+    src = os.path.join(run_dir, "metrics.csv")
+    with open(src, newline="") as f:
+        rows = list(csv.reader(f))
+    dst = src + ".gz"
+    with gzip.open(dst, "wt", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(rows[0])
+        ints = [k in ("episode", "seed") for k in rows[0]]
+        for r in rows[1:]:
+            w.writerow(
+                [x if i else format(float(x), f".{digits}g") for x, i in zip(r, ints, strict=True)]
+            )
+    os.remove(src)
+    return dst
+
+
+def read_rows(run_dir: str) -> list[dict] | None:
+    """The rows of a run's metrics.csv (or metrics.csv.gz), as strings; None when it has
+    neither."""
+    path = metrics_path(run_dir)
+    if path is None:
+        return None
+    with gzip.open(path, "rt", newline="") if path.endswith(".gz") else open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
 
 def load_run(run_dir: str) -> dict:
-    """metrics.csv of a run as arrays [episodes, seeds] per column, plus its label."""
-    with open(os.path.join(run_dir, "metrics.csv"), newline="") as f:
-        rows = list(csv.DictReader(f))
+    """metrics.csv (or metrics.csv.gz) of a run as arrays [episodes, seeds] per column, plus its
+    label."""
+    rows = read_rows(run_dir)
+    if rows is None:
+        raise FileNotFoundError(f"{run_dir} has no metrics.csv")
     if not rows:
         raise ValueError(f"{run_dir}/metrics.csv has no rows yet")
     episodes = sorted({int(r["episode"]) for r in rows})
@@ -34,8 +79,10 @@ def load_run(run_dir: str) -> dict:
     if os.path.exists(cfg_path):
         with open(cfg_path) as f:
             cfg = json.load(f)
-        label = cfg["agent"]["algo"].upper()
-        uses_cmc = cfg["agent"]["algo"].endswith("+cmc")
+        if "algo" in cfg["agent"]:  # written before agent.actor and cmc.enabled split it in two
+            cfg = C.algo_fields(cfg["agent"]["algo"])
+        uses_cmc = cfg["cmc"]["enabled"]
+        label = C.shortcut_name(cfg["agent"]["actor"], uses_cmc).upper()
     return {"episodes": np.array(episodes), "data": data, "label": label, "cmc": uses_cmc}
 
 

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from cmc_jax import train
+from cmc_jax import runs, train
 from cmc_jax.checkpoint import Checkpointer
 from cmc_jax.config import (
     AgentConfig,
@@ -30,11 +30,10 @@ from cmc_jax.config import (
     Config,
     EnvConfig,
     TrainConfig,
+    algo_fields,
+    algo_name,
 )
 from cmc_jax.config import replace as replace_config
-
-CSV_COLUMNS = ("episode", "seed", *train.METRIC_NAMES, "wall_s")
-LOSSES = ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error")
 
 
 class RunError(RuntimeError):
@@ -54,7 +53,14 @@ LEGACY_DEFAULTS = {
 
 
 def config_from_dict(d: dict) -> Config:
-    def build(cls, values, section):
+    sections = {name: dict(d[name]) for name in ("env", "agent", "cmc", "train")}
+    # Before agent.actor and cmc.enabled, one field `agent.algo` ("cacla+cmc") held both.
+    if "algo" in sections["agent"]:
+        for name, fields in algo_fields(sections["agent"].pop("algo")).items():
+            sections[name] = {**fields, **sections[name]}
+
+    def build(cls, section):
+        values = sections[section]
         fields = {f.name: f for f in dataclasses.fields(cls)}
         kw = {k: v for k, v in LEGACY_DEFAULTS.get(section, {}).items() if k not in values}
         kw.update(
@@ -63,10 +69,10 @@ def config_from_dict(d: dict) -> Config:
         return cls(**kw)
 
     return Config(
-        env=build(EnvConfig, d["env"], "env"),
-        agent=build(AgentConfig, d["agent"], "agent"),
-        cmc=build(CMCConfig, d["cmc"], "cmc"),
-        train=build(TrainConfig, d["train"], "train"),
+        env=build(EnvConfig, "env"),
+        agent=build(AgentConfig, "agent"),
+        cmc=build(CMCConfig, "cmc"),
+        train=build(TrainConfig, "train"),
     )
 
 
@@ -118,13 +124,6 @@ def check_resume(saved: Config, given: Config, cfg_path: str) -> None:
         raise RunError(f"--resume: {what}; drop {flags} or start a new run")
 
 
-def _read_rows(path: str) -> list[dict]:
-    if not os.path.exists(path):
-        return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
-
-
 LOGGERS = ("csv", "tensorboard", "wandb")
 
 
@@ -136,12 +135,14 @@ class _Loggers:
     Both come with the ecosystem extra.
     """
 
-    def __init__(self, out: str, rows_kept: list[dict], logger: str):
+    def __init__(self, out: str, rows_kept: list[dict], logger: str, metric_names: Sequence[str]):
         if logger not in LOGGERS:
             raise RunError(f"unknown logger {logger!r}; choose one of {LOGGERS}")
         self.path = os.path.join(out, "metrics.csv")
+        self.metric_names = tuple(metric_names)
+        self.columns = ("episode", "seed", *self.metric_names, "wall_s")
         with open(self.path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=CSV_COLUMNS)
+            w = csv.DictWriter(f, fieldnames=self.columns)
             w.writeheader()
             w.writerows(rows_kept)
         self.tb = self.wandb = None
@@ -174,14 +175,14 @@ class _Loggers:
 
     def write(self, rows: list[dict]) -> None:
         with open(self.path, "a", newline="") as f:
-            csv.DictWriter(f, fieldnames=CSV_COLUMNS).writerows(rows)
+            csv.DictWriter(f, fieldnames=self.columns).writerows(rows)
             f.flush()
             os.fsync(f.fileno())
         for row in rows:
             if int(row["seed"]) != 0:
                 continue
             episode = int(row["episode"])
-            scalars = {f"seed0/{k}": float(row[k]) for k in train.METRIC_NAMES}
+            scalars = {f"seed0/{k}": float(row[k]) for k in self.metric_names}
             if self.tb is not None:
                 for k, v in scalars.items():
                     self.tb.add_scalar(k, v, episode)
@@ -205,13 +206,14 @@ class _Loggers:
 
 def _check_finite(
     metrics: dict[str, np.ndarray],
+    names: Sequence[str],
     first_episode: int,
     checkpoint: bool,
     variants: Sequence[str] = ("",),
 ) -> None:
-    """Stop on the first NaN/inf loss, naming the loss, the episode, the seed (and the sweep's
-    variant: runs are variant-major, `variants` names them)."""
-    for name in LOSSES:
+    """Stop on the first NaN/inf of the metrics `names` (the losses), naming the loss, the
+    episode, the seed (and the sweep's variant: runs are variant-major, `variants` names them)."""
+    for name in names:
         vals = metrics[name]  # [episodes, runs]
         bad = ~np.isfinite(vals)
         if bad.any():
@@ -255,10 +257,16 @@ def prepare_out_dir(out: str, resume: bool, overwrite: bool) -> None:
     os.makedirs(os.path.join(out, "plots"), exist_ok=True)
 
 
+ALGO_SHORTCUT = "agent.algo"
+"""The sweep field that names (agent.actor, cmc.enabled) pairs by config.ALGOS ("ddpg", ...,
+"cacla+cmc"): its points' directories are those names, as the paper's four runs are laid out."""
+
+
 def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
-    """`["cmc.plan_lr=0.01,0.1,1", "agent.algo=ddpg,cacla+cmc"]` -> {"cmc.plan_lr": (0.01, 0.1,
-    1.0), "agent.algo": ("ddpg", "cacla+cmc")}, checked against train.SWEEPABLE (numbers) and
-    train.CHOICES (named choices)."""
+    """`["cmc.plan_lr=0.01,0.1,1", "cmc.enabled=true,false"]` -> {"cmc.plan_lr": (0.01, 0.1,
+    1.0), "cmc.enabled": (True, False)}, checked against train.SWEEPABLE (numbers) and
+    train.CHOICES (named choices, a bool as true/false; "agent.algo=ddpg,cacla+cmc" sets the
+    actor rule and CMC switch together)."""
     sweep: dict[str, tuple] = {}
     for spec in specs:
         field, sep, values = spec.partition("=")
@@ -269,10 +277,11 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
             raise RunError(f"--sweep names {field!r} twice")
         items = tuple(v.strip() for v in values.split(","))
         if field in train.CHOICES:
-            bad = [v for v in items if v not in train.CHOICES[field]]
+            spelled = {_spelling(c): c for c in train.CHOICES[field]}
+            bad = [v for v in items if v.lower() not in spelled]
             if bad:
-                raise RunError(f"--sweep {spec!r}: {bad} not among {train.CHOICES[field]}")
-            sweep[field] = items
+                raise RunError(f"--sweep {spec!r}: {bad} not among {tuple(spelled)}")
+            sweep[field] = tuple(spelled[v.lower()] for v in items)
             continue
         if field not in train.SWEEPABLE:
             per_run = sorted(train.SWEEPABLE) + sorted(train.CHOICES)
@@ -284,13 +293,27 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
             sweep[field] = tuple(float(v) for v in items)
         except ValueError:
             raise RunError(f"--sweep {spec!r}: the values must be numbers") from None
+    if ALGO_SHORTCUT in sweep and ("agent.actor" in sweep or "cmc.enabled" in sweep):
+        raise RunError(
+            f"--sweep: {ALGO_SHORTCUT} sets agent.actor and cmc.enabled; sweep either the "
+            "shortcut or the fields"
+        )
     return sweep
+
+
+def _spelling(value: Any) -> str:
+    """How a value is written in --sweep and in a point's directory name: a bool as true/false
+    (as sweep.json writes it), a number by %g."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    return value if isinstance(value, str) else format(value, "g")
 
 
 def sweep_variants(cfg: Config, sweep: dict[str, tuple]) -> list[tuple[str, Config]]:
     """(name, config) of every point of the sweep's grid, in the order of the runs axis. The name
-    is the point's directory under the sweep's: a choice by its value, a number as field=value,
-    nested in the sweep's order ("sparse/cacla+cmc/plan_lr=0.01"). No sweep: one unnamed point."""
+    is the point's directory under the sweep's: a named choice by its value, a bool or a number
+    as field=value, nested in the sweep's order ("sparse/cacla+cmc/plan_lr=0.01",
+    "ddpg/enabled=false"). No sweep: one unnamed point."""
     if not sweep:
         return [("", cfg)]
     variants = []
@@ -299,8 +322,10 @@ def sweep_variants(cfg: Config, sweep: dict[str, tuple]) -> list[tuple[str, Conf
         parts = []
         for field, v in zip(sweep, values, strict=True):
             section, name = field.split(".")
-            over.setdefault(section, {})[name] = v
-            parts.append(v if field in train.CHOICES else f"{name}={v:g}")
+            fields = algo_fields(v) if field == ALGO_SHORTCUT else {section: {name: v}}
+            for s, kv in fields.items():
+                over.setdefault(s, {}).update(kv)
+            parts.append(v if isinstance(v, str) else f"{name}={_spelling(v)}")
         variants.append((os.path.join(*parts), replace_config(cfg, **over)))
     return variants
 
@@ -335,10 +360,10 @@ def run(
     `checkpoint=False` writes none (metrics.csv still grows chunk by chunk): for a last run that
     nothing will resume, where the replay would make each checkpoint gigabytes.
     `sweep` ({"cmc.plan_lr": (0.01, 0.1), "agent.algo": ("ddpg", "cacla+cmc")}: fields of
-    train.SWEEPABLE and train.CHOICES): every point of the grid runs its seeds inside the same
-    program, one runs axis of points x seeds; each point writes out/<name>/ (config.json with its
-    values, metrics.csv, plots/) as a run alone would, and the sweep's checkpoints and
-    out/sweep.json sit in out.
+    train.SWEEPABLE and train.CHOICES, as parse_sweep returns them): every point of the grid runs
+    its seeds inside the same program, one runs axis of points x seeds; each point writes
+    out/<name>/ (config.json with its values, metrics.csv, plots/) as a run alone would, and the
+    sweep's checkpoints and out/sweep.json sit in out.
     """
     cfg_path = os.path.join(out, "config.json")
     sweep_path = os.path.join(out, "sweep.json")
@@ -373,16 +398,19 @@ def run(
             json.dump({**info, "sweep": sweep_path if name else None}, f)
         dirs.append(vdir)
 
-    program = train.make_program(cfg, mixed=is_mixed(sweep))
+    # A sweep whose choices take one value each compiles that value's program: the base cfg may
+    # hold another (a `--sweep agent.algo=ddpg` on a cacla+cmc base must run DDPG).
+    mixed = is_mixed(sweep)
+    program = train.make_program(cfg if mixed else variants[0][1], mixed=mixed)
     tc = cfg.train
-    seeds, runs = tc.seeds, tc.seeds * len(variants)
-    n_dev = num_devices(runs, devices)
-    episode_fn = program.sharded(n_dev, tc.seed_axis)
+    seeds, num_runs = tc.seeds, tc.seeds * len(variants)
+    n_dev = num_devices(num_runs, devices)
+    episode_fn = runs.episode_fn(program, n_dev, tc.seed_axis)
     hp = None
     if sweep:
         per_variant = [train.run_params(v) for _, v in variants]
         hp = jax.tree.map(lambda *xs: jnp.stack(xs), *per_variant)
-    state = program.place(program.init_seeds(tc.seed, seeds, run_params=hp), n_dev)
+    state = runs.place(runs.init_seeds(program, tc.seed, seeds, run_params=hp), n_dev)
     # A restored state comes committed to its device(s); commit a fresh one too, so that both
     # are one jit cache entry (else a resume compiles the episode again, in memory and on disk).
     state = jax.device_put(state, jax.tree.map(lambda x: x.sharding, state))
@@ -391,22 +419,23 @@ def run(
     done, wall0 = 0, 0.0
     kept: list[list[dict]] = [[] for _ in dirs]
     if resume:
+        from cmc_jax import plotting  # reads metrics.csv or its .gz (matplotlib: loaded lazily)
+
         latest = ckpt.latest()
         if latest is not None:
             state = ckpt.restore(latest, state)
             done = latest
-        kept = [
-            [r for r in _read_rows(os.path.join(d, "metrics.csv")) if int(r["episode"]) <= done]
-            for d in dirs
-        ]
+        kept = [[r for r in plotting.read_rows(d) or [] if int(r["episode"]) <= done] for d in dirs]
         if kept[0]:
             wall0 = float(kept[0][-1]["wall_s"])
-    loggers = [_Loggers(d, rows, logger) for d, rows in zip(dirs, kept, strict=True)]
+    metric_names = program.metric_names
+    losses = (*program.loss_names, "model_error")  # what the NaN guard checks
+    loggers = [_Loggers(d, rows, logger, metric_names) for d, rows in zip(dirs, kept, strict=True)]
 
     t_start = time.perf_counter()
     bar = tqdm(total=tc.episodes, initial=done, disable=not progress, unit="ep", dynamic_ncols=True)
     if progress:
-        for line in _first_lines(cfg, runs, device):
+        for line in _first_lines(cfg, num_runs, device, sweep):
             bar.write(line)
         bar.set_postfix_str("compiling the episode program")
     steps_total, last_ckpt, compiled = 0.0, done, False
@@ -425,8 +454,8 @@ def run(
                         compiled = True
                     bar.update(1)
             chunk = jax.device_get(chunk)
-            metrics = {k: np.stack([c[k] for c in chunk]) for k in train.METRIC_NAMES}
-            _check_finite(metrics, done, checkpoint, [name for name, _ in variants])
+            metrics = {k: np.stack([c[k] for c in chunk]) for k in metric_names}
+            _check_finite(metrics, losses, done, checkpoint, [name for name, _ in variants])
             wall = wall0 + time.perf_counter() - t_start
             for v, lg in enumerate(loggers):
                 lg.write(
@@ -434,7 +463,7 @@ def run(
                         {
                             "episode": done + e + 1,
                             "seed": s,
-                            **{k: float(metrics[k][e, v * seeds + s]) for k in train.METRIC_NAMES},
+                            **{k: float(metrics[k][e, v * seeds + s]) for k in metric_names},
                             "wall_s": round(wall, 3),
                         }
                         for e in range(n)
@@ -479,12 +508,25 @@ def run(
     return summary
 
 
-def _first_lines(cfg: Config, runs: int, device: Any) -> list[str]:
+def _first_lines(
+    cfg: Config, runs: int, device: Any, sweep: dict[str, tuple] | None = None
+) -> list[str]:
     """What a person should know before the first episode: where it runs, that it compiles
-    first, and what a pixel run costs on a CPU."""
+    first, and what a pixel run costs on a CPU. A swept field is named with its values, not the
+    base config's one."""
     c = cfg.env
+    swept = sweep or {}
+    reward = "/".join(swept["env.reward"]) if "env.reward" in swept else c.reward
+    algo = algo_name(cfg)
+    if "agent.algo" in swept:
+        algo = "/".join(swept["agent.algo"])
+    elif "agent.actor" in swept or "cmc.enabled" in swept:
+        algo = "sweep over " + ", ".join(f for f in ("agent.actor", "cmc.enabled") if f in swept)
+    others = [f"{f}={','.join(map(str, v))}" for f, v in swept.items() if f not in train.CHOICES]
     lines = [
-        f"{runs} run(s): {c.task} {c.reward}, {c.obs} observations, {cfg.agent.algo}, "
+        f"{runs} run(s): {c.task} {reward}, {c.obs} observations, {algo}"
+        + "".join(f", {o}" for o in others)
+        + ", "
         f"{cfg.train.episodes} episodes, on {getattr(device, 'device_kind', device.platform)} "
         f"({device.platform}); the first episode compiles the program (~10-60 s)"
     ]
@@ -506,7 +548,7 @@ def restore_latest(cfg: Config, out: str, what: str) -> tuple[train.Program, Any
     latest = ckpt.latest()
     if latest is None:
         raise RunError(f"no checkpoint in {out!r} to {what}")
-    state = ckpt.restore(latest, program.init_seeds(cfg.train.seed, cfg.train.seeds))
+    state = ckpt.restore(latest, runs.init_seeds(program, cfg.train.seed, cfg.train.seeds))
     ckpt.close()
     return program, state, int(latest)
 

@@ -1,12 +1,10 @@
-"""The jitted training program: one episode of Algorithm 1 as a `lax.scan`, over a seed axis.
+"""The jitted training program: one episode of Algorithm 1 as a `lax.scan`, for ONE run.
 
 `make_program(cfg)` builds the pieces (env, agent, latent model, planner) once and returns a
 `Program` whose `init(key) -> TrainState` and `run_episode(state) -> (state, metrics)` are pure
-functions of ONE seed. A sweep is one jitted program over a leading seed axis, compiled once:
-`Program.sharded(n, seed_axis)` splits the seeds over n devices and on each runs them all at once
-(vmap) or one after another (lax.map, the faster on the CPU and the H100 we measured: see
-TrainConfig.seed_axis; the runner uses it). `Program.compiled` is the vmap form on one device,
-`jax.jit(jax.vmap(program.run_episode), donate_argnums=0)`.
+functions of one run. How many runs step together, and on which devices, is `cmc_jax.runs`: a
+sweep is one jitted program over a leading runs axis (seeds x variants), compiled once, vmapped
+or lax.mapped over that axis and split over devices by `runs.episode_fn(program, n, seed_axis)`.
 
 Each of the T steps of an episode (Algorithm 1, lines 11-26):
   phi_t = f(s_t); a_t = planner if LP_{t-1} >= 0 else mu(phi_t)     (CMC switch, line 12)
@@ -37,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -46,12 +43,11 @@ from flax import struct
 
 from cmc_jax import agents, envs, replay
 from cmc_jax.cmc import curiosity, model, planner
-from cmc_jax.config import ALGOS, REWARDS, Config, plan_action_scale
+from cmc_jax.config import ACTORS, ALGOS, REWARDS, Config, plan_action_scale
 
 PIXELS = "pixels/view_0"
 
-# Per-episode metrics, in the column order of metrics.csv.
-METRIC_NAMES = (
+EPISODE_METRICS = (
     "env_steps",
     "return_ext",
     "success",
@@ -62,11 +58,9 @@ METRIC_NAMES = (
     "lp",
     "r_int",
     "r_int_abs",
-    "critic_loss",
-    "actor_loss",
-    "rec_loss",
-    "model_loss",
 )
+"""The trainer's own per-episode metrics (`_episode_metrics`), the first columns of metrics.csv;
+the learners' follow them (Program.metric_names)."""
 
 
 @struct.dataclass
@@ -93,9 +87,9 @@ class RunParams:
     lr_model: jax.Array
     """Adam learning rate of the latent model (CMCConfig.lr_model)."""
     actor_rule: jax.Array
-    """int32: agents.RULE_INDEX of the run's actor rule (AgentConfig.algo: DDPG or CACLA)."""
+    """int32: agents.RULE_INDEX of the run's actor rule (AgentConfig.actor: DDPG or CACLA)."""
     cmc: jax.Array
-    """bool: CMC on (AgentConfig.algo '+cmc'). Off: the planner is never chosen, r_int is not
+    """bool: CMC on (CMCConfig.enabled). Off: the planner is never chosen, r_int is not
     added, the latent model and LP stay at their start (the rows of a model-free run)."""
     sparse: jax.Array
     """bool: the sparse reward setting (EnvConfig.reward), else the dense one."""
@@ -113,9 +107,15 @@ SWEEPABLE = {
     "cmc.lr_model": "lr_model",
 }
 """Numeric config fields (section.field) a sweep may vary inside one program -> RunParams."""
-CHOICES = {"agent.algo": ALGOS, "env.reward": REWARDS}
+CHOICES = {
+    "agent.actor": ACTORS,
+    "cmc.enabled": (True, False),
+    "env.reward": REWARDS,
+    "agent.algo": ALGOS,
+}
 """Choice fields a sweep may vary inside one program (a 'mixed' Program: both actor rules, the
-CMC parts for every run, both rewards), with their values."""
+CMC parts for every run, both rewards), with their values. 'agent.algo' is no field: it is the
+shortcut (config.ALGOS) that sets agent.actor and cmc.enabled together."""
 
 
 def run_params(cfg: Config) -> RunParams:
@@ -127,23 +127,28 @@ def run_params(cfg: Config) -> RunParams:
     }
     return RunParams(
         **numeric,
-        actor_rule=jnp.asarray(agents.RULE_INDEX[cfg.agent.actor_rule], jnp.int32),
-        cmc=jnp.asarray(cfg.agent.uses_cmc),
+        actor_rule=jnp.asarray(agents.RULE_INDEX[cfg.agent.actor], jnp.int32),
+        cmc=jnp.asarray(cfg.cmc.enabled),
         sparse=jnp.asarray(cfg.env.reward == "sparse"),
     )
 
 
 @struct.dataclass
 class TrainState:
-    """Everything one run needs to continue training; checkpointed whole."""
+    """Everything one run needs to continue training; checkpointed whole. A model-free run
+    carries the latent model's and curiosity's states too (at their start), so that every run of
+    a sweep has one structure."""
 
-    agent: Any
-    model: Any
-    curiosity: Any
-    replay: Any
+    agent: agents.AgentState
+    model: model.ModelState
+    curiosity: curiosity.CuriosityState
+    replay: replay.ReplayState
     rng: jax.Array
+    """The run's key; each episode splits its keys from it."""
     episode: jax.Array
+    """int32: episodes done."""
     global_step: jax.Array
+    """int32: env steps taken (the decay clock of decay_clock='global_step')."""
     hp: RunParams
 
 
@@ -152,17 +157,52 @@ def _select(pred: jax.Array, new: Any, old: Any) -> Any:
     return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
 
 
-def make_env(cfg: Config, pixels: bool | None = None) -> envs.Env:
-    """The task of cfg.env; renders only when pixels are observed (or asked for, e.g. a video)."""
-    e = cfg.env
-    return envs.make(
-        e.task,
-        reward=e.reward,
-        pixels=(e.obs == "pixels") if pixels is None else pixels,
-        episode_length=e.episode_length,
-        max_step_deg=e.max_step_deg,
-        render_quality=e.render_quality,
+def finite_or_stop(prev: envs.State, nxt: envs.State) -> envs.State:
+    """A world whose step is not finite (the physics blew up: NaN or inf in qpos, qvel, the
+    observation or the reward) ends its episode there as a failure, keeping its last finite
+    state, so that one world's NaN never reaches the replay, the networks or the other runs of
+    a sweep (one program: a NaN anywhere stopped all 20 runs of a setting). Playground ends such
+    episodes the same way (done on NaN)."""
+    leaves = [nxt.obs, nxt.reward] + [
+        getattr(nxt.data, f) for f in ("qpos", "qvel") if hasattr(nxt.data, f)
+    ]
+    ok = jnp.all(
+        jnp.stack(
+            [
+                jnp.all(jnp.isfinite(x))
+                for x in jax.tree.leaves(leaves)
+                if jnp.issubdtype(x.dtype, jnp.floating)
+            ]
+        )
     )
+    # Every metric (the reward terms a mixed program reads, success) falls back to the last
+    # step's value, or 0 for a key the step added.
+    metrics = {
+        k: jnp.where(ok, v, prev.metrics.get(k, jnp.zeros_like(v))) for k, v in nxt.metrics.items()
+    }
+    return nxt.replace(
+        data=_select(ok, nxt.data, prev.data),
+        obs=_select(ok, nxt.obs, prev.obs),
+        reward=jnp.where(ok, nxt.reward, prev.reward),
+        done=jnp.where(ok, nxt.done, jnp.ones_like(nxt.done)),
+        metrics=metrics,
+    )
+
+
+def make_env(cfg: Config, pixels: bool | None = None) -> envs.Env:
+    """The task of cfg.env, given those of cfg.env's values that its constructor declares (a task
+    with no renderer need not take a render quality); renders only when pixels are observed (or
+    asked for, e.g. a video)."""
+    e = cfg.env
+    values = {
+        "reward": e.reward,
+        "pixels": (e.obs == "pixels") if pixels is None else pixels,
+        "episode_length": e.episode_length,
+        "max_step_deg": e.max_step_deg,
+        "render_quality": e.render_quality,
+    }
+    takes = envs.declared(e.task)
+    return envs.make(e.task, **{k: v for k, v in values.items() if k in takes})
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -179,9 +219,30 @@ class Program:
     @property
     def with_cmc(self) -> bool:
         """Whether the program computes the planner, the model and LP (for some run)."""
-        return self.cfg.agent.uses_cmc or self.mixed
+        return self.cfg.cmc.enabled or self.mixed
 
     # -- construction --------------------------------------------------------------------------
+    @functools.cached_property
+    def agent_metric_names(self) -> tuple[str, ...]:
+        """What the agent's update reports, in its order: the keys of `jax.eval_shape` of it on
+        this program's agent state and minibatch (so a new agent brings its own columns)."""
+        key = jax.random.PRNGKey(0)
+        state = jax.eval_shape(self.init, key)
+        batch = jax.eval_shape(
+            lambda s, k: replay.sample(s.replay, k, self.cfg.agent.batch_size), state, key
+        )
+        return tuple(jax.eval_shape(self.agent.update, state.agent, batch, key)[1])
+
+    @property
+    def loss_names(self) -> tuple[str, ...]:
+        """The learning phase's metrics: the agent's, then the latent model's."""
+        return (*self.agent_metric_names, "model_loss")
+
+    @property
+    def metric_names(self) -> tuple[str, ...]:
+        """run_episode's metrics in the column order of metrics.csv."""
+        return (*EPISODE_METRICS, *self.loss_names)
+
     @property
     def action_scale(self) -> float:
         """s: the latent model and the planner see actions u = s a (config.plan_action_scale)."""
@@ -214,7 +275,8 @@ class Program:
         return self.agent.encode(params, obs[None])[0]
 
     def _choose_action(self, state: TrainState, phi: jax.Array, key: jax.Array):
-        """Algorithm 1 lines 12-19: the CMC switch, then exploration noise (in action units).
+        """Algorithm 1 lines 12-19: the CMC switch, then the agent's exploration of the chosen
+        action (the actor's or the planner's: line 19 perturbs either).
 
         Returns (action, planner chosen?, diagnostics): `plan_shift` is |a_plan - mu(phi)|_2, how
         far K gradient steps moved the actor's proposal; `plan_gain` is 1 - L_plan(a^(K)) /
@@ -251,10 +313,10 @@ class Program:
             use_plan = jnp.zeros((), bool)
             action = actor_action
             diag = {"plan_shift": jnp.zeros(()), "plan_gain": jnp.zeros(())}
-        # Noise is N(0, noise_std) degrees; actions are in units of the max step.
+        # The run's noise_std is in degrees, as configured; the agent's action box is in units
+        # of the env's max step, which the trainer (not the agent) knows.
         std = state.hp.noise_std / self.cfg.env.max_step_deg
-        noise = std * jax.random.normal(key, action.shape)
-        return jnp.clip(action + noise, -1.0, 1.0), use_plan, diag
+        return self.agent.explore(params, phi, action, std, key), use_plan, diag
 
     def _learn(self, state: TrainState, key: jax.Array) -> tuple[TrainState, dict]:
         """One learning phase: the actor-critic steps, the model's steps, the target update."""
@@ -273,18 +335,18 @@ class Program:
         joint = a.actor_updates is None
         ac_update = self.agent.update if joint else self.agent.update_critic
         agent_state, ac_metrics = jax.lax.scan(
-            lambda s, k: ac_update(s, sample(k)),
+            lambda s, k: ac_update(s, sample(k), _update_key(k)),
             state.agent,
             jax.random.split(k_ac, a.updates_per_step),
         )
-        losses = _means(ac_metrics, ("critic_loss", "rec_loss", "actor_loss"))
+        losses = _means(ac_metrics, self.agent_metric_names)
         if not joint:
             agent_state, actor_metrics = jax.lax.scan(
-                lambda s, k: self.agent.update_actor(s, sample(k)),
+                lambda s, k: self.agent.update_actor(s, sample(k), _update_key(k)),
                 agent_state,
                 jax.random.split(k_actor, a.actor_updates),
             )
-            losses.update(_means(actor_metrics, ("actor_loss",)))
+            losses.update(_means(actor_metrics, tuple(actor_metrics)))
         if a.target_update == "per_phase":
             agent_state = self.agent.update_targets(agent_state)
         new = state.replace(agent=agent_state)
@@ -351,7 +413,7 @@ class Program:
             obs = env_state.obs[self.obs_key]
             phi = self._encode1(state.agent.params, obs)
             action, use_plan, plan_diag = self._choose_action(state, phi, k_act)
-            next_env = self.env.step(env_state, action)
+            next_env = finite_or_stop(env_state, self.env.step(env_state, action))
             next_obs = next_env.obs[self.obs_key]
             r_ext = next_env.reward
             if self.mixed and "reward/sparse" in next_env.metrics:
@@ -421,88 +483,12 @@ class Program:
             step, (state, env_state, jnp.ones((), bool)), (ts, keys)
         )
         if per_step:
-            losses = {k: _masked_mean(steps[k], steps["learned"]) for k in LOSS_NAMES}
+            losses = {k: _masked_mean(steps[k], steps["learned"]) for k in self.loss_names}
         else:
             ready = replay.num_transitions(state.replay) >= cfg.agent.warmup_steps
             state, losses = self._learn_if(ready, state, k_phase)
         state = state.replace(episode=state.episode + 1)
         return state, {**_episode_metrics(steps), **losses}
-
-    @property
-    def compiled(self) -> Callable[[TrainState], tuple[TrainState, dict]]:
-        """jit(vmap(run_episode)) over a leading seed axis, donating the state (no copy a call).
-
-        One jitted function per Program (`sharded` is cached), so a Program reused (see
-        `make_program`) compiles once.
-        """
-        return self.sharded(1, "vmap")
-
-    def over_seeds(self, seed_axis: str) -> Callable[[TrainState], tuple[TrainState, dict]]:
-        """run_episode over a leading seed axis: vmap (all at once) or lax.map (one after
-        another); see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
-        seed_axis = resolve_seed_axis(seed_axis, self.cfg.env.obs)
-        if seed_axis == "vmap":
-            return jax.vmap(self.run_episode)
-        return lambda state: jax.lax.map(self.run_episode, state)
-
-    @functools.lru_cache(maxsize=8)  # noqa: B019 -- Programs are few and live for the run
-    def sharded(
-        self, num_devices: int, seed_axis: str = "vmap"
-    ) -> Callable[[TrainState], tuple[TrainState, dict]]:
-        """The episode program, jitted and donating its state, with the seed axis split over
-        `num_devices` local devices.
-
-        `shard_map` gives each device its own slice of seeds, so each device runs the unchanged
-        episode over its seeds and its own render callbacks (a jit over sharded inputs would
-        gather every world's positions to one device for the host callback).
-        """
-        fn = self.over_seeds(seed_axis)
-        if num_devices > 1:
-            mesh = jax.make_mesh(
-                (num_devices,), ("seed",), devices=jax.local_devices()[:num_devices]
-            )
-            spec = jax.sharding.PartitionSpec("seed")
-            fn = jax.shard_map(fn, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
-        return jax.jit(fn, donate_argnums=0)
-
-    def place(self, state: TrainState, num_devices: int) -> TrainState:
-        """Put a seed-leading state onto `num_devices` devices, split along the seed axis."""
-        if num_devices == 1:
-            return state
-        mesh = jax.make_mesh((num_devices,), ("seed",), devices=jax.local_devices()[:num_devices])
-        sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("seed"))
-        return jax.device_put(state, sharding)
-
-    def init_seeds(
-        self, seed: int, num_seeds: int, run_params: RunParams | None = None
-    ) -> TrainState:
-        """`num_seeds` runs on a leading axis; run i uses fold_in(PRNGKey(seed), i). With
-        `run_params` (leaves [V]) there are V x num_seeds runs, variant-major: run v * num_seeds
-        + i has variant v's values and seed i's key, so it starts exactly as seed i of variant v
-        run alone."""
-        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
-            jnp.arange(num_seeds)
-        )
-        if run_params is None:
-            return jax.jit(jax.vmap(self.init))(keys)
-        variants = max(jnp.size(x) for x in jax.tree.leaves(run_params))
-        hp = jax.tree.map(
-            lambda x: jnp.repeat(jnp.broadcast_to(jnp.asarray(x), (variants,)), num_seeds),
-            run_params,
-        )
-        return jax.jit(jax.vmap(self.init))(jnp.tile(keys, (variants, 1)), hp)
-
-
-def resolve_seed_axis(seed_axis: str, obs: str = "pixels") -> str:
-    """'auto' -> what measured fastest. Pixels: 'map' on a CPU (2.3x over vmap, ci reach, 5 seeds)
-    and on an H100 too (6.5 vs 7.5 s per fast-preset episode, 5 seeds; BENCHMARKS.md): vmap turns
-    the per-seed convs into grouped convs, which neither backend runs well. State observations
-    have no convs, and vmap batches the runs' small dense layers: 'vmap' (2-core CPU, paper
-    schedule, 5 seeds: 2.03 vs 2.89 s an episode, measured 2026-12-15 and recorded in the
-    project's shared notes). Others pass unchanged."""
-    if seed_axis == "auto":
-        return "vmap" if obs == "state" else "map"
-    return seed_axis
 
 
 def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
@@ -510,7 +496,10 @@ def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
     return jnp.sum(jnp.where(mask, x, 0.0)) / jnp.maximum(jnp.sum(mask), 1)
 
 
-LOSS_NAMES = ("critic_loss", "actor_loss", "rec_loss", "model_loss")
+def _update_key(key: jax.Array) -> jax.Array:
+    """The agent update's key, folded off the key its minibatch is drawn with: the minibatch
+    draws stay the ones of before the updates took a key."""
+    return jax.random.fold_in(key, 1)
 
 
 def _means(metrics: dict[str, jax.Array], names: tuple[str, ...]) -> dict[str, jax.Array]:

@@ -9,6 +9,8 @@ Sections (see BENCHMARKS.md for the latest table):
   breakdown one update taken apart (encoder, decoder, whole) per dtype and decoder upsampling;
             on a GPU also the optimised HLO of each update, in hlo/ beside --out
   planner   planner latency per call (H = 3, K = 10), single and vmapped
+  loops     each part of an update alone against inside a lax.scan (XLA:CPU's gradient convs
+            in loops, jax-ml/jax#12868)
   train     env steps/s of the whole episode program for 1 and 5 seeds (vmap, map), per preset
   readings  seconds an episode of each reading (paper, authors), pixels and state, 1 to 40 runs
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import os
 import platform
@@ -33,7 +36,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cmc_jax import agents, envs, replay, train
+from cmc_jax import agents, envs, replay, runs, tasks, train
 from cmc_jax import config as C
 from cmc_jax.cmc import model as latent_model
 from cmc_jax.cmc import planner
@@ -130,7 +133,7 @@ def matmul_rate(n: int, dtype) -> float:
 # -- 1. env throughput ------------------------------------------------------------------------
 def bench_env(batches, pixel_batches, steps) -> list[dict]:
     out = []
-    for task in C.TASKS:
+    for task in tasks.names():
         for pixels in (False, True):
             env = envs.make(task, pixels=pixels, episode_length=10**6)
             for b in pixel_batches if pixels else batches:
@@ -197,19 +200,21 @@ def _pixel_agent(preset: str, **agent_over):
     return cfg, obs_shape, agent, state, batch
 
 
-def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> list[dict]:
+def bench_updates(
+    presets, peak, dtype_name, with_peer, dtypes=("float32",), batch_size=256
+) -> list[dict]:
     out = []
     for name in presets:
         ac_ms, losses = {}, {}
         for dtype in dtypes:
             cfg, obs_shape, agent, state, batch = _pixel_agent(
-                name, batch_size=256, compute_dtype=dtype
+                name, batch_size=batch_size, compute_dtype=dtype
             )
             n = cfg.agent.updates_per_step or 1
 
             def ac(state, batch, n=n, agent=agent, lam=cfg.agent.lambda_rec):
                 def body(s, _):
-                    s, m = agent.update(s, batch)
+                    s, m = agent.update(s, batch, jax.random.PRNGKey(0))
                     return s, m["critic_loss"] + lam * m["rec_loss"]
 
                 return jax.lax.scan(body, state, None, length=n)
@@ -222,7 +227,7 @@ def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> 
                 "preset": name,
                 "what": "actor-critic update",
                 "compute_dtype": dtype,
-                "batch": 256,
+                "batch": batch_size,
                 "updates_per_s": n / t,
                 "ms_per_update": 1e3 * t / n,
                 "gflop_per_update": flops / 1e9,
@@ -264,7 +269,7 @@ def bench_updates(presets, peak, dtype_name, with_peer, dtypes=("float32",)) -> 
         row = {
             "preset": name,
             "what": "model update (incl. encoding s, s')",
-            "batch": 256,
+            "batch": batch_size,
             "updates_per_s": nm / t,
             "ms_per_update": 1e3 * t / nm,
             "compile_s": c,
@@ -297,6 +302,16 @@ def bench_peer(cfg, obs_shape, n, ours_ms) -> dict:
 
 
 # -- 2b. where one update's time goes ----------------------------------------------------------
+def _encoder_grad(agent, p, obs):
+    """d sum(f(obs)) / d encoder: the encoder's forward and backward pass."""
+    return jax.grad(lambda e: jnp.sum(agent.encode(p.replace(encoder=e), obs)))(p.encoder)
+
+
+def _decoder_grad(agent, p, phi):
+    """d sum(g(phi)^2) / d decoder: the decoder's forward and backward pass."""
+    return jax.grad(lambda d: jnp.sum(agent.decode(p.replace(decoder=d), phi) ** 2))(p.decoder)
+
+
 def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) -> list[dict]:
     """One actor-critic update taken apart: encoder forward, encoder forward and
     backward, decoder forward and backward, the whole update; per compute dtype and decoder
@@ -314,21 +329,11 @@ def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) ->
                 def enc_fwd(p, obs, agent=agent):
                     return agent.encode(p, obs)
 
-                def enc_grad(p, obs, agent=agent):
-                    return jax.grad(lambda e: jnp.sum(agent.encode(p.replace(encoder=e), obs)))(
-                        p.encoder
-                    )
-
-                def dec_grad(p, phi, agent=agent):
-                    return jax.grad(
-                        lambda d: jnp.sum(agent.decode(p.replace(decoder=d), phi) ** 2)
-                    )(p.decoder)
-
                 parts = {
                     "encoder_forward": (enc_fwd, (p, batch.obs)),
-                    "encoder_fwd_bwd": (enc_grad, (p, batch.obs)),
-                    "decoder_fwd_bwd": (dec_grad, (p, phi)),
-                    "whole_update": (agent.update, (state, batch)),
+                    "encoder_fwd_bwd": (functools.partial(_encoder_grad, agent), (p, batch.obs)),
+                    "decoder_fwd_bwd": (functools.partial(_decoder_grad, agent), (p, phi)),
+                    "whole_update": (agent.update, (state, batch, jax.random.PRNGKey(0))),
                 }
                 row = {"preset": name, "compute_dtype": dtype, "decoder_upsample": up}
                 row["batch"] = batch_size
@@ -342,6 +347,53 @@ def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) ->
                         with open(path, "w") as f:
                             f.write(compiled.as_text())
                 out.append(record("breakdown", row))
+    return out
+
+
+def bench_loops(preset: str = "fast", batch_size: int = 16, iters: int = 4) -> list[dict]:
+    """Each part of one actor-critic update alone against the same part inside a lax.scan of
+    `iters` steps (each step on a rolled batch, so that nothing is hoisted out of the loop).
+
+    Training runs every update inside loops (the episode's scan, lax.map over runs, the learning
+    phase's scan). On XLA:CPU the gradient convolutions there run 20-30x slower than alone,
+    the forward ones do not (jax-ml/jax#12868: convolutions in a loop body); this section
+    measures it, and would show a fix."""
+    _, _, agent, state, batch = _pixel_agent(preset, batch_size=batch_size)
+    p = state.params
+    phi = agent.encode(p, batch.obs)
+    parts = {
+        "encoder_forward": (agent.encode, batch.obs),
+        "encoder_grad": (functools.partial(_encoder_grad, agent), batch.obs),
+        "decoder_forward": (agent.decode, phi),
+        "decoder_grad": (functools.partial(_decoder_grad, agent), phi),
+    }
+
+    def total(tree):
+        return sum(jnp.sum(v.astype(jnp.float32)) for v in jax.tree.leaves(tree))
+
+    out = []
+    for part, (fn, x) in parts.items():
+
+        def alone(p, x, fn=fn):
+            return total(fn(p, jnp.roll(x, 1, axis=0)))
+
+        def looped(p, x, fn=fn):
+            def body(c, i):
+                return c + total(fn(p, jnp.roll(x, i, axis=0))), None
+
+            return jax.lax.scan(body, jnp.float32(0), jnp.arange(iters))[0]
+
+        _, t_alone, _ = timed(alone, p, x, repeats=3)
+        _, t_loop, _ = timed(looped, p, x, repeats=1)
+        row = {
+            "preset": preset,
+            "part": part,
+            "batch": batch_size,
+            "alone_ms": 1e3 * t_alone,
+            "in_scan_ms_per_step": 1e3 * t_loop / iters,
+            "scan_vs_alone": t_loop / iters / t_alone,
+        }
+        out.append(record("loops", row))
     return out
 
 
@@ -376,16 +428,16 @@ def bench_planner(batches) -> list[dict]:
 
 
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
-def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
-    """runs: (preset, task[, agent overrides[, episode length[, obs]]]); a shorter episode times
+def bench_train(programs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
+    """programs: (preset, task[, agent overrides[, episode length[, obs]]]); a shorter episode times
     the same per-step cost where a whole one would take minutes (the paper preset). An axis of
-    'auto' times what the runner would pick (train.resolve_seed_axis).
+    'auto' times what the runner would pick (runs.resolve_seed_axis).
 
     Warm-up is 1 transition unless a row overrides it: the timed episodes are the first of a
     fresh program, and warm-up steps skip the updates (under map), so with a preset's warm-up
     (fast: 10 episodes) they would time the env alone."""
     out = []
-    for name, task, *rest in runs:
+    for name, task, *rest in programs:
         agent_over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
         if len(rest) > 2:
@@ -393,8 +445,8 @@ def bench_train(runs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else ("vmap",))]:
             cfg = C.replace(C.preset(name), env=env_over, agent=agent_over, train={"seeds": seeds})
             program = train.make_program(cfg)
-            fn = program.sharded(1, axis)
-            state = program.init_seeds(0, seeds)
+            fn = runs.episode_fn(program, 1, axis)
+            state = runs.init_seeds(program, 0, seeds)
             t0 = time.perf_counter()
             fn_c = fn.lower(state).compile()
             compile_s = time.perf_counter() - t0
@@ -451,7 +503,7 @@ def main(argv=None):
     p.add_argument(
         "--sections",
         default="updates,planner,train,env",
-        help="comma-separated, of: updates planner train env breakdown readings",
+        help="comma-separated, of: updates planner train env breakdown readings loops",
     )
     a = p.parse_args(argv)
     OUT_PATH = a.out
@@ -474,9 +526,11 @@ def main(argv=None):
     for section in sections:
         t_section = time.perf_counter()
         if section == "updates":
-            presets = ("fast", "paper") if (gpu or not a.quick) else ("fast",)
-            dtypes = ("float32", "bfloat16") if gpu else ("float32",)
-            bench_updates(presets, peak, peak_name, with_peer=True, dtypes=dtypes)
+            if gpu or not a.quick:
+                dtypes = ("float32", "bfloat16") if gpu else ("float32",)
+                bench_updates(("fast", "paper"), peak, peak_name, with_peer=True, dtypes=dtypes)
+            else:  # a fast update at batch 256 takes ~10 s on the 2-core CPU: batch 16 there
+                bench_updates(("fast",), peak, peak_name, with_peer=False, batch_size=16)
         elif section == "breakdown":
             hlo = os.path.join(os.path.dirname(os.path.abspath(a.out)), "hlo") if gpu else None
             # On a CPU the paper-sized update takes seconds: the fast preset at batch 16 there.
@@ -486,24 +540,33 @@ def main(argv=None):
             bench_breakdown(presets, ("float32", "bfloat16"), ups, b, hlo)
         elif section == "planner":
             bench_planner((1, 5, 256))
+        elif section == "loops":
+            bench_loops("fast", 16 if not gpu else 256)
         elif section == "env":
             if gpu:
                 sizes = (1, 16, 256, 1024)
                 bench_env(sizes, sizes, steps=10 if a.quick else 20)
             else:
-                bench_env((1, 16) if a.quick else (1, 16, 256), (1, 16), steps=10)
+                bench_env((1, 16) if a.quick else (1, 16, 256), (1,) if a.quick else (1, 16), 10)
         elif section == "readings":
             # What each reading of the method costs an episode, and a sweep of N runs against
             # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20
             # runs), both presets on state observations (1, 20, 40 runs, vmap). The paper's
             # pixel rows are in `train` (its episodes take minutes: T = 10 there).
-            if gpu:  # a stride-1 84x84 phase takes minutes on the 2-core CPU: state rows there
-                pixels = [("authors", "reach"), ("authors", "grasp")]
-                bench_train(pixels, (1, 5, 20), 2, ("map",))
-            n_state = (1, 20, 40) if gpu else (1, 20)
+            # State first (the issue's 1/20/80 rows, vmap, and map at 20 for the A/B), then
+            # pixels: 1 and 5 runs with the preset's replay, 20 runs with a 25K replay each
+            # (20 x 100K frames is 42 GB, beyond what an H100 holds beside the program; the
+            # replay's size does not change a step's cost: one slice write, one 256 gather).
+            n_state = (1, 20, 80) if gpu else (1, 20)
             state = [(p, t, {}, 50, "state") for p in ("authors", "paper") for t in ("reach",)]
             state += [("authors", "grasp", {}, 50, "state")]
             bench_train(state, n_state, 2, ("vmap",))
+            bench_train([("authors", "reach", {}, 50, "state")], (20,), 2, ("map",))
+            if gpu:  # a stride-1 84x84 phase takes minutes on the 2-core CPU: state rows there
+                pixels = [("authors", "reach"), ("authors", "grasp")]
+                bench_train(pixels, (1, 5), 2, ("map", "vmap"))
+                small = [(p, t, {"replay_capacity": 25_000}) for p, t in pixels]
+                bench_train(small, (20,), 2, ("map", "vmap"))
         elif section == "train":
             if gpu and a.quick:
                 # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the
@@ -515,11 +578,16 @@ def main(argv=None):
                 bench_train([("paper", "reach", {}, 10), ("fast", "grasp")], (5,), 2, ("map",))
                 # The 1-seed rows of the other two, for their sweep ratio (no GPU run had them).
                 bench_train([("paper", "reach", {}, 10), ("fast", "grasp")], (1,), 2, ("map",))
+            elif not gpu and a.quick:
+                # The CPU's quick rows: a pixel sweep's cost (ci, map: what auto picks there)
+                # and the authors reading on state vectors, the CPU's own track.
+                bench_train([("ci", "reach")], (1, 5), 2, axes=("map",))
+                bench_train([("authors", "reach", {}, 50, "state")], (1, 20), 2, ("vmap", "map"))
             else:
                 # On a CPU the fast preset's pixel episodes take minutes each: ci only there.
-                runs = [("ci", "reach"), ("ci", "grasp")]
-                runs += [("fast", "reach"), ("fast", "grasp"), ("paper", "reach")] if gpu else []
-                bench_train(runs, (1, 5), episodes=2 if a.quick else 3, axes=("vmap", "map"))
+                todo = [("ci", "reach"), ("ci", "grasp")]
+                todo += [("fast", "reach"), ("fast", "grasp"), ("paper", "reach")] if gpu else []
+                bench_train(todo, (1, 5), episodes=3, axes=("vmap", "map"))
                 if gpu:  # the before/after rows of BENCHMARKS.md
                     bf16 = {"compute_dtype": "bfloat16"}
                     ab = [

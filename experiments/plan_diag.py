@@ -19,6 +19,7 @@ import os
 import jax
 import numpy as np
 
+from cmc_jax import config as C
 from cmc_jax import runner
 from cmc_jax.cmc import planner
 
@@ -27,8 +28,8 @@ def planner_vs_actor(out: str, states: int = 2000) -> list[dict]:
     """One dict per seed: episode of the checkpoint, and per dimension abs_shift, shift, flips."""
     with open(os.path.join(out, "config.json")) as f:
         cfg = runner.config_from_dict(json.load(f))
-    if not cfg.agent.uses_cmc:
-        raise SystemExit(f"{out}: {cfg.agent.algo} has no planner")
+    if not cfg.cmc.enabled:
+        raise SystemExit(f"{out}: {C.algo_name(cfg)} has no planner")
     program, state, episode = runner.restore_latest(cfg, out, "diagnose the planner of")
     plan = planner.make_planner(cfg.cmc, program.latent_model, program.action_scale)
 

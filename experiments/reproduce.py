@@ -8,7 +8,8 @@ paper's value against ours for every claim of that figure.
 Figures: 5 (reach, dense and sparse), 8 (grasp, dense and sparse), 9 (the latent model's error in
 the sparse settings, from the CMC runs of 5 and 8), 10 (CACLA+CMC on sparse grasp for H = 1..5).
 Budgets: smoke (ci preset, a few episodes, CPU minutes), short (fast preset, the episodes that fit
-one device run per setting), full (the paper preset and protocol: 10K episodes x 5 seeds).
+one device run per setting), full (the paper preset and protocol: 10K episodes x 5 seeds), state
+and pixels (the authors preset, 10K episodes x 5 seeds, on state vectors or pixels).
 """
 
 from __future__ import annotations
@@ -25,14 +26,20 @@ import numpy as np
 
 from cmc_jax import config as C
 from cmc_jax import plotting, runner
+from experiments import stats
 
 BUDGETS = {
-    # preset, episodes, seeds. `short` is bounded by time rather than episodes: on the GPU each run
-    # gets --time-limit seconds of one device command and stops there (the table says how many
-    # episodes that was); 2000 is only the cap.
-    "smoke": ("ci", 6, 2),
-    "short": ("fast", 2000, 5),
-    "full": ("paper", 10_000, 5),
+    # preset, episodes, seeds, observations (None: the preset's). `short` is bounded by time
+    # rather than episodes: on the GPU each run gets --time-limit seconds of one device command
+    # and stops there (the table says how many episodes that was); 2000 is only the cap.
+    "smoke": ("ci", 6, 2, None),
+    "short": ("fast", 2000, 5, None),
+    "full": ("paper", 10_000, 5, None),
+    # The paper's protocol (10K episodes, 5 seeds) under the authors' code's schedule (learning
+    # once per episode): on the tasks' state vectors (the CPU track: a reach setting's 20 runs
+    # take ~20 min of the 2-core CPU, a grasp one hours), and from pixels (the GPU track).
+    "state": ("authors", 10_000, 5, "state"),
+    "pixels": ("authors", 10_000, 5, "pixels"),
 }
 
 # The paper's claims (Sec. V): (figure, task, reward, algo) -> (what the paper reports, a check
@@ -71,9 +78,11 @@ def run_dir(root: str, budget: str, task: str, reward: str, algo: str, horizon: 
 
 
 def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
-    preset, eps, seeds = BUDGETS[budget]
+    preset, eps, seeds, obs = BUDGETS[budget]
     base = C.preset(preset)
-    agent = {"algo": algo}
+    if obs is not None:
+        base = C.replace(base, env={"obs": obs})
+    agent = {}
     if budget == "short":
         # A run of ~20-50 episodes cannot spend 10 of them warming up (fast's 500 transitions
         # were half of the first GPU runs, results/REPRODUCTION.md): one minibatch is enough
@@ -81,17 +90,18 @@ def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
         agent["warmup_steps"] = base.agent.batch_size
     # Small chunks: a time-limited run stops at a chunk boundary, so a chunk bounds the overrun.
     chunk = 5 if budget == "short" else base.train.episodes_per_chunk
-    return C.replace(
+    cfg = C.replace(
         base,
         env={"task": task, "reward": reward},
         agent=agent,
         cmc={"horizon": horizon},
         train={"episodes": episodes or eps, "seeds": seeds, "episodes_per_chunk": chunk},
     )
+    return C.with_algo(cfg, algo)
 
 
 def _has_run(d: str) -> bool:
-    return os.path.exists(os.path.join(d, "metrics.csv"))
+    return plotting.metrics_path(d) is not None
 
 
 def _no_runs(ax, what: str) -> None:
@@ -123,12 +133,13 @@ def _settings(todo):
     setting are the points of one sweep, whose directories are exactly the runs' (run_dir)."""
     groups: dict[str, tuple[C.Config, list[str]]] = {}
     for cfg, out in todo:
-        groups.setdefault(os.path.dirname(out), (cfg, []))[1].append(cfg.agent.algo)
+        groups.setdefault(os.path.dirname(out), (cfg, []))[1].append(C.algo_name(cfg))
     return [(d, cfg, algos) for d, (cfg, algos) in groups.items()]
 
 
 def _run_sweep(cfg, setting_dir, algos, time_limit, checkpoint=True) -> None:
-    """A setting's algos x seeds as ONE program (runner.run's sweep over agent.algo)."""
+    """A setting's algos x seeds as ONE program (runner.run's sweep over the shortcut agent.algo,
+    whose points' directories are the algos' names, run_dir's)."""
     runner.run(
         cfg,
         setting_dir,
@@ -201,17 +212,95 @@ def final_reward(out: str) -> dict:
     mean and std over seeds; the episodes run, how many of them made no update in any seed
     (warm-up), and the run's wall time."""
     r = plotting.load_run(out)
-    x = r["data"]["return_ext"]
-    n = min(len(x), max(FINAL_MIN_EPISODES, int(round(len(x) * FINAL_FRACTION))))
-    per_seed = np.nanmean(x[-n:], axis=0)
+    per_seed = tail_per_seed(r, "return_ext")
     warmup = int(np.sum(np.all(r["data"]["critic_loss"] == 0.0, axis=1)))
     return {
         "mean": float(per_seed.mean()),
         "std": float(per_seed.std()),
-        "episodes": len(x),
+        "success": tail_per_seed(r, "success"),
+        "episodes": len(r["episodes"]),
         "warmup": warmup,
         "wall_s": float(np.nanmax(r["data"]["wall_s"])),
     }
+
+
+def tail_length(episodes: int) -> int:
+    """The episodes a run's final value is read over: the last 10%, at least 5."""
+    return min(episodes, max(FINAL_MIN_EPISODES, int(round(episodes * FINAL_FRACTION))))
+
+
+def tail_per_seed(run: dict, metric: str) -> np.ndarray:
+    """Each seed's mean of `metric` over the last 10% of the episodes (at least 5)."""
+    x = run["data"][metric]
+    return np.nanmean(x[-tail_length(len(x)) :], axis=0)
+
+
+ORDERINGS = (("ddpg+cmc", "ddpg"), ("cacla+cmc", "cacla"))
+"""The paper's central claim, in each setting: CMC beats the same actor rule without it."""
+
+
+def orderings(budget: str, root: str) -> str:
+    """Markdown table testing CMC > no CMC for each actor rule in each setting that has both
+    runs: success (sparse) or episode reward (dense) over the last 10% of episodes, per seed; the
+    difference of the means with its 95% bootstrap interval over seeds, and the one-sided exact
+    permutation test's p-value."""
+    lines = [
+        "| task | reward | ordering | metric (last 10%) | CMC, per seed | no CMC, per seed "
+        "| difference [95% bootstrap CI] | p (one-sided exact permutation) | episodes |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    settings = dict.fromkeys((task, reward) for _, task, reward, _, _ in CLAIMS)
+    for task, reward in settings:
+        for cmc, base in ORDERINGS:
+            a_dir, b_dir = (run_dir(root, budget, task, reward, x) for x in (cmc, base))
+            if not (_has_run(a_dir) and _has_run(b_dir)):
+                continue
+            ra, rb = plotting.load_run(a_dir), plotting.load_run(b_dir)
+            metric = "success" if reward == "sparse" else "return_ext"
+            a, b = tail_per_seed(ra, metric), tail_per_seed(rb, metric)
+            lo, hi = stats.bootstrap_ci(a, b)
+            fmt = "{:.2f}" if metric == "success" else "{:.1f}"
+            seeds = lambda x, fmt=fmt: " ".join(fmt.format(v) for v in x)  # noqa: E731
+            eps = f"{len(ra['episodes'])} / {len(rb['episodes'])}"
+            lines.append(
+                f"| {task} | {reward} | {cmc} > {base} | {metric} | {seeds(a)} | {seeds(b)} "
+                f"| {fmt.format(a.mean() - b.mean())} [{fmt.format(lo)}, {fmt.format(hi)}] "
+                f"| {stats.permutation_p(a, b):.3f} | {eps} |"
+            )
+    return "\n".join(lines) if len(lines) > 2 else ""
+
+
+DIAGNOSTICS = ("planner_fraction", "plan_shift", "plan_gain", "lp", "r_int_abs", "model_error")
+"""What the CMC parts did, as metrics.csv logs them (train.EPISODE_METRICS): the planner's share
+of the steps, how far and how much (in predicted reward) planning moved the actor's action,
+learning progress, |r_int|, the latent model's error."""
+
+
+def diagnostics(budget: str, root: str) -> str:
+    """Markdown table of DIAGNOSTICS for each CMC run: seed means over the first and the last
+    10% of episodes ("first -> last"), so a reader sees what curiosity and planning did."""
+    lines = [
+        "| task | reward | algo | " + " | ".join(DIAGNOSTICS) + " | episodes |",
+        "| --- | --- | --- | " + " | ".join("---" for _ in DIAGNOSTICS) + " | --- |",
+    ]
+    for _, task, reward, algo, _ in CLAIMS:
+        d = run_dir(root, budget, task, reward, algo)
+        if not algo.endswith("+cmc") or not _has_run(d):
+            continue
+        r = plotting.load_run(d)
+        cells = []
+        for m in DIAGNOSTICS:
+            if m not in r["data"]:
+                cells.append("-")
+                continue
+            x = r["data"][m]
+            n = tail_length(len(x))
+            first, last = np.nanmean(x[:n]), np.nanmean(x[-n:])
+            cells.append(f"{first:.3g} -> {last:.3g}")
+        lines.append(
+            f"| {task} | {reward} | {algo} | " + " | ".join(cells) + f" | {len(r['episodes'])} |"
+        )
+    return "\n".join(lines) if len(lines) > 2 else ""
 
 
 def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
@@ -284,8 +373,9 @@ def table(budget: str, root: str) -> str:
     """Markdown table of every claim whose run exists under root/budget."""
     lines = [
         "| fig | task | reward | algo | paper | ours: last 10% of episodes (at least 5), "
-        "mean ± std over seeds | episodes (of them warm-up) | wall s | device |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        "mean ± std over seeds | success per seed | episodes (of them warm-up) | wall s "
+        "| device |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for fig, task, reward, algo, paper in CLAIMS:
         d = run_dir(root, budget, task, reward, algo)
@@ -296,8 +386,8 @@ def table(budget: str, root: str) -> str:
             seeds = json.load(cfg)["train"]["seeds"]
         lines.append(
             f"| {fig} | {task} | {reward} | {algo} | {paper} | {f['mean']:.2f} ± {f['std']:.2f} "
-            f"({seeds} seeds) | {f['episodes']} ({f['warmup']}) | {f['wall_s']:.0f} "
-            f"| {_device_of(d)} |"
+            f"({seeds} seeds) | {' '.join(f'{x:.2f}' for x in f['success'])} "
+            f"| {f['episodes']} ({f['warmup']}) | {f['wall_s']:.0f} | {_device_of(d)} |"
         )
     for h in HORIZONS:
         d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
@@ -305,9 +395,21 @@ def table(budget: str, root: str) -> str:
             f = final_reward(d)
             lines.append(
                 f"| 10 | grasp | sparse | cacla+cmc H={h} | H=3 best, 4-5 close "
-                f"| {f['mean']:.2f} ± {f['std']:.2f} | {f['episodes']} ({f['warmup']}) "
+                f"| {f['mean']:.2f} ± {f['std']:.2f} "
+                f"| {' '.join(f'{x:.2f}' for x in f['success'])} | {f['episodes']} ({f['warmup']}) "
                 f"| {f['wall_s']:.0f} | {_device_of(d)} |"
             )
+    order = orderings(budget, root)
+    if order:
+        lines += ["", "CMC against the same actor rule without it, over seeds:", "", order]
+    diag = diagnostics(budget, root)
+    if diag:
+        lines += [
+            "",
+            "What the CMC parts did (seed means, first 10% of episodes -> last 10%):",
+            "",
+            diag,
+        ]
     return "\n".join(lines)
 
 
@@ -362,10 +464,16 @@ def main(argv=None):
             for setting_dir, cfg, algos in _settings(todo):
                 print(f"== {setting_dir}: {', '.join(algos)} as one program", flush=True)
                 _run_sweep(cfg, setting_dir, algos, a.time_limit, not a.no_checkpoint)
-    png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, f"fig{a.figure}.png"))
+    png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, figure_name(a)))
     md = os.path.join(a.results, "REPRODUCTION.md")
     write_table(md, a.budget, table(a.budget, a.root))
     print(png, md)
+
+
+def figure_name(a: argparse.Namespace) -> str:
+    """figN.png for the `short` budget (the first GPU runs' name), figN_<budget>.png otherwise,
+    so that one budget's figure never replaces another's."""
+    return f"fig{a.figure}.png" if a.budget == "short" else f"fig{a.figure}_{a.budget}.png"
 
 
 def write_table(md: str, budget: str, text: str) -> None:

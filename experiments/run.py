@@ -30,7 +30,9 @@ class Args:
     task: str | None = None
     """reach | grasp | playground:<EnvName> (a Playground env, --obs state) (default: reach)."""
     algo: str | None = None
-    """ddpg | cacla | ddpg+cmc | cacla+cmc | all (the four as ONE program, into OUT/<algo>)."""
+    """ddpg | cacla | ddpg+cmc | cacla+cmc: the actor rule and whether CMC runs, a shortcut for
+    --config.agent.actor and --config.cmc.enabled / --config.cmc.no-enabled; all: the four as ONE
+    program, into OUT/<algo> (default: the preset's, cacla+cmc)."""
     reward: str | None = None
     """dense | sparse | both (both as one program, into OUT/<reward>/) (default: the preset's)."""
     obs: str | None = None
@@ -62,25 +64,25 @@ class Args:
     """Per-run values as one program: FIELD=V1,V2,... (several make a grid), e.g. `--sweep
     cmc.plan_lr=0.01,0.1,1 agent.noise_std=1,20`; each point writes OUT/<field=value...>/.
     Numbers: cmc.plan_lr, agent.noise_std, cmc.r_star, cmc.decay, cmc.r_int_forget, agent.tau,
-    agent.lr_critic, agent.lr_actor, cmc.lr_model; choices: agent.algo, env.reward."""
+    agent.lr_critic, agent.lr_actor, cmc.lr_model; choices: agent.actor (ddpg,cacla), cmc.enabled
+    (true,false), env.reward, and agent.algo (ddpg,...,cacla+cmc: both at once, OUT/<algo>/)."""
 
 
 def resolve(args: Args) -> C.Config:
     """Apply the shortcut flags on top of the (possibly overridden) preset config."""
-    env, agent, train = {}, {}, {}
+    env, train = {}, {}
     if args.task is not None:
         env["task"] = args.task
     if args.reward is not None and args.reward != "both":
         env["reward"] = args.reward
     if args.obs is not None:
         env["obs"] = args.obs
-    if args.algo is not None and args.algo != "all":
-        agent["algo"] = args.algo
     if args.seeds is not None:
         train["seeds"] = args.seeds
     if args.episodes is not None:
         train["episodes"] = args.episodes
-    return C.replace(args.config, env=env, agent=agent, train=train)
+    cfg = C.replace(args.config, env=env, train=train)
+    return cfg if args.algo in (None, "all") else C.with_algo(cfg, args.algo)
 
 
 def _preset_flag(argv: list[str]) -> str | None:

@@ -19,7 +19,6 @@ exact permutation test over seeds.
 from __future__ import annotations
 
 import argparse
-import itertools
 import json
 import os
 import time
@@ -27,13 +26,16 @@ import time
 import numpy as np
 
 from cmc_jax import config as C
-from cmc_jax import plotting, runner
+from cmc_jax import plotting, runner, tasks
+from experiments.stats import permutation_p
 
 VALUES = {
     # Two decades and more either side of each preset's starting value, in the planner's units:
     # the paper's (env units, 20x the box: alpha there is alpha / 400 in the box) and the authors'
     # (the box itself).
-    "paper": (0.01, 0.1, 0.3, 1.0, 3.0, 10.0, 100.0, 1000.0),
+    # 1e4, 1e5: the first 400-episode paper study was best at its top value, 1000 (0.3 and 3
+    # gave way to keep 8 points, one program of 40 runs).
+    "paper": (0.01, 0.1, 1.0, 10.0, 100.0, 1000.0, 1e4, 1e5),
     # 30-1000: the first authors grid (up to 10) picked its top value on sparse reach, so the
     # grid goes on until the success turns down (results/REPRODUCTION.md).
     "authors": (1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0, 30.0, 100.0, 1000.0),
@@ -48,10 +50,9 @@ def study_dir(root: str, preset: str, task: str, suffix: str = "") -> str:
 
 
 def base_config(preset: str, task: str, episodes: int, algo: str = "cacla+cmc") -> C.Config:
-    return C.replace(
+    cfg = C.replace(
         C.preset(preset),
         env={"task": task, "reward": "sparse", "obs": "state"},
-        agent={"algo": algo},
         train={
             "episodes": episodes,
             "seeds": SEEDS,
@@ -60,6 +61,7 @@ def base_config(preset: str, task: str, episodes: int, algo: str = "cacla+cmc") 
             "checkpoint_every": 250,
         },
     )
+    return C.with_algo(cfg, algo)
 
 
 def _has_sweep(out: str) -> bool:
@@ -70,8 +72,7 @@ def _done(out: str, episodes: int) -> bool:
     """Whether the run (or every point of the sweep) in `out` has its episodes."""
     if _has_sweep(out):
         return all(_done(d, episodes) for _, d in variant_dirs(out))
-    path = os.path.join(out, "metrics.csv")
-    if not os.path.exists(path):
+    if plotting.metrics_path(out) is None:
         return False
     return plotting.load_run(out)["episodes"].max() >= episodes
 
@@ -98,19 +99,6 @@ def pick(tune: str) -> float:
     """The alpha of the highest mean tail success over the tuning seeds (the smaller on ties)."""
     scored = [(float(np.mean(tail_stats(d)["success"])), -v, v) for v, d in variant_dirs(tune)]
     return max(scored)[2]
-
-
-def permutation_p(a: np.ndarray, b: np.ndarray) -> float:
-    """One-sided exact permutation test of mean(a) > mean(b) over all splits of the pooled seeds."""
-    pooled = np.concatenate([a, b])
-    observed = a.mean() - b.mean()
-    count = total = 0
-    for idx in itertools.combinations(range(len(pooled)), len(a)):
-        mask = np.zeros(len(pooled), bool)
-        mask[list(idx)] = True
-        total += 1
-        count += pooled[mask].mean() - pooled[~mask].mean() >= observed - 1e-12
-    return count / total
 
 
 def run_study(args) -> None:
@@ -164,7 +152,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
 
     rows, curves = [], []
     for v, d in variant_dirs(tune):
-        if not os.path.exists(os.path.join(d, "metrics.csv")):
+        if plotting.metrics_path(d) is None:
             continue
         s = tail_stats(d)
         rows.append((v, s))
@@ -193,7 +181,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     fresh = {
         a: os.path.join(out, f"fresh_{a}")
         for a in ("cacla+cmc", "cacla")
-        if os.path.exists(os.path.join(out, f"fresh_{a}", "metrics.csv"))
+        if plotting.metrics_path(os.path.join(out, f"fresh_{a}")) is not None
     }
     if eps >= _episodes_of(tune):
         lines += ["", f"Pick (highest mean tuning success, smaller on ties): **{pick(tune):g}**."]
@@ -245,7 +233,7 @@ def _episodes_of(run_dir: str) -> int:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--preset", choices=tuple(VALUES), required=True)
-    p.add_argument("--task", choices=("reach", "grasp"), required=True)
+    p.add_argument("--task", choices=tasks.names(), required=True)
     p.add_argument("--episodes", type=int, default=1000)
     p.add_argument("--root", default="results/sensitivity")
     p.add_argument("--results", default="results")

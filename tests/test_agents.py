@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cmc_jax import config
+from cmc_jax import agents, config
 from cmc_jax.agents import ActorBatch, make_agent
 from cmc_jax.agents.cacla import cacla_actor_loss, cacla_advantage
 from cmc_jax.agents.cacla import make_actor_rule as cacla_rule
@@ -19,11 +19,12 @@ from cmc_jax.replay import Transition
 OBS = (16, 20, 3)  # non-square, so an H/W mix-up shows
 A = 2
 B = 8
+KEY = jax.random.PRNGKey(7)  # the updates' key: DDPG and CACLA take it and draw nothing
 
 
 @functools.lru_cache
-def agent_for(algo, **overrides):
-    cfg = dataclasses.replace(config.ci().agent, algo=algo, **overrides)
+def agent_for(actor, **overrides):
+    cfg = dataclasses.replace(config.ci().agent, actor=actor, **overrides)
     return make_agent(cfg, OBS, jnp.uint8, A), cfg
 
 
@@ -96,12 +97,12 @@ def test_cacla_loss_and_mask_by_hand():
 # The agents' update: wiring of the shared step.
 
 
-@pytest.mark.parametrize("algo", ["ddpg+cmc", "cacla+cmc"])
-def test_update_metrics_equal_the_losses_of_the_paper(algo):
-    agent, cfg = agent_for(algo)
+@pytest.mark.parametrize("actor", config.ACTORS)
+def test_update_metrics_equal_the_losses_of_the_paper(actor):
+    agent, cfg = agent_for(actor)
     state = state_with_distinct_targets(agent)
     b = synthetic_batch()
-    _, metrics = agent.update(state, b)
+    _, metrics = agent.update(state, b, KEY)
     p, tp = state.params, state.target_params
     phi_next_target = agent.encode(tp, b.next_obs)
     y = b.reward + cfg.gamma * b.discount * agent.q(
@@ -111,7 +112,7 @@ def test_update_metrics_equal_the_losses_of_the_paper(algo):
     mu = agent.act(p, phi)
     expected_critic = np.mean(np.square(y - agent.q(p, phi, b.action)))
     expected_rec = np.mean(np.square(agent.decode(p, phi) - b.obs / 255.0))
-    if algo.startswith("ddpg"):
+    if actor == "ddpg":
         expected_actor = -np.mean(agent.q(p, phi, mu))
     else:
         phi_next = agent.encode(p, b.next_obs)  # the current critic, not the target (paper III-C)
@@ -135,14 +136,14 @@ def _assert_targets_moved_once(cfg, old_target, new_params, new_target):
 
 def test_per_phase_targets_stay_through_the_steps_then_move_once():
     # Algorithm 1 line 26: the targets move once after the step's training (line 25).
-    agent, cfg = agent_for("cacla+cmc")
+    agent, cfg = agent_for("cacla")
     assert cfg.target_update == "per_phase"
     state = state_with_distinct_targets(agent)
     new = state
     for seed in range(3):
-        new, _ = agent.update(new, synthetic_batch(seed))
-        new, _ = agent.update_critic(new, synthetic_batch(seed))
-        new, _ = agent.update_actor(new, synthetic_batch(seed))
+        new, _ = agent.update(new, synthetic_batch(seed), KEY)
+        new, _ = agent.update_critic(new, synthetic_batch(seed), KEY)
+        new, _ = agent.update_actor(new, synthetic_batch(seed), KEY)
     assert tree_equal(new.target_params, state.target_params)
     moved = agent.update_targets(new, cfg.tau)
     _assert_targets_moved_once(cfg, state.target_params, new.params, moved.target_params)
@@ -150,15 +151,15 @@ def test_per_phase_targets_stay_through_the_steps_then_move_once():
 
 
 def test_critic_only_and_actor_only_steps_touch_only_their_parameters():
-    agent, _ = agent_for("cacla+cmc")
+    agent, _ = agent_for("cacla")
     state = state_with_distinct_targets(agent)
-    after_critic, m = agent.update_critic(state, synthetic_batch())
+    after_critic, m = agent.update_critic(state, synthetic_batch(), KEY)
     assert set(m) == {"critic_loss", "rec_loss"}
     assert tree_equal(after_critic.params.actor, state.params.actor)
     assert tree_equal(after_critic.actor_opt_state, state.actor_opt_state)
     for part in ("encoder", "decoder", "critic"):
         assert not tree_equal(getattr(after_critic.params, part), getattr(state.params, part))
-    after_actor, m = agent.update_actor(state, synthetic_batch())
+    after_actor, m = agent.update_actor(state, synthetic_batch(), KEY)
     assert set(m) == {"actor_loss"}
     assert not tree_equal(after_actor.params.actor, state.params.actor)
     for part in ("encoder", "decoder", "critic"):
@@ -173,7 +174,7 @@ def test_cacla_td_error_advantage_over_positives_by_hand():
     state = state_with_distinct_targets(agent)
     b = synthetic_batch()
     p, tp = state.params, state.target_params
-    _, metrics = agent.update_actor(state, b)
+    _, metrics = agent.update_actor(state, b, KEY)
     phi_next_t = agent.encode(tp, b.next_obs)
     y = b.reward + cfg.gamma * b.discount * agent.q(tp, phi_next_t, agent.act(tp, phi_next_t))
     phi = agent.encode(p, b.obs)
@@ -188,9 +189,9 @@ def test_cacla_td_error_advantage_over_positives_by_hand():
 
 
 def test_update_moves_targets_by_tau():
-    agent, cfg = agent_for("cacla+cmc", target_update="per_gradient_step")
+    agent, cfg = agent_for("cacla", target_update="per_gradient_step")
     state = state_with_distinct_targets(agent)
-    new, _ = agent.update(state, synthetic_batch())
+    new, _ = agent.update(state, synthetic_batch(), KEY)
     assert new.target_params.decoder is None
     assert int(new.steps) == 1
     for part in ("encoder", "critic", "actor"):
@@ -204,32 +205,32 @@ def test_ddpg_actor_step_touches_only_the_actor():
     # through the same step in common.py.
     agent, _ = agent_for("ddpg", lambda_rec=0.0, lambda_critic=0.0)
     state = agent.init(jax.random.PRNGKey(0))
-    new, _ = agent.update(state, synthetic_batch())
+    new, _ = agent.update(state, synthetic_batch(), KEY)
     for part in ("encoder", "decoder", "critic"):
         assert tree_equal(getattr(new.params, part), getattr(state.params, part)), part
     assert not tree_equal(new.params.actor, state.params.actor)
 
 
 def test_cacla_gradient_comes_only_from_positive_advantages():
-    agent, cfg = agent_for("cacla+cmc")
+    agent, cfg = agent_for("cacla")
     p = agent.init(jax.random.PRNGKey(0)).params
     b = synthetic_batch()
     rule = cacla_rule(agent.networks, cfg)
     batch = ActorBatch(
-        phi_tm1=agent.encode(p, b.obs),
-        a_tm1=b.action,
-        r_t=b.reward,
-        discount_t=b.discount,
-        phi_t=agent.encode(p, b.next_obs),
+        phi=agent.encode(p, b.obs),
+        action=b.action,
+        reward=b.reward,
+        discount=b.discount,
+        phi_next=agent.encode(p, b.next_obs),
     )
-    phi, phi_next = batch.phi_tm1, batch.phi_t
-    q_tm1 = agent.q(p, phi, agent.act(p, phi))
-    q_t = agent.q(p, phi_next, agent.act(p, phi_next))
-    positive = np.asarray(cacla_advantage(b.reward, b.discount, q_t, q_tm1, cfg.gamma) > 0)
+    phi, phi_next = batch.phi, batch.phi_next
+    v = agent.q(p, phi, agent.act(p, phi))
+    v_next = agent.q(p, phi_next, agent.act(p, phi_next))
+    positive = np.asarray(cacla_advantage(b.reward, b.discount, v_next, v, cfg.gamma) > 0)
     assert 0 < positive.sum() < B
     grad = functools.partial(jax.grad(rule.loss), critic_params=p.critic)
     g = grad(p.actor, b=batch)
-    moved = batch.replace(a_tm1=jnp.where(positive[:, None], b.action, -b.action + 5.0))
+    moved = batch.replace(action=jnp.where(positive[:, None], b.action, -b.action + 5.0))
     assert tree_equal(grad(p.actor, b=moved), g)
     only_positive = jax.tree.map(lambda x: x[positive], batch)
     g_pos = grad(p.actor, b=only_positive)
@@ -239,12 +240,12 @@ def test_cacla_gradient_comes_only_from_positive_advantages():
 
 
 def test_critic_loss_falls_on_a_fixed_batch():
-    agent, _ = agent_for("ddpg+cmc")
+    agent, _ = agent_for("ddpg")
     state = agent.init(jax.random.PRNGKey(0))
     b = synthetic_batch()
-    _, first = agent.update(state, b)
+    _, first = agent.update(state, b, KEY)
     for _ in range(300):
-        state, metrics = agent.update(state, b)
+        state, metrics = agent.update(state, b, KEY)
     assert float(metrics["critic_loss"]) < 0.05 * float(first["critic_loss"])
     assert float(metrics["rec_loss"]) < 0.8 * float(first["rec_loss"])
 
@@ -255,22 +256,96 @@ def test_state_mode_has_no_reconstruction_loss():
     assert state.params.decoder is None
     b = synthetic_batch()
     obs = jax.random.normal(jax.random.PRNGKey(5), (2, B, 6))
-    new, metrics = agent.update(state, b.replace(obs=obs[0], next_obs=obs[1]))
+    new, metrics = agent.update(state, b.replace(obs=obs[0], next_obs=obs[1]), KEY)
     assert float(metrics["rec_loss"]) == 0.0
     assert np.isfinite(float(metrics["critic_loss"]))
     assert not tree_equal(new.params.encoder, state.params.encoder)
 
 
 def test_update_vmaps_over_seeds():
-    agent, _ = agent_for("cacla+cmc")
+    agent, _ = agent_for("cacla")
     states = jax.tree.map(
         lambda *x: jnp.stack(x), *(agent.init(jax.random.PRNGKey(i)) for i in range(2))
     )
     b0, b1 = synthetic_batch(0), synthetic_batch(1)
     batches = jax.tree.map(lambda x, y: jnp.stack([x, y]), b0, b1)
-    new, metrics = jax.jit(jax.vmap(agent.update))(states, batches)
+    new, metrics = jax.jit(jax.vmap(agent.update, (0, 0, None)))(states, batches, KEY)
     assert metrics["critic_loss"].shape == (2,)
-    single, single_metrics = agent.update(jax.tree.map(lambda x: x[1], states), b1)
+    single, single_metrics = agent.update(jax.tree.map(lambda x: x[1], states), b1, KEY)
     np.testing.assert_allclose(metrics["critic_loss"][1], single_metrics["critic_loss"], rtol=1e-5)
     for x, y in zip(jax.tree.leaves(new.params), jax.tree.leaves(single.params), strict=True):
         np.testing.assert_allclose(x[1], y, rtol=1e-4, atol=1e-6)
+
+
+def test_the_updates_draw_nothing_from_their_key():
+    """DDPG and CACLA are deterministic given the minibatch: the key the trainer threads (for
+    agents whose losses sample) changes nothing, so their runs' rows stay as before it."""
+    for actor in config.ACTORS:
+        agent, _ = agent_for(actor)
+        state, b = state_with_distinct_targets(agent), synthetic_batch()
+        for update in (agent.update, agent.update_critic, agent.update_actor):
+            a = update(state, b, jax.random.PRNGKey(0))
+            assert tree_equal(a, update(state, b, jax.random.PRNGKey(1))), (actor, update)
+
+
+def test_update_metrics_keep_their_order_through_jit_and_eval_shape():
+    """The trainer reads metrics.csv's columns from eval_shape of the update: the order must be
+    the update's (critic, actor, reconstruction), not the sorted keys of a plain dict."""
+    agent, _ = agent_for("ddpg")
+    state, b = agent.init(jax.random.PRNGKey(0)), synthetic_batch()
+    names = ("critic_loss", "actor_loss", "rec_loss")
+    assert tuple(jax.eval_shape(agent.update, state, b, KEY)[1]) == names
+    assert tuple(agent.update(state, b, KEY)[1]) == names
+
+
+# Exploration (Algorithm 1 line 19).
+
+
+def test_gaussian_explore_is_the_clipped_action_plus_the_keys_normal_draw():
+    """a + sigma N(key), clipped: the draw the trainer made before the agent owned it."""
+    agent, _ = agent_for("cacla")
+    params, key = agent.init(jax.random.PRNGKey(0)).params, jax.random.PRNGKey(3)
+    phi, action, std = (
+        jnp.zeros(agent.networks.latent_dim),
+        jnp.array([0.2, -0.95]),
+        jnp.float32(0.05),
+    )
+    expected = jnp.clip(action + std * jax.random.normal(key, action.shape), -1.0, 1.0)
+    assert np.array_equal(agent.explore(params, phi, action, std, key), expected)
+
+
+def test_gaussian_explore_noise_has_the_closed_form_statistics():
+    """Inside the box the noise is N(0, sigma^2) in the box's units; at a = 0.9, sigma = 0.5 the
+    clip puts P(a + eps >= 1) = P(z >= 0.2) = 1 - Phi(0.2) = 0.42074 of the draws on 1."""
+    agent, _ = agent_for("ddpg")
+    params = agent.init(jax.random.PRNGKey(0)).params
+    n = 200_000
+    keys = jax.random.split(jax.random.PRNGKey(5), n)
+    explore = jax.jit(jax.vmap(agent.explore, (None, None, None, None, 0)))
+    phi = jnp.zeros(agent.networks.latent_dim)
+    inside = explore(params, phi, jnp.zeros(A), jnp.float32(0.1), keys)  # |eps| > 1: p < 1e-20
+    np.testing.assert_allclose(inside.mean(0), 0.0, atol=4 * 0.1 / np.sqrt(n))
+    np.testing.assert_allclose(inside.std(0), 0.1, rtol=4 / np.sqrt(2 * n))
+    near = explore(params, phi, jnp.full(A, 0.9), jnp.float32(0.5), keys)
+    assert float(near.max()) == 1.0 and float(near.min()) >= -1.0
+    p = 0.42074
+    np.testing.assert_allclose((near == 1.0).mean(0), p, atol=4 * np.sqrt(p * (1 - p) / n))
+
+
+def test_explore_with_zero_std_returns_the_action():
+    agent, _ = agent_for("cacla")
+    params = agent.init(jax.random.PRNGKey(0)).params
+    action = jnp.array([0.3, -1.0])
+    out = agent.explore(
+        params,
+        jnp.zeros(agent.networks.latent_dim),
+        action,
+        jnp.float32(0.0),
+        jax.random.PRNGKey(1),
+    )
+    assert np.array_equal(out, action)
+
+
+def test_every_actor_choice_has_an_agent():
+    """AgentConfig.actor's choices and the registry are the two places a new agent is named."""
+    assert set(agents._RULES) == set(config.ACTORS)

@@ -27,8 +27,9 @@ def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
     # The quick GPU suite measures the 5-seed rows before the 1-seed ones, in separate calls.
     monkeypatch.setattr(bench, "TRAIN_ROWS", {})
     monkeypatch.setattr(bench, "RESULT", {})
-    (two,) = bench.bench_train([("ci", "reach")], (2,), 1, axes=("map",))
+    row = ("ci", "reach", {}, 10, "state")  # state: the ratio's bookkeeping needs no convs
+    (two,) = bench.bench_train([row], (2,), 1)
     assert "cost_vs_1_seed" not in two
-    (one,) = bench.bench_train([("ci", "reach")], (1,), 1)
+    (one,) = bench.bench_train([row], (1,), 1)
     assert two["cost_vs_1_seed"] == two["s_per_episode"] / one["s_per_episode"]
     assert bench.RESULT["train"] == [two, one]

@@ -82,7 +82,8 @@ LAYOUT = textwrap.dedent(
 
 def test_replicas_lie_one_per_device_and_pmap_takes_them():
     pytest.importorskip("brax")
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    flags = f"--xla_force_host_platform_device_count=2 {os.environ.get('XLA_FLAGS', '')}"
+    env = {**os.environ, "XLA_FLAGS": flags}
     proc = subprocess.run(
         [sys.executable, "-c", LAYOUT],
         cwd=ROOT,  # the checkout under test, not another install of cmc_jax

@@ -1,8 +1,12 @@
 import dataclasses
+import subprocess
+import sys
+import typing
 
 import pytest
 
 from cmc_jax import config as C
+from cmc_jax import tasks
 
 
 def test_paper_preset_has_every_hyperparameter_of_the_paper():
@@ -22,7 +26,7 @@ def test_paper_preset_has_every_hyperparameter_of_the_paper():
 
 def test_fast_and_ci_keep_the_method():
     for c in (C.fast(), C.ci()):
-        assert c.agent.algo == "cacla+cmc" and c.agent.uses_cmc
+        assert C.algo_name(c) == "cacla+cmc" and c.cmc.enabled
         assert c.cmc.window < c.cmc.sigma and c.cmc.lp_init < 0
         assert c.agent.updates_per_step >= 1 and c.cmc.model_updates_per_step >= 1
 
@@ -39,7 +43,7 @@ def test_fast_and_ci_keep_the_method():
         ("cmc", "r_int_forget", 1.5, "r_int_forget"),
         ("env", "task", "push", "unknown task"),
         ("env", "reward", "shaped", "unknown reward"),
-        ("agent", "algo", "sac", "unknown algo"),
+        ("agent", "actor", "sac", "unknown actor"),
         ("agent", "compute_dtype", "float16", "unknown compute_dtype"),
         ("agent", "replay_capacity", 10, "must hold one batch"),
         ("train", "episodes", 0, "episodes"),
@@ -74,11 +78,54 @@ def test_unknown_preset_and_section():
 def test_derived_values():
     assert C.image_shape(C.EnvConfig(task="reach")) == (84, 84)
     assert C.image_shape(C.EnvConfig(task="grasp")) == (32, 64)
-    assert C.AgentConfig(algo="ddpg+cmc").actor_rule == "ddpg"
-    assert (
-        C.AgentConfig(algo="cacla").actor_rule == "cacla"
-        and not C.AgentConfig(algo="cacla").uses_cmc
-    )
+
+
+def test_tasks_come_from_the_task_registry(monkeypatch):
+    with pytest.raises(C.ConfigError) as e:
+        C.EnvConfig(task="push")
+    assert f"unknown task 'push'; choose one of {('reach', 'grasp')} or" in str(e.value)
+    # A task is known to config, and its image shape read, once it is registered: nowhere else.
+    monkeypatch.setitem(tasks._SPECS, "push", tasks.TaskSpec("push", "no.such:Env", (5, 7)))
+    assert C.image_shape(C.EnvConfig(task="push")) == (5, 7)
+
+
+def test_config_imports_without_mujoco():
+    """Every module imports config (the CLI's help, plots, stats): it must not cost MuJoCo."""
+    code = "import sys, cmc_jax.config; assert 'mujoco' not in sys.modules, 'mujoco imported'"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("name", "actor", "enabled"),
+    [
+        ("ddpg", "ddpg", False),
+        ("cacla", "cacla", False),
+        ("ddpg+cmc", "ddpg", True),
+        ("cacla+cmc", "cacla", True),
+    ],
+)
+def test_a_shortcut_name_sets_the_actor_rule_and_the_cmc_switch_and_reads_back(
+    name, actor, enabled
+):
+    for base in (C.paper(), C.with_algo(C.ci(), "ddpg")):
+        c = C.with_algo(base, name)
+        assert (c.agent.actor, c.cmc.enabled, C.algo_name(c)) == (actor, enabled, name)
+        # Only those two fields move.
+        assert c == C.replace(base, agent={"actor": actor}, cmc={"enabled": enabled})
+
+
+def test_the_shortcut_names_are_every_pair_of_actor_rule_and_cmc_switch():
+    assert C.ALGOS == ("ddpg", "cacla", "ddpg+cmc", "cacla+cmc")
+    configs = [C.with_algo(C.paper(), n) for n in C.ALGOS]
+    pairs = {(c.agent.actor, c.cmc.enabled) for c in configs}
+    assert pairs == {(a, e) for a in C.ACTORS for e in (False, True)}
+
+
+@pytest.mark.parametrize("name", ["sac", "cacla+CMC", "cmc", "ddpg+", ""])
+def test_an_unknown_shortcut_name_names_the_choices(name):
+    with pytest.raises(C.ConfigError, match=r"unknown algo .*; choose one of \('ddpg', 'cacla', "):
+        C.with_algo(C.paper(), name)
 
 
 @pytest.mark.parametrize(
@@ -95,6 +142,12 @@ def test_derived_values():
         ("cmc", "prediction_error", "cubed"),
         ("cmc", "r_int_scale", "tanh"),
         ("cmc", "model_heads", "relu"),
+        ("cmc", "decay_clock", "wall"),
+        ("agent", "actor", "td3"),
+        ("agent", "decoder_upsample", "bilinear"),
+        ("env", "obs", "depth"),
+        ("env", "render_quality", "ultra"),
+        ("train", "seed_axis", "pmap"),
     ],
 )
 def test_the_readings_choices_name_the_bad_value_and_the_options(section, field, value):
@@ -133,3 +186,32 @@ def test_paper_and_authors_readings():
         "window_max_error",
     )
     assert t.agent.batch_size == 8 and t.env.episode_length == 10
+
+
+SECTIONS = {"env": C.EnvConfig, "agent": C.AgentConfig, "cmc": C.CMCConfig, "train": C.TrainConfig}
+LITERAL_FIELDS = [
+    (section, name, typing.get_args(hint))
+    for section, cls in SECTIONS.items()
+    for name, hint in typing.get_type_hints(cls).items()
+    if typing.get_origin(hint) is typing.Literal
+]
+
+
+def test_the_choice_fields_are_literal_types():
+    names = {f"{s}.{n}" for s, n, _ in LITERAL_FIELDS}
+    for field in ("agent.actor", "agent.learn_every", "cmc.plan_units", "env.reward", "env.obs"):
+        assert field in names, field
+    assert C.REWARDS == ("dense", "sparse") and C.ACTORS == ("ddpg", "cacla")
+
+
+@pytest.mark.parametrize(("section", "name", "options"), LITERAL_FIELDS)
+def test_every_choice_field_checks_the_values_of_its_annotation(section, name, options):
+    """The annotation is the one list of a field's choices: each of its values is accepted, any
+    other is refused with a message that names them all."""
+    assert C.choices(SECTIONS[section], name) == options
+    for value in options:
+        c = C.replace(C.paper(), **{section: {name: value}})
+        assert getattr(getattr(c, section), name) == value
+    with pytest.raises(C.ConfigError) as e:
+        C.replace(C.paper(), **{section: {name: "no-such-choice"}})
+    assert str(e.value) == f"unknown {name} 'no-such-choice'; choose one of {options}"

@@ -1,5 +1,5 @@
-"""Our tasks in Brax / Playground / Gymnasium code, Playground's tasks in our trainer, and the
-optional loggers. Needs the ecosystem extra; each test skips without the package it is about.
+"""Our tasks in Brax / Playground / Gymnasium code, and Playground's tasks in our trainer. Needs
+the ecosystem extra; each test skips without the package it is about.
 
 Step counts are tiny: every MJX step compiles for seconds on the 2-core CPU, so the tests keep
 to one or two compiled programs each, and Brax's trainers (run with `compat.install_brax_shims()`)
@@ -8,7 +8,6 @@ to their three: reset, the training epoch and the evaluation.
 
 import csv
 import functools
-import glob
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -18,7 +17,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from cmc_jax import compat, envs, runner, train  # noqa: E402
+from cmc_jax import compat, envs, runner, tasks  # noqa: E402
 from cmc_jax import config as C  # noqa: E402
 
 CARTPOLE = "playground:CartpoleBalance"
@@ -35,8 +34,8 @@ def _rows(out):
 def _assert_finite_rows(rows, n):
     assert len(rows) == n
     for r in rows:
-        for k in train.METRIC_NAMES:
-            assert np.isfinite(float(r[k])), (k, r)
+        for k, v in r.items():
+            assert np.isfinite(float(v)), (k, r)
 
 
 def _random_policy(batch, action_size):
@@ -48,7 +47,7 @@ def _random_policy(batch, action_size):
 
 
 # -- the contract that Brax's wrappers rely on ----------------------------------------------------
-@pytest.mark.parametrize("name", envs.registered())
+@pytest.mark.parametrize("name", tasks.names())
 def test_step_keeps_the_metric_and_info_keys_it_was_given(name):
     """Brax's EvalWrapper adds metrics["reward"] and carries the state through lax.scan, whose
     carry must keep one structure: step may add keys, never drop them. Traced only, no compile."""
@@ -96,7 +95,7 @@ def test_brax_generate_unroll_runs_reach_with_pixels_through_playground_wrapper(
     np.testing.assert_array_equal(data.next_observation["state"][T - 1], state.obs["state"])
 
 
-@pytest.mark.parametrize("name", envs.registered())
+@pytest.mark.parametrize("name", tasks.names())
 def test_brax_evaluator_runs_our_env_through_playground_wrapper(name):
     """Every env, state observations (the Evaluator's unroll is generate_unroll too)."""
     pytest.importorskip("brax")
@@ -252,6 +251,16 @@ def test_playground_names_and_arguments_are_checked():
         envs.make(CARTPOLE, reward="shaped")
     with pytest.raises(C.ConfigError, match="unknown MuJoCo Playground env 'NoSuchEnv'"):
         envs.make("playground:NoSuchEnv")
+    assert envs.declared(CARTPOLE) == (
+        "reward",
+        "pixels",
+        "episode_length",
+        "max_step_deg",
+        "render_quality",
+        "config_overrides",
+    )
+    with pytest.raises(TypeError, match=f"task '{CARTPOLE}' takes no override 'substeps'"):
+        envs.make(CARTPOLE, substeps=2)
     with pytest.raises(C.ConfigError, match="state observations only"):
         C.EnvConfig(task=CARTPOLE)  # obs defaults to pixels
     with pytest.raises(C.ConfigError, match="unknown task 'playground:'"):
@@ -276,7 +285,8 @@ def test_runner_trains_cacla_on_a_playground_task(tmp_path):
     cfg = C.replace(
         C.ci(),
         env={"task": CARTPOLE, "obs": "state"},
-        agent={"algo": "cacla"},
+        agent={"actor": "cacla"},
+        cmc={"enabled": False},
         train={"episodes": 2},
     )
     out = str(tmp_path / "cacla")
@@ -288,7 +298,7 @@ def test_runner_trains_cacla_on_a_playground_task(tmp_path):
 
 # -- one world as a gymnasium.Env -----------------------------------------------------------------
 GYM_CASES = [("reach", {"render_mode": "rgb_array"})] + [
-    (name, {"pixels": False}) for name in envs.registered()
+    (name, {"pixels": False}) for name in tasks.names()
 ]
 
 
@@ -331,33 +341,3 @@ def test_gym_adapter_renders_a_state_env_from_a_pixel_twin():
     assert env.observation_space.shape == env.env.observation_size["state"]
     with pytest.raises(ValueError, match="needs an env that renders"):
         gym_adapter.GymEnv(envs.make("reach", pixels=False), render_mode="rgb_array")
-
-
-# -- loggers --------------------------------------------------------------------------------------
-@pytest.mark.parametrize("logger", ["tensorboard", "wandb"])
-def test_logger_writes_its_files(logger, tmp_path, monkeypatch):
-    pytest.importorskip({"tensorboard": "tensorboardX", "wandb": "wandb"}[logger])
-    pytest.importorskip("mujoco_playground")
-    # No network here, and none needed: the run is offline whatever the environment says.
-    monkeypatch.setenv("WANDB_MODE", "offline")
-    monkeypatch.setenv("WANDB_SILENT", "true")
-    # The CLI test's env, agent and seeds: the same compiled program.
-    cfg = C.replace(C.ci(), env={"task": CARTPOLE, "obs": "state"}, agent={"algo": "ddpg"})
-    out = str(tmp_path / logger)
-    runner.run(cfg, out, logger=logger, progress=False, plot=False)
-    _assert_finite_rows(_rows(out), 2 * 2)
-    if logger == "tensorboard":
-        events = glob.glob(os.path.join(out, "tb", "events.out.tfevents.*"))
-        assert events and os.path.getsize(events[0]) > 0
-    else:
-        runs = glob.glob(os.path.join(out, "wandb", "offline-run-*"))
-        (log,) = glob.glob(os.path.join(runs[0], "run-*.wandb"))
-        with open(log, "rb") as f:
-            records = f.read()
-        # The run's record log holds the resolved config and the logged scalars.
-        assert CARTPOLE.encode() in records and b"seed0/return_ext" in records
-
-
-def test_unknown_logger_is_refused(tmp_path):
-    with pytest.raises(runner.RunError, match="unknown logger 'mlflow'"):
-        runner._Loggers(str(tmp_path), [], "mlflow")

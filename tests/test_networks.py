@@ -30,7 +30,7 @@ def _abstract_autoencoder(cfg, hw):
     return enc, dec, phi, recon
 
 
-@pytest.mark.parametrize("upsample", config.DECODER_UPSAMPLES)
+@pytest.mark.parametrize("upsample", config.choices(config.AgentConfig, "decoder_upsample"))
 @pytest.mark.parametrize("preset", ["paper", "fast", "ci"])
 @pytest.mark.parametrize("hw", [(84, 84), (32, 64), (21, 13)])
 def test_reconstruction_has_the_image_shape(preset, hw, upsample):

@@ -12,7 +12,7 @@ from experiments import plan_diag
 def _run(tmp_path, name, iters):
     cfg = C.replace(
         C.ci(),
-        agent={"algo": "ddpg+cmc", "warmup_steps": 1},
+        agent={"actor": "ddpg", "warmup_steps": 1},
         env={"obs": "state"},
         cmc={"plan_iters": iters, "plan_lr": 1.0},
         train={"episodes": 2, "seeds": 2},

@@ -56,7 +56,7 @@ def _numpy_proposal():
 def _numpy_return_and_gradient(actions):
     """sum_h r_hat_h is affine in the action sequence: s(a) = s0 + g . a, g worked out by hand.
 
-    r_h = w.phi_h + u.a_h + b with phi_h = A^h phi_t + sum_{j<h} A^(h-1-j) B a_j, so
+    r_h = w.phi_h + u.a_h + b with phi_h = A^h phi + sum_{j<h} A^(h-1-j) B a_j, so
     d s / d a_j = u + B^T sum_{h=j+1}^{H-1} (A^T)^(h-1-j) w.
     """
     A, B, w, u, b = (LINEAR[k] for k in "ABwub")
@@ -84,9 +84,9 @@ def test_one_step_is_the_analytic_gradient_step(jit):
     expected = a0 - lr * (-2.0 * (r_star - s0) * g)
     assert np.all(np.abs(expected) < 1.0)  # the box must not be active for this check
 
-    def run(params, phi_t):
+    def run(params, phi):
         return planner.plan(
-            LinearModel(), params, encoding_actor, phi_t, horizon=H, iters=1, lr=lr, r_star=r_star
+            LinearModel(), params, encoding_actor, phi, horizon=H, iters=1, lr=lr, r_star=r_star
         )
 
     action, info = (jax.jit(run) if jit else run)(_linear_params(), jnp.asarray(PHI_T, jnp.float32))
@@ -118,10 +118,10 @@ def test_converges_to_the_closed_form_optimum():
 
 def test_proposal_uses_the_actor_at_each_predicted_latent():
     params = _linear_params()
-    phi_t = jnp.asarray(PHI_T, jnp.float32)
-    proposal = planner.propose(LinearModel(), params, encoding_actor, phi_t, H)
+    phi = jnp.asarray(PHI_T, jnp.float32)
+    proposal = planner.propose(LinearModel(), params, encoding_actor, phi, H)
     expected = _numpy_proposal()
-    # The latents drift over the horizon, so reusing phi_t for every step would fail here.
+    # The latents drift over the horizon, so reusing phi for every step would fail here.
     assert not np.allclose(expected[1:], expected[0], atol=1e-3)
     np.testing.assert_allclose(proposal, expected, rtol=1e-6, atol=1e-7)
 
@@ -137,15 +137,15 @@ def _tanh_actor(phi):
 
 def test_zero_iterations_return_the_actors_proposal_exactly(latent_model):
     params = latent_model.init(jax.random.PRNGKey(0))
-    phi_t = jax.random.normal(jax.random.PRNGKey(1), (4,))
+    phi = jax.random.normal(jax.random.PRNGKey(1), (4,))
     action, info = jax.jit(
         lambda p, phi: planner.plan(
             latent_model, p, _tanh_actor, phi, horizon=H, iters=0, lr=0.1, r_star=1.0
         )
-    )(params, phi_t)
-    np.testing.assert_array_equal(action, _tanh_actor(phi_t))
+    )(params, phi)
+    np.testing.assert_array_equal(action, _tanh_actor(phi))
     np.testing.assert_array_equal(
-        info.actions, planner.propose(latent_model, params, _tanh_actor, phi_t, H)
+        info.actions, planner.propose(latent_model, params, _tanh_actor, phi, H)
     )
     np.testing.assert_array_equal(info.loss_final, info.loss_init)
 
@@ -158,10 +158,10 @@ def test_gradient_matches_central_finite_differences(latent_model):
         )
         # A larger output layer makes the reward depend strongly on the actions and latents.
         params["params"]["R_hat"]["kernel"] = 3.0 * params["params"]["R_hat"]["kernel"]
-        phi_t = jax.random.normal(jax.random.PRNGKey(4), (4,), jnp.float64)
-        a0 = np.asarray(planner.propose(latent_model, params, _tanh_actor, phi_t, H))
+        phi = jax.random.normal(jax.random.PRNGKey(4), (4,), jnp.float64)
+        a0 = np.asarray(planner.propose(latent_model, params, _tanh_actor, phi, H))
 
-        loss_fn = jax.jit(functools.partial(planner.plan_loss, latent_model, params, phi_t))
+        loss_fn = jax.jit(functools.partial(planner.plan_loss, latent_model, params, phi))
 
         def loss(actions):
             return float(loss_fn(actions, r_star))
@@ -181,7 +181,7 @@ def test_gradient_matches_central_finite_differences(latent_model):
             lambda p, phi: planner.plan(
                 latent_model, p, _tanh_actor, phi, horizon=H, iters=1, lr=lr, r_star=r_star
             )
-        )(params, phi_t)
+        )(params, phi)
         np.testing.assert_allclose(info.actions, expected, rtol=1e-7, atol=1e-9)
 
 
@@ -216,12 +216,12 @@ def test_make_planner_jits_and_vmaps_over_seeds(latent_model):
     keys = jax.random.split(jax.random.PRNGKey(6), seeds)
     params = jax.vmap(latent_model.init)(keys)
     shifts = jnp.linspace(-0.5, 0.5, seeds)[:, None]
-    phi_t = jax.random.normal(jax.random.PRNGKey(7), (seeds, 4))
+    phi = jax.random.normal(jax.random.PRNGKey(7), (seeds, 4))
 
     def one_seed(p, shift, phi):
         return plan_fn(p, lambda x: jnp.tanh(x[:2] + shift), phi)
 
-    actions, infos = jax.jit(jax.vmap(one_seed))(params, shifts, phi_t)
+    actions, infos = jax.jit(jax.vmap(one_seed))(params, shifts, phi)
     assert actions.shape == (seeds, 2) and infos.actions.shape == (seeds, H, 2)
 
     @jax.jit
@@ -239,7 +239,7 @@ def test_make_planner_jits_and_vmaps_over_seeds(latent_model):
 
     for i in range(seeds):
         ref_action, ref_info = reference(
-            jax.tree.map(lambda x, i=i: x[i], params), shifts[i], phi_t[i]
+            jax.tree.map(lambda x, i=i: x[i], params), shifts[i], phi[i]
         )
         np.testing.assert_allclose(actions[i], ref_action, rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(infos.loss_final[i], ref_info.loss_final, rtol=1e-5, atol=1e-7)
@@ -263,13 +263,11 @@ def test_a_plan_in_env_units_with_alpha_is_a_box_plan_with_alpha_over_s_squared(
     # a step alpha there moves the box action by alpha / s^2 times the box gradient.
     model, params = latent_model, latent_model.init(jax.random.PRNGKey(3))
     s, alpha = 20.0, 4.0
-    phi_t = jnp.linspace(-0.5, 0.5, 4)
+    phi = jnp.linspace(-0.5, 0.5, 4)
     kw = dict(horizon=H, iters=5, r_star=1.0, loss=loss)
-    a_env, info_env = planner.plan(
-        model, params, _tanh_actor, phi_t, lr=alpha, action_scale=s, **kw
-    )
+    a_env, info_env = planner.plan(model, params, _tanh_actor, phi, lr=alpha, action_scale=s, **kw)
     a_box, info_box = planner.plan(
-        InBoxUnits(model, s), params, _tanh_actor, phi_t, lr=alpha / s**2, **kw
+        InBoxUnits(model, s), params, _tanh_actor, phi, lr=alpha / s**2, **kw
     )
     np.testing.assert_allclose(a_env, a_box, rtol=1e-5, atol=1e-6)
     np.testing.assert_allclose(info_env.actions, info_box.actions, rtol=1e-5, atol=1e-6)

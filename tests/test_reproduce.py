@@ -3,6 +3,7 @@ figures it writes from runs' metrics.csv (synthetic runs with hand-computed answ
 themselves are the training program's, tested in test_train.py)."""
 
 import csv
+import gzip
 import json
 import os
 
@@ -10,20 +11,25 @@ import numpy as np
 import pytest
 
 from cmc_jax import config as C
+from cmc_jax import plotting, runner
 from experiments import reproduce
 
 
-def _fake_run(d, algo, episodes, seeds=2, warmup=3, device="Fake GPU"):
-    """return_ext = episode x (seed + 1); no update (critic_loss 0) in episodes 1..warmup, and
-    in seed 0 of the episode after (so that one is not a warm-up episode of the whole run)."""
+def _fake_run(d, algo, episodes, seeds=2, warmup=3, device="Fake GPU", success=None):
+    """return_ext = episode x (seed + 1); success = success[seed] (default: the seed's parity);
+    no update (critic_loss 0) in episodes 1..warmup, and in seed 0 of the episode after (so that
+    one is not a warm-up episode of the whole run)."""
+    success = [s % 2 for s in range(seeds)] if success is None else success
     os.makedirs(d)
     with open(os.path.join(d, "metrics.csv"), "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["episode", "seed", "return_ext", "critic_loss", "model_error", "wall_s"])
+        cols = ["episode", "seed", "return_ext", "success", "critic_loss", "model_error", "wall_s"]
+        w.writerow(cols)
         for e in range(1, episodes + 1):
             for s in range(seeds):
                 idle = e <= warmup or (e == warmup + 1 and s == 0)
-                w.writerow([e, s, e * (s + 1), 0.0 if idle else 0.5, 1.0 / e, 10.0 * e])
+                row = [e, s, e * (s + 1), success[s], 0.0 if idle else 0.5, 1.0 / e, 10.0 * e]
+                w.writerow(row)
     with open(os.path.join(d, "config.json"), "w") as f:
         json.dump({"agent": {"algo": algo}, "train": {"seeds": seeds}}, f)
     with open(os.path.join(d, "run_info.json"), "w") as f:
@@ -40,6 +46,62 @@ def test_final_reward_is_the_seed_mean_of_the_last_tenth_but_at_least_five_episo
     assert (f["episodes"], f["warmup"], f["wall_s"]) == (20, 3, 200.0)
     g = reproduce.final_reward(long)  # the last 10: episodes 91..100, mean 95.5 and 191
     assert g["mean"] == pytest.approx((95.5 + 191.0) / 2) and g["std"] == pytest.approx(47.75)
+    # A finished run is committed gzipped: read the same.
+    src = os.path.join(long, "metrics.csv")
+    with open(src, "rb") as f, gzip.open(src + ".gz", "wb") as z:
+        z.write(f.read())
+    os.remove(src)
+    assert reproduce._has_run(long) and reproduce.final_reward(long)["mean"] == g["mean"]
+    # Compacted to 4 significant digits, the episode and seed kept exactly: the same means.
+    os.remove(src + ".gz")
+    _fake_run(str(tmp_path / "compact"), "ddpg", 100)
+    plotting.compact_metrics(str(tmp_path / "compact"))
+    c = reproduce.final_reward(str(tmp_path / "compact"))
+    assert c["mean"] == pytest.approx(g["mean"], rel=1e-4) and c["episodes"] == 100
+    assert not os.path.exists(str(tmp_path / "compact" / "metrics.csv"))
+
+
+def test_orderings_test_cmc_against_the_same_actor_rule(tmp_path):
+    root = str(tmp_path / "runs")
+    sparse = lambda algo: reproduce.run_dir(root, "state", "reach", "sparse", algo)  # noqa: E731
+    _fake_run(sparse("cacla+cmc"), "cacla+cmc", 20, success=(1.0, 0.5))
+    _fake_run(sparse("cacla"), "cacla", 20, success=(0.0, 0.25))
+    _fake_run(sparse("ddpg+cmc"), "ddpg+cmc", 20)  # its baseline is missing: no row
+    rows = reproduce.orderings("state", root).splitlines()[2:]
+    assert len(rows) == 1
+    cells = [c.strip() for c in rows[0].split("|")[1:-1]]
+    assert cells[:6] == [
+        "reach",
+        "sparse",
+        "cacla+cmc > cacla",
+        "success",
+        "1.00 0.50",
+        "0.00 0.25",
+    ]
+    # Means 0.75 vs 0.125; the 6 splits of {1, 0.5, 0, 0.25}: only the observed one is >= 0.625.
+    assert cells[6].startswith("0.62 [") and cells[7] == "0.167" and cells[8] == "20 / 20"
+    # The dense setting is tested on the episode reward (last 5 episodes: 18 and 36 per seed in
+    # both runs): of the 6 splits of {18, 36, 18, 36}, 4 give 0 and one +18, so p = 5/6.
+    dense = lambda algo: reproduce.run_dir(root, "state", "reach", "dense", algo)  # noqa: E731
+    for algo in ("ddpg+cmc", "ddpg"):
+        _fake_run(dense(algo), algo, 20)
+    row = reproduce.orderings("state", root).splitlines()[2]
+    assert "| reach | dense | ddpg+cmc > ddpg | return_ext | 18.0 36.0 | 18.0 36.0 |" in row
+    assert "| 0.833 |" in row
+    assert "CMC against the same actor rule" in reproduce.table("state", root)
+
+
+def test_diagnostics_first_and_last_tenth_of_the_cmc_runs(tmp_path):
+    root = str(tmp_path / "runs")
+    _fake_run(reproduce.run_dir(root, "state", "reach", "sparse", "cacla+cmc"), "cacla+cmc", 50)
+    _fake_run(reproduce.run_dir(root, "state", "reach", "sparse", "cacla"), "cacla", 50)
+    rows = reproduce.diagnostics("state", root).splitlines()[2:]
+    assert len(rows) == 1 and rows[0].startswith("| reach | sparse | cacla+cmc |")
+    cells = [c.strip() for c in rows[0].split("|")[1:-1]]
+    # model_error = 1 / episode: episodes 1..5 average 0.457, episodes 46..50 0.0209; the fake
+    # run logs no planner metrics.
+    i = 3 + reproduce.DIAGNOSTICS.index("model_error")
+    assert cells[i] == "0.457 -> 0.0209" and cells[3] == "-" and cells[-1] == "50"
 
 
 def test_table_lists_the_existing_runs_in_claim_order_and_write_table_keeps_the_prose(tmp_path):
@@ -47,11 +109,11 @@ def test_table_lists_the_existing_runs_in_claim_order_and_write_table_keeps_the_
     for algo in ("cacla+cmc", "ddpg"):
         _fake_run(reproduce.run_dir(root, "short", "reach", "sparse", algo), algo, 20)
     text = reproduce.table("short", root)
-    rows = [r for r in text.splitlines()[2:]]
+    rows = text.split("\n\n")[0].splitlines()[2:]  # the claims; the diagnostics follow
     assert len(rows) == 2
     assert rows[0].startswith("| 5 | reach | sparse | ddpg | no improvement | 27.00 ± 9.00 (2")
     assert rows[1].startswith("| 5 | reach | sparse | cacla+cmc | 0.94 | 27.00 ± 9.00")
-    assert rows[0].endswith("| 20 (3) | 200 | Fake GPU |")
+    assert rows[0].endswith("| 0.00 1.00 | 20 (3) | 200 | Fake GPU |")
 
     md = str(tmp_path / "REPRODUCTION.md")
     with open(md, "w") as f:
@@ -79,6 +141,15 @@ def test_no_run_writes_the_figure_and_table_from_existing_runs(tmp_path):
     with open(os.path.join(res, "REPRODUCTION.md")) as f:
         doc = f.read()
     assert doc.count("| 5 | reach | dense |") == 4 and "| 5 | reach | sparse |" not in doc
+    # Another budget's figure gets its own name and leaves the short one's alone.
+    for algo in C.ALGOS:
+        _fake_run(reproduce.run_dir(root, "state", "reach", "dense", algo), algo, 12)
+    before = os.path.getmtime(os.path.join(res, "fig5.png"))
+    reproduce.main(
+        ["--figure", "5", "--budget", "state", "--no-run", "--root", root, "--results", res]
+    )
+    assert os.path.exists(os.path.join(res, "fig5_state.png"))
+    assert os.path.getmtime(os.path.join(res, "fig5.png")) == before
 
 
 def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
@@ -86,7 +157,11 @@ def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
     fast = C.preset("fast")
     assert short.agent.warmup_steps == fast.agent.batch_size < fast.agent.warmup_steps
     assert (short.train.seeds, short.train.episodes_per_chunk) == (5, 5)
-    assert (short.env.task, short.env.reward, short.agent.algo) == ("grasp", "sparse", "cacla+cmc")
+    assert (short.env.task, short.env.reward, C.algo_name(short)) == (
+        "grasp",
+        "sparse",
+        "cacla+cmc",
+    )
     full = reproduce._config("full", "reach", "dense", "ddpg", horizon=5)
     paper = C.preset("paper")
     assert full.agent.warmup_steps == paper.agent.warmup_steps
@@ -95,7 +170,7 @@ def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
     root = str(tmp_path)
     assert len(reproduce.jobs("5", "smoke", root)) == 8  # 2 reward settings x 4 algos
     nine = reproduce.jobs("9", "smoke", root)
-    assert {c.agent.algo for c, _ in nine} == {"ddpg+cmc", "cacla+cmc"} and len(nine) == 4
+    assert {C.algo_name(c) for c, _ in nine} == {"ddpg+cmc", "cacla+cmc"} and len(nine) == 4
     ten = reproduce.jobs("10", "smoke", root)
     assert [c.cmc.horizon for c, _ in ten] == list(reproduce.HORIZONS)
     assert len({out for _, out in ten}) == 5  # one directory per horizon
@@ -120,7 +195,13 @@ def test_a_settings_four_algos_run_as_one_program_into_the_run_dirs(tmp_path, mo
     for algo in C.ALGOS:
         d = reproduce.run_dir(root, "smoke", "reach", "sparse", algo)
         with open(os.path.join(d, "config.json")) as f:
-            assert json.load(f)["agent"]["algo"] == algo
+            assert C.algo_name(runner.config_from_dict(json.load(f))) == algo
         assert reproduce.final_reward(d)["episodes"] == 2
     with open(os.path.join(res, "REPRODUCTION.md")) as f:
-        assert f.read().count("| 5 | reach | sparse |") == 4
+        doc = f.read()
+    assert doc.count("| 5 | reach | sparse |") == 4
+    # The orderings: CMC against no CMC for each actor rule, an exact p over 2 + 2 seeds (k / 6).
+    for cmc, base in reproduce.ORDERINGS:
+        row = next(line for line in doc.splitlines() if f"| {cmc} > {base} | success |" in line)
+        p = float(row.split("|")[8])
+        assert p in {round(k / 6, 3) for k in range(1, 7)}, row

@@ -19,7 +19,7 @@ import jax
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import runner, train
+from cmc_jax import runner, runs, train
 from cmc_jax.checkpoint import Checkpointer
 from experiments import run
 
@@ -61,7 +61,8 @@ def finished(tmp_path_factory):
     "flags, field, was, given",
     [
         ("--task grasp", "env.task", "'reach'", "'grasp'"),
-        ("--algo ddpg", "agent.algo", "'cacla+cmc'", "'ddpg'"),
+        ("--algo cacla", "cmc.enabled", "True", "False"),
+        ("--config.agent.actor ddpg", "agent.actor", "'cacla'", "'ddpg'"),
         ("--seeds 3", "train.seeds", "2", "3"),
         ("--config.cmc.horizon 5", "cmc.horizon", "3", "5"),
         ("--config.train.seed 7", "train.seed", "0", "7"),
@@ -95,8 +96,10 @@ def test_the_new_users_command_exits_non_zero_naming_every_change(finished):
     for change in (
         "env.task is 'reach'",
         "but 'grasp' was given",
-        "agent.algo is 'cacla+cmc'",
+        "agent.actor is 'cacla'",
         "but 'ddpg' was given",
+        "cmc.enabled is True",
+        "but False was given",
         "train.seeds is 2",
         "but 3 was given",
     ):
@@ -153,12 +156,33 @@ def test_a_resume_runs_the_compiled_episode_of_the_fresh_run(tmp_path):
     """A restored state comes committed to its device; the fresh one must be too, or the resume
     is a second jit cache entry and compiles the episode again (in memory and on disk)."""
     cfg = C.replace(C.ci(), env={"obs": "state"}, train={"episodes": 1})
-    episode_fn = train.make_program(cfg).sharded(1, cfg.train.seed_axis)
+    episode_fn = runs.episode_fn(train.make_program(cfg), 1, cfg.train.seed_axis)
     out = str(tmp_path / "run")
     runner.run(cfg, out, progress=False, plot=False)
     compiled = episode_fn._cache_size()
     runner.run(C.replace(cfg, train={"episodes": 2}), out, resume=True, progress=False, plot=False)
     assert episode_fn._cache_size() == compiled
+
+
+def test_a_run_committed_as_metrics_csv_gz_resumes_with_all_its_rows(tmp_path):
+    """Long runs are committed compacted (metrics.csv.gz, 4 significant digits, no csv); resuming
+    one must keep its rows, not start a metrics.csv at the checkpoint's episode."""
+    from cmc_jax import plotting
+
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"episodes": 2})
+    straight, out = str(tmp_path / "straight"), str(tmp_path / "run")
+    runner.run(C.replace(cfg, train={"episodes": 3}), straight, progress=False, plot=False)
+    runner.run(cfg, out, progress=False, plot=False)
+    plotting.compact_metrics(out)
+    runner.run(C.replace(cfg, train={"episodes": 3}), out, resume=True, progress=False, plot=False)
+    a, b = _rows(straight), _rows(out)
+    assert [r["episode"] for r in b] == [r["episode"] for r in a] == ["1", "1", "2", "2", "3", "3"]
+    for ra, rb in zip(a, b, strict=True):
+        for k in ra:
+            if k != "wall_s":  # the kept rows are the compacted ones: 4 significant digits
+                assert float(rb[k]) == pytest.approx(float(ra[k]), rel=1e-3, abs=1e-12), k
+    # The rows after the resume are the run's own, at full precision.
+    assert a[-1] == {**b[-1], "wall_s": a[-1]["wall_s"]}
 
 
 def test_runner_refuses_a_changed_config_on_resume(finished):
@@ -172,7 +196,7 @@ def test_runner_refuses_a_changed_config_on_resume(finished):
 def test_algo_all_resumes_the_sweep_from_its_own_config(tmp_path):
     """--algo all is one program (a sweep over agent.algo): its config.json sits in --out and a
     resume reads the flags on top of it."""
-    saved = C.replace(C.ci(), env={"obs": "state"}, agent={"algo": "ddpg"})
+    saved = C.replace(C.with_algo(C.ci(), "ddpg"), env={"obs": "state"})
     with open(tmp_path / "config.json", "w") as f:
         json.dump(runner.config_to_dict(saved), f)
     argv = ["--resume", "--algo", "all", "--out", str(tmp_path)]
@@ -288,3 +312,50 @@ def test_sigkill_during_a_checkpoint_write_resumes_to_the_uninterrupted_rows(tmp
         for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error", "lp"):
             x, y = float(ra[k]), float(rb[k])
             assert abs(x - y) <= 1e-5 * max(abs(x), 1e-12), (k, ra, rb)
+
+
+def _cfg(algo="cacla+cmc", episodes=2, **env):
+    return C.with_algo(C.replace(C.ci(), env=env, train={"episodes": episodes}), algo)
+
+
+def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
+    cfg4 = _cfg(episodes=4)
+    straight = str(tmp_path / "straight")
+    runner.run(cfg4, straight, progress=False, plot=False)
+    split = str(tmp_path / "split")
+    runner.run(_cfg(episodes=2), split, progress=False, plot=False)
+    runner.run(cfg4, split, resume=True, progress=False, plot=False)
+    a, b = _rows(straight), _rows(split)
+    assert len(a) == len(b) == 8
+    for ra, rb in zip(a, b, strict=True):
+        ra.pop("wall_s"), rb.pop("wall_s")
+        assert ra == rb
+
+
+def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):
+    out = str(tmp_path / "run")
+    cfg = C.replace(_cfg(episodes=3), train={"checkpoint_every": 2})
+    runner.run(cfg, out, progress=False, plot=False)
+    # Simulate a crash after episode 3 was logged but before its checkpoint: drop checkpoint 3.
+    ckpt_dir = os.path.join(out, "checkpoints")
+    import shutil
+
+    shutil.rmtree(os.path.join(ckpt_dir, "3"))
+    # An incomplete save (what SIGKILL during a save leaves) must be ignored.
+    os.makedirs(os.path.join(ckpt_dir, "4.orbax-checkpoint-tmp-1234"))
+    reference = _rows(out)
+    runner.run(cfg, out, resume=True, progress=False, plot=False)
+    again = _rows(out)
+    assert [r["episode"] for r in again] == [r["episode"] for r in reference]
+    for ra, rb in zip(reference, again, strict=True):
+        ra.pop("wall_s"), rb.pop("wall_s")
+        assert ra == rb
+
+
+def test_refuses_non_empty_out_dir_without_resume(tmp_path):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "something.txt").write_text("keep me")
+    with pytest.raises(runner.RunError, match="not empty.*--resume"):
+        runner.run(_cfg(), str(out), progress=False, plot=False)
+    assert (out / "something.txt").read_text() == "keep me"

@@ -2,18 +2,8 @@
 
 import os
 
-import numpy as np
-import pytest
-
 from cmc_jax import config as C
 from experiments import sensitivity as S
-
-
-def test_permutation_test_by_hand():
-    # 3 vs 3 seeds: 20 splits; the observed split is the most extreme one.
-    assert S.permutation_p(np.array([3.0, 4, 5]), np.array([0.0, 1, 2])) == pytest.approx(1 / 20)
-    # Identical groups: every split is at least as extreme as a difference of 0.
-    assert S.permutation_p(np.ones(3), np.ones(3)) == 1.0
 
 
 def test_study_tunes_picks_runs_fresh_seeds_and_reports(tmp_path, monkeypatch):

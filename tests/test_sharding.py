@@ -29,7 +29,8 @@ SCRIPT = textwrap.dedent(
 
 
 def test_four_seeds_on_two_devices_match_one_device(tmp_path):
-    env = {**os.environ, "XLA_FLAGS": "--xla_force_host_platform_device_count=2"}
+    flags = f"--xla_force_host_platform_device_count=2 {os.environ.get('XLA_FLAGS', '')}"
+    env = {**os.environ, "XLA_FLAGS": flags}
     proc = subprocess.run(
         [sys.executable, "-c", SCRIPT, str(tmp_path)],
         env=env,

@@ -1,6 +1,10 @@
-"""The training program and its host loop, on the `ci` preset (tiny nets, T = 10)."""
+"""train.py, the episode program of one run: every algo and preset runs with finite metrics, the
+two readings' learning schedules (per time step, per episode) and the target update, warm-up,
+the planner's diagnostics and the guard against non-finite physics. Most configs are the `ci`
+preset (tiny nets, T = 10)."""
 
 import csv
+import json
 import os
 
 import jax
@@ -9,20 +13,11 @@ import numpy as np
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import runner, train
-
-
-@pytest.fixture
-def fresh_programs():
-    """Tests that patch the episode function need programs traced after the patch, and must not
-    leave patched programs in the cache for the tests after them."""
-    train.clear_program_cache()
-    yield
-    train.clear_program_cache()
+from cmc_jax import replay, runner, runs, train
 
 
 def _cfg(algo="cacla+cmc", episodes=2, **env):
-    return C.replace(C.ci(), agent={"algo": algo}, env=env, train={"episodes": episodes})
+    return C.with_algo(C.replace(C.ci(), env=env, train={"episodes": episodes}), algo)
 
 
 def _rows(out):
@@ -30,21 +25,51 @@ def _rows(out):
         return list(csv.DictReader(f))
 
 
-@pytest.mark.parametrize("algo", C.ALGOS)
-def test_each_algo_runs_with_finite_metrics_and_distinct_seeds(algo, tmp_path):
+COLUMNS = (
+    "env_steps",
+    "return_ext",
+    "success",
+    "planner_fraction",
+    "plan_shift",
+    "plan_gain",
+    "model_error",
+    "lp",
+    "r_int",
+    "r_int_abs",
+    "critic_loss",
+    "actor_loss",
+    "rec_loss",
+    "model_loss",
+)
+"""metrics.csv's metric columns before the agent named its own."""
+
+
+# Each algo once; two of them from state vectors (the pixel path is the same encoder for all four,
+# and each pixel program costs the suite ~20 s of compiling).
+@pytest.mark.parametrize(
+    ("algo", "obs"),
+    [("ddpg", "pixels"), ("cacla", "state"), ("ddpg+cmc", "state"), ("cacla+cmc", "pixels")],
+)
+def test_each_algo_runs_with_finite_metrics_and_distinct_seeds(algo, obs, tmp_path):
     out = str(tmp_path / algo)
-    runner.run(_cfg(algo), out, progress=False, plot=False)
+    runner.run(_cfg(algo, obs=obs), out, progress=False, plot=False)
     rows = _rows(out)
     assert len(rows) == 2 * 2  # episodes x seeds
+    # The agent's columns come from its update (Program.metric_names); results/ and the
+    # experiments read these, in this order.
+    assert tuple(rows[0]) == ("episode", "seed", *COLUMNS, "wall_s")
+    assert train.make_program(_cfg(algo, obs=obs)).metric_names == COLUMNS
     for r in rows:
-        for k in train.METRIC_NAMES:
-            assert np.isfinite(float(r[k])), (k, r)
+        for k, v in r.items():
+            assert np.isfinite(float(v)), (k, r)
         assert 1 <= float(r["env_steps"]) <= 10
     # The two seeds start from different parameters, targets and noise, so they learn differently.
     s0 = [r for r in rows if r["seed"] == "0"]
     s1 = [r for r in rows if r["seed"] == "1"]
-    for k in ("critic_loss", "rec_loss"):
+    for k in ("critic_loss", "rec_loss") if obs == "pixels" else ("critic_loss",):
         assert all(a[k] != b[k] for a, b in zip(s0, s1, strict=True)), k
+    if obs == "state":  # no decoder: nothing to reconstruct
+        assert all(float(r["rec_loss"]) == 0.0 for r in rows)
     # Learning started inside the first episode (warm-up is 8 transitions) and produced losses.
     assert float(rows[-1]["critic_loss"]) > 0.0
     cmc = algo.endswith("+cmc")
@@ -54,134 +79,6 @@ def test_each_algo_runs_with_finite_metrics_and_distinct_seeds(algo, tmp_path):
     assert os.path.exists(os.path.join(out, "config.json"))
 
 
-def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
-    cfg4 = _cfg(episodes=4)
-    straight = str(tmp_path / "straight")
-    runner.run(cfg4, straight, progress=False, plot=False)
-    split = str(tmp_path / "split")
-    runner.run(_cfg(episodes=2), split, progress=False, plot=False)
-    runner.run(cfg4, split, resume=True, progress=False, plot=False)
-    a, b = _rows(straight), _rows(split)
-    assert len(a) == len(b) == 8
-    for ra, rb in zip(a, b, strict=True):
-        ra.pop("wall_s"), rb.pop("wall_s")
-        assert ra == rb
-
-
-def test_time_limit_stops_at_a_chunk_boundary_with_a_checkpoint_and_resumes(tmp_path):
-    from cmc_jax.checkpoint import Checkpointer
-
-    out = str(tmp_path / "limited")
-    cfg = C.replace(_cfg(episodes=6), train={"episodes_per_chunk": 2, "checkpoint_every": 100})
-    # Any limit shorter than one chunk: the first chunk runs, then the prediction stops the run.
-    summary = runner.run(cfg, out, progress=False, plot=False, time_limit_s=1e-6)
-    assert summary["episodes"] == 2
-    assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 2
-    assert runner.run(cfg, out, resume=True, progress=False, plot=False)["episodes"] == 6
-    assert [int(r["episode"]) for r in _rows(out)][::2] == [1, 2, 3, 4, 5, 6]
-
-
-def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):
-    out = str(tmp_path / "run")
-    cfg = C.replace(_cfg(episodes=3), train={"checkpoint_every": 2})
-    runner.run(cfg, out, progress=False, plot=False)
-    # Simulate a crash after episode 3 was logged but before its checkpoint: drop checkpoint 3.
-    ckpt_dir = os.path.join(out, "checkpoints")
-    import shutil
-
-    shutil.rmtree(os.path.join(ckpt_dir, "3"))
-    # An incomplete save (what SIGKILL during a save leaves) must be ignored.
-    os.makedirs(os.path.join(ckpt_dir, "4.orbax-checkpoint-tmp-1234"))
-    reference = _rows(out)
-    runner.run(cfg, out, resume=True, progress=False, plot=False)
-    again = _rows(out)
-    assert [r["episode"] for r in again] == [r["episode"] for r in reference]
-    for ra, rb in zip(reference, again, strict=True):
-        ra.pop("wall_s"), rb.pop("wall_s")
-        assert ra == rb
-
-
-def test_refuses_non_empty_out_dir_without_resume(tmp_path):
-    out = tmp_path / "busy"
-    out.mkdir()
-    (out / "something.txt").write_text("keep me")
-    with pytest.raises(runner.RunError, match="not empty.*--resume"):
-        runner.run(_cfg(), str(out), progress=False, plot=False)
-    assert (out / "something.txt").read_text() == "keep me"
-
-
-def test_nan_guard_names_loss_episode_seed_and_keeps_last_good_checkpoint(
-    tmp_path, monkeypatch, fresh_programs
-):
-    original = train.Program.run_episode
-
-    def poisoned(self, state):
-        state, m = original(self, state)
-        # Every seed goes bad in episode 2; the guard must report the first (seed 0).
-        m = {**m, "critic_loss": jnp.where(state.episode == 2, jnp.nan, m["critic_loss"])}
-        return state, m
-
-    monkeypatch.setattr(train.Program, "run_episode", poisoned)
-    out = str(tmp_path / "nan")
-    with pytest.raises(runner.RunError, match=r"critic_loss .* episode 2, seed 0"):
-        runner.run(_cfg(episodes=3), out, progress=False, plot=False)
-    from cmc_jax.checkpoint import Checkpointer
-
-    assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 1
-
-
-def test_nan_guard_without_checkpoints_does_not_promise_one():
-    metrics = {k: np.zeros((2, 3)) for k in runner.LOSSES}
-    metrics[runner.LOSSES[0]][1, 2] = np.inf
-    with pytest.raises(runner.RunError, match=r"episode 7, seed 2; this run writes no checkpoints"):
-        runner._check_finite(metrics, 5, checkpoint=False)
-    runner._check_finite({k: np.zeros((2, 3)) for k in runner.LOSSES}, 5, checkpoint=False)
-
-
-def test_episode_program_is_traced_once(monkeypatch, fresh_programs):
-    traces = []
-    original = train.Program.run_episode
-
-    def counted(self, state):
-        traces.append(1)
-        return original(self, state)
-
-    monkeypatch.setattr(train.Program, "run_episode", counted)
-    program = train.make_program(_cfg())
-    fn = program.compiled
-    state = program.init_seeds(0, 2)
-    for _ in range(4):
-        state, m = fn(state)
-    jax.block_until_ready(m)
-    # A second run of the same settings (other episodes / seeds) reuses the compiled program.
-    again = train.make_program(C.replace(_cfg(), train={"episodes": 7, "seeds": 3}))
-    assert again is program
-    state, m = again.compiled(state)
-    assert len(traces) == 1
-    assert int(state.episode[0]) == 5
-
-
-def test_plot_command_writes_a_png(tmp_path):
-    out = str(tmp_path / "p")
-    runner.run(_cfg(episodes=2), out, progress=False, plot=True)
-    png = os.path.join(out, "plots", "learning_curve.png")
-    assert os.path.getsize(png) > 10_000
-    from experiments import plot
-
-    target = str(tmp_path / "fig.png")
-    plot.main([out, "--out", target])
-    with open(target, "rb") as f:
-        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
-    # Own labels and extra panels; mismatched labels and unknown columns are refused.
-    wide = str(tmp_path / "wide.png")
-    plot.main([out, "--out", wide, "--labels", "mine", "--extra", "plan_shift,r_int"])
-    assert os.path.getsize(wide) > os.path.getsize(target)
-    with pytest.raises(ValueError, match="2 labels for 1 runs"):
-        plot.main([out, "--out", wide, "--labels", "a,b"])
-    with pytest.raises(ValueError, match="no column 'nope'"):
-        plot.main([out, "--out", wide, "--extra", "nope"])
-
-
 def test_planner_diagnostics_measure_the_plans_change(tmp_path):
     """K = 0 gradient steps return the actor's proposal: no shift, no gain. K > 0 moves it.
     Model-free algos log zeros. (State observations: the diagnostics do not depend on pixels, and
@@ -189,9 +86,8 @@ def test_planner_diagnostics_measure_the_plans_change(tmp_path):
     rows = {}
     for name, algo, iters in (("k0", "cacla+cmc", 0), ("k5", "cacla+cmc", 5), ("mf", "cacla", 5)):
         cfg = C.replace(
-            C.ci(),
+            C.with_algo(C.ci(), algo),
             env={"obs": "state"},
-            agent={"algo": algo},
             cmc={"plan_iters": iters},
             train={"episodes": 2},
         )
@@ -203,25 +99,6 @@ def test_planner_diagnostics_measure_the_plans_change(tmp_path):
     assert all(float(r["plan_gain"]) <= 1.0 for r in rows["k5"])
 
 
-def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
-    """lax.map over seeds (the CPU default) and vmap compute the same per-seed episodes; only the
-    convolution kernels differ (grouped under vmap), so losses agree to float rounding."""
-    rows = {}
-    for axis in ("vmap", "map"):
-        cfg = C.replace(_cfg(episodes=2), train={"seed_axis": axis})
-        runner.run(cfg, str(tmp_path / axis), progress=False, plot=False)
-        rows[axis] = _rows(str(tmp_path / axis))
-    assert len(rows["vmap"]) == len(rows["map"]) == 4
-    for a, b in zip(rows["vmap"], rows["map"], strict=True):
-        for k in ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext"):
-            assert a[k] == b[k], (k, a, b)
-        for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error"):
-            x, y = float(a[k]), float(b[k])
-            assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
-    assert train.resolve_seed_axis("auto") == "map"  # pixels, on a CPU backend
-    assert train.resolve_seed_axis("auto", "state") == "vmap"
-
-
 def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
     """Under lax.map the warm-up skips the updates with a cond: no parameter, optimiser state or
     target moves and the losses read 0 until the replay holds warmup_steps transitions, and the
@@ -229,8 +106,8 @@ def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
     map-vs-vmap test above checks that the two give the same rows through a warm-up.)"""
     cfg = C.replace(_cfg(episodes=2), agent={"warmup_steps": 11}, train={"seed_axis": "map"})
     prog = train.make_program(cfg)
-    run = jax.jit(prog.over_seeds("map"))
-    start = prog.init_seeds(0, 2)
+    run = jax.jit(runs.over_seeds(prog, "map"))
+    start = runs.init_seeds(prog, 0, 2)
     after1, m1 = run(start)  # T = 10 steps: 10 transitions stored, one short of the warm-up
     for name, a, b in (("agent", start.agent, after1.agent), ("model", start.model, after1.model)):
         for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
@@ -242,3 +119,152 @@ def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
     assert all(not np.array_equal(x, y) for x, y in zip(before, now, strict=True))
     for k in ("critic_loss", "model_loss"):
         assert np.all(np.asarray(m2[k]) > 0.0), k
+
+
+def test_a_non_finite_step_ends_the_episode_keeping_the_last_finite_state():
+    from flax import struct
+
+    from cmc_jax.envs import State
+
+    @struct.dataclass
+    class Data:
+        qpos: jax.Array
+        qvel: jax.Array
+
+    def state(q, obs, reward, done, success):
+        return State(
+            data=Data(qpos=jnp.full(3, q), qvel=jnp.zeros(3)),
+            obs={"state": jnp.full(2, obs)},
+            reward=jnp.asarray(reward),
+            done=jnp.asarray(done),
+            metrics={"success": jnp.asarray(success), "reward/dense": jnp.asarray(reward)},
+            info={},
+        )
+
+    prev = state(1.0, 0.5, -0.3, 0.0, 0.0)
+    good = state(2.0, 0.7, -0.2, 0.0, 1.0)
+    out = train.finite_or_stop(prev, good)
+    assert jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.all(a == b)), out, good))
+    for bad in (
+        state(jnp.nan, 0.7, -0.2, 0.0, 1.0),  # the physics blew up
+        state(2.0, jnp.inf, -0.2, 0.0, 1.0),  # the observation
+        state(2.0, 0.7, jnp.nan, 0.0, 1.0),  # the reward
+    ):
+        out = jax.jit(train.finite_or_stop)(prev, bad)
+        assert float(out.done) == 1.0 and float(out.metrics["success"]) == 0.0
+        np.testing.assert_array_equal(out.data.qpos, prev.data.qpos)
+        np.testing.assert_array_equal(out.obs["state"], prev.obs["state"])
+        assert float(out.reward) == float(out.metrics["reward/dense"]) == float(prev.reward)
+
+
+def _leaves_close(a, b, rtol=1e-6, atol=1e-7):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+def _state_after_one_episode(cfg):
+    """One run (no seed axis) after one episode, its replay holding T transitions."""
+    prog = train.make_program(cfg)
+    state, _ = jax.jit(prog.run_episode)(prog.init(jax.random.PRNGKey(0)))
+    return prog, state
+
+
+def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
+    """Algorithm 1 lines 25-26: U actor-critic updates, then theta' <- tau theta + (1-tau) theta'
+    once, whatever U is."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, agent={"updates_per_step": 3})
+    prog, state = _state_after_one_episode(cfg)
+    new, _ = jax.jit(prog._learn)(state, jax.random.PRNGKey(7))
+    tau = cfg.agent.tau
+    assert int(new.agent.steps) - int(state.agent.steps) == 3
+    online = new.agent.params.replace(decoder=None)
+    expected = jax.tree.map(lambda t, o: tau * o + (1 - tau) * t, state.agent.target_params, online)
+    _leaves_close(new.agent.target_params, expected)
+    # The old reading (after every gradient step) moves them three times: a different target.
+    old = C.replace(cfg, agent={"target_update": "per_gradient_step"})
+    prog_old, state_old = _state_after_one_episode(old)
+    new_old, _ = jax.jit(prog_old._learn)(state_old, jax.random.PRNGKey(7))
+    online_old = new_old.agent.params.replace(decoder=None)
+    once = jax.tree.map(
+        lambda t, o: tau * o + (1 - tau) * t, state_old.agent.target_params, online_old
+    )
+    diffs = [
+        float(jnp.max(jnp.abs(x - y)))
+        for x, y in zip(
+            jax.tree.leaves(once), jax.tree.leaves(new_old.agent.target_params), strict=True
+        )
+    ]
+    assert max(diffs) > 1e-7
+
+
+def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_targets():
+    """The authors' phase by hand: ONE minibatch; U critic steps, A actor steps, model steps on
+    it; one target update."""
+    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"})
+    a = cfg.agent
+    prog, state = _state_after_one_episode(cfg)
+    key = jax.random.PRNGKey(3)
+    new, losses = jax.jit(prog._learn)(state, key)
+
+    _, _, _, k_one = jax.random.split(key, 4)
+    batch = replay.sample(state.replay, k_one, a.batch_size)
+    agent = prog.agent
+    s = state.agent
+    for _ in range(a.updates_per_step):
+        s, m_c = agent.update_critic(s, batch, key)
+    for _ in range(a.actor_updates):
+        s, m_a = agent.update_actor(s, batch, key)
+    s = agent.update_targets(s, a.tau)
+    _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
+    assert int(new.agent.steps) == int(state.agent.steps) + a.updates_per_step
+    assert float(losses["actor_loss"]) > 0 and float(losses["model_loss"]) > 0
+
+
+def test_authors_schedule_learns_once_per_episode_from_the_first_one_on():
+    """No warm-up: the phase after episode 1 already trains; the steps inside an episode do not
+    (the model that rates them is the one of the episode's start, as in their code)."""
+    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"})
+    prog = train.make_program(cfg)
+    run = jax.jit(prog.run_episode)
+    s0 = prog.init(jax.random.PRNGKey(0))
+    s1, m1 = run(s0)
+    s2, _ = run(s1)
+    u = cfg.agent.updates_per_step
+    assert (int(s1.agent.steps), int(s2.agent.steps)) == (u, 2 * u)
+    assert float(m1["critic_loss"]) > 0 and float(m1["model_loss"]) > 0
+    assert not np.array_equal(
+        s0.agent.target_params.critic["params"]["Dense_0"]["kernel"],
+        s1.agent.target_params.critic["params"]["Dense_0"]["kernel"],
+    )
+
+
+PRESET_CASES = [
+    ("authors", "reach", "pixels"),
+    ("authors", "reach", "state"),
+    ("authors", "grasp", "pixels"),
+    ("authors", "grasp", "state"),
+    ("paper", "reach", "state"),
+    ("paper", "grasp", "state"),
+]
+
+
+@pytest.mark.parametrize(("preset", "task", "obs"), PRESET_CASES)
+def test_each_reading_runs_on_each_task_and_observation(preset, task, obs, tmp_path):
+    """ci-sized variants of both presets (paper pixels: test_train and test_grasp)."""
+    cfg = C.replace(
+        C.tiny(C.preset(preset)),
+        env={"task": task, "obs": obs},
+        train={"seeds": 1, "episodes": 2},
+    )
+    out = str(tmp_path / "run")
+    runner.run(cfg, out, progress=False, plot=False)
+    with open(f"{out}/metrics.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 2
+    for r in rows:
+        for k, v in r.items():
+            assert np.isfinite(float(v)), (k, r)
+        assert abs(float(r["r_int"])) <= 1.0
+    assert float(rows[-1]["critic_loss"]) > 0 and float(rows[-1]["model_loss"]) > 0
+    with open(f"{out}/config.json") as f:
+        assert runner.config_from_dict(json.load(f)) == cfg

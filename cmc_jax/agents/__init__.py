@@ -1,7 +1,24 @@
 """Model-free learners (paper Sec. IV-B): DDPG or off-policy CACLA on a shared conv autoencoder.
 
-`make_agent(cfg, obs_shape, obs_dtype, action_size)` picks the actor rule from `cfg.actor_rule`
-('ddpg' for algo 'ddpg' / 'ddpg+cmc', 'cacla' for 'cacla' / 'cacla+cmc').
+`make_agent(cfg, obs_shape, obs_dtype, action_size)` picks the actor rule from `cfg.actor`
+('ddpg' or 'cacla'; whether CMC runs beside it is CMCConfig.enabled, the trainer's business).
+
+Adding an agent (say SAC):
+  1. one file, agents/sac.py, whose `make_agent(cfg, obs_shape, obs_dtype, action_size)` returns
+     an `Agent` (common.py: the contract). What the trainer takes from it and nowhere else:
+     - `explore(params, phi, action, noise_std, key)`, the behaviour action around the one the
+       CMC switch chose (the actor's or the planner's; noise_std in the action box's units).
+       `common.gaussian_explore` is DDPG's and CACLA's; SAC would sample its policy at phi.
+     - `update(state, batch, key)` (and `update_critic`, `update_actor` for the authors'
+       phases), with the key for its losses' samples; its metrics, an OrderedDict, are its
+       columns of metrics.csv in their order (the trainer reads them by `jax.eval_shape`).
+  2. one registry entry here, `"sac": sac.make_agent` in `_RULES` (with its import), and the
+     name among AgentConfig.actor's choices (config.py: the CLI's and the sweeps' list; a test
+     checks that the two agree).
+What still ties an agent to DDPG's and CACLA's shape: the trainer sets per-run learning rates
+and tau (`with_run_values`) and `actor_rule` on the state, so the state must be an `AgentState`
+and the name needs a `RULE_INDEX`; and `make_mixed_agent`, which one sweep over agent.actor
+shares, selects between DDPG's and CACLA's losses only.
 """
 
 from __future__ import annotations
@@ -43,8 +60,8 @@ _RULES = {"ddpg": ddpg.make_agent, "cacla": cacla.make_agent}
 def make_agent(
     cfg: AgentConfig, obs_shape: Sequence[int], obs_dtype: jnp.dtype, action_size: int
 ) -> Agent:
-    """The agent of cfg.algo's actor-critic (the '+cmc' part is the trainer's business)."""
-    return _RULES[cfg.actor_rule](cfg, obs_shape, obs_dtype, action_size)
+    """The agent of cfg.actor's actor-critic."""
+    return _RULES[cfg.actor](cfg, obs_shape, obs_dtype, action_size)
 
 
 def _mixed_rule(nets: Networks, cfg: AgentConfig) -> ActorRule:

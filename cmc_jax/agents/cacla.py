@@ -12,7 +12,7 @@ by the same amount whatever the share of positives, and a batch with a single po
 does not take a full-size step toward one noisy action.
 
 The `authors` preset takes their code's two choices instead (AgentConfig.cacla_advantage,
-cacla_mean): A_hat_t = y_t - Q(s_t, a_t), the critic's TD error at the stored action with y_t the
+cacla_mean): A_hat_t = y - Q(s_t, a_t), the critic's TD error at the stored action with y the
 critic's target (target networks), and the loss averaged over the positive samples only (their
 actor is fit on those); with no positive sample the loss is 0.
 """
@@ -32,26 +32,26 @@ from cmc_jax.networks import Networks
 
 
 def cacla_advantage(
-    r_t: jax.Array,
-    discount_t: jax.Array,
-    q_t: jax.Array,
-    q_tm1: jax.Array,
+    reward: jax.Array,
+    discount: jax.Array,
+    v_next: jax.Array,
+    v: jax.Array,
     gamma: float | jax.Array,
 ) -> jax.Array:
     """A_hat_t = r_t + gamma d_t Q(s_{t+1}, mu(s_{t+1})) - Q(s_t, mu(s_t)), gradients stopped."""
-    chex.assert_rank([r_t, discount_t, q_t, q_tm1], 1)
-    return jax.lax.stop_gradient(r_t + gamma * discount_t * q_t - q_tm1)
+    chex.assert_rank([reward, discount, v_next, v], 1)
+    return jax.lax.stop_gradient(reward + gamma * discount * v_next - v)
 
 
 def cacla_actor_loss(
-    mu_tm1: jax.Array, a_tm1: jax.Array, advantage: jax.Array, mean: str = "batch"
+    mu: jax.Array, action: jax.Array, advantage: jax.Array, mean: str = "batch"
 ) -> jax.Array:
     """1/n sum_i [A_hat_i > 0] 1/2 ||a_i - mu(s_i)||^2 (mean='batch': module docstring), or the
     same sum over the number of positive samples (mean='positives'; 0 when there is none)."""
-    chex.assert_rank([mu_tm1, a_tm1, advantage], [2, 2, 1])
-    chex.assert_equal_shape([mu_tm1, a_tm1])
-    mask = (jax.lax.stop_gradient(advantage) > 0).astype(mu_tm1.dtype)
-    sq = 0.5 * jnp.sum(jnp.square(jax.lax.stop_gradient(a_tm1) - mu_tm1), axis=-1)
+    chex.assert_rank([mu, action, advantage], [2, 2, 1])
+    chex.assert_equal_shape([mu, action])
+    mask = (jax.lax.stop_gradient(advantage) > 0).astype(mu.dtype)
+    sq = 0.5 * jnp.sum(jnp.square(jax.lax.stop_gradient(action) - mu), axis=-1)
     if mean == "batch":
         return jnp.mean(mask * sq)
     if mean == "positives":
@@ -65,16 +65,16 @@ def make_actor_rule(nets: Networks, cfg: AgentConfig) -> ActorRule:
     td_error = cfg.cacla_advantage == "td_error"
 
     def loss(actor_params: Any, critic_params: Any, b: ActorBatch) -> jax.Array:
-        mu_tm1 = nets.actor.apply(actor_params, b.phi_tm1)
+        mu = nets.actor.apply(actor_params, b.phi)
         if td_error:
-            q_taken = nets.critic.apply(critic_params, b.phi_tm1, b.a_tm1)
-            advantage = jax.lax.stop_gradient(b.y_t - q_taken)
+            q_taken = nets.critic.apply(critic_params, b.phi, b.action)
+            advantage = jax.lax.stop_gradient(b.y - q_taken)
         else:
-            mu_t = nets.actor.apply(actor_params, b.phi_t)
-            q_tm1 = nets.critic.apply(critic_params, b.phi_tm1, mu_tm1)
-            q_t = nets.critic.apply(critic_params, b.phi_t, mu_t)
-            advantage = cacla_advantage(b.r_t, b.discount_t, q_t, q_tm1, cfg.gamma)
-        return cacla_actor_loss(mu_tm1, b.a_tm1, advantage, cfg.cacla_mean)
+            mu_next = nets.actor.apply(actor_params, b.phi_next)
+            v = nets.critic.apply(critic_params, b.phi, mu)
+            v_next = nets.critic.apply(critic_params, b.phi_next, mu_next)
+            advantage = cacla_advantage(b.reward, b.discount, v_next, v, cfg.gamma)
+        return cacla_actor_loss(mu, b.action, advantage, cfg.cacla_mean)
 
     return ActorRule(loss=loss, needs_next_latent=not td_error, needs_td_target=td_error)
 

@@ -20,6 +20,7 @@ line 26), which the trainer calls after the phase's steps.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -72,19 +73,19 @@ class AgentState:
 
 @struct.dataclass
 class ActorBatch:
-    """What an actor rule sees: phi_{t-1} = f(s_t | omega), stopped, and the stored transition.
+    """What an actor rule sees: phi = f(s | omega), stopped, and the stored transition
+    (s, action, reward, discount, s'). One name for the latent everywhere: phi of s, phi_next of s'.
 
-    `phi_t` = f(s_{t+1} | omega) (online encoder, stopped) only for rules that ask for it, and
-    `y_t`, the critic's target r_t + gamma d_t Q'(s_{t+1}, mu'(s_{t+1})) (target networks,
-    stopped), likewise.
+    `phi_next` = f(s' | omega) (online encoder, stopped) only for rules that ask for it, and `y`,
+    the critic's target r + gamma d Q'(s', mu'(s')) (target networks, stopped), likewise.
     """
 
-    phi_tm1: jax.Array
-    a_tm1: jax.Array
-    r_t: jax.Array
-    discount_t: jax.Array
-    phi_t: jax.Array | None
-    y_t: jax.Array | None = None
+    phi: jax.Array
+    action: jax.Array
+    reward: jax.Array
+    discount: jax.Array
+    phi_next: jax.Array | None
+    y: jax.Array | None = None
     rule: jax.Array | None = None
 
 
@@ -104,40 +105,66 @@ class Agent:
     init(key) -> AgentState
     encode(params, obs [B, *obs_shape]) -> phi [B, L]
     act(params, phi [B, L]) -> mu(phi) [B, A] in [-1, 1]
+    explore(params, phi [L], action [A], noise_std, key) -> the behaviour action [A] in [-1, 1]
+        (Algorithm 1 line 19; `gaussian_explore` by default)
     q(params, phi [B, L], a [B, A]) -> Q(phi, a) [B]
     decode(params, phi [B, L]) -> g(phi) [B, *obs_shape] (pixels only)
-    update(state, batch: Transition) -> (state, {"critic_loss", "actor_loss", "rec_loss"})
-    update_critic(state, batch) -> (state, {"critic_loss", "rec_loss"})
-    update_actor(state, batch) -> (state, {"actor_loss"})
+    update(state, batch: Transition, key) -> (state, {"critic_loss", "actor_loss", "rec_loss"})
+    update_critic(state, batch, key) -> (state, {"critic_loss", "rec_loss"})
+    update_actor(state, batch, key) -> (state, {"actor_loss"})
     update_targets(state[, tau]) -> state, theta' <- tau theta + (1 - tau) theta' (tau:
         the state's own by default)
+
+    The updates take a key for agents whose losses sample (SAC's policy); DDPG and CACLA ignore
+    it. `update`'s metrics are the agent's columns of metrics.csv, in their order: the trainer
+    reads their names from `jax.eval_shape` of it, so they are an OrderedDict (jit and
+    eval_shape return a plain dict's keys sorted).
     """
 
     networks: Networks
     init: Callable[[jax.Array], AgentState]
     encode: Callable[[Params, jax.Array], jax.Array]
     act: Callable[[Params, jax.Array], jax.Array]
+    explore: Callable[[Params, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
     q: Callable[[Params, jax.Array, jax.Array], jax.Array]
     decode: Callable[[Params, jax.Array], jax.Array]
-    update: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
-    update_critic: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
-    update_actor: Callable[[AgentState, Transition], tuple[AgentState, dict[str, jax.Array]]]
+    update: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]]
+    update_critic: Callable[
+        [AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]
+    ]
+    update_actor: Callable[
+        [AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]
+    ]
     update_targets: Callable[..., AgentState]
 
 
-def td_target(
-    r_t: jax.Array, discount_t: jax.Array, q_t: jax.Array, gamma: float | jax.Array
+def gaussian_explore(
+    params: Any, phi: jax.Array, action: jax.Array, noise_std: jax.Array, key: jax.Array
 ) -> jax.Array:
-    """y_t = r_t + gamma d_t Q'(s_{t+1}, mu'(s_{t+1})), gradients stopped (eq. 7's target)."""
-    chex.assert_equal_shape([r_t, discount_t, q_t])
-    return jax.lax.stop_gradient(r_t + gamma * discount_t * q_t)
+    """a + N(0, sigma^2), clipped to the action box [-1, 1] (Algorithm 1 line 19).
+
+    `action` is the one the CMC switch chose, the actor's mu(phi) or the planner's, so both get
+    the noise; sigma = `noise_std` is in the box's units (the trainer converts the config's
+    degrees). params and phi are unused: the noise does not depend on the state.
+    """
+    del params, phi
+    return jnp.clip(action + noise_std * jax.random.normal(key, action.shape), -1.0, 1.0)
 
 
-def critic_loss(q_tm1: jax.Array, y: jax.Array) -> jax.Array:
+def td_target(
+    reward: jax.Array, discount: jax.Array, v_next: jax.Array, gamma: float | jax.Array
+) -> jax.Array:
+    """y = r + gamma d Q'(s', mu'(s')) (v_next: the target critic's value of s'), gradients
+    stopped (eq. 7's target)."""
+    chex.assert_equal_shape([reward, discount, v_next])
+    return jax.lax.stop_gradient(reward + gamma * discount * v_next)
+
+
+def critic_loss(q_taken: jax.Array, y: jax.Array) -> jax.Array:
     """L_critic = 1/n sum_i (y_i - Q(s_i, a_i))^2 (eq. 7 as a minibatch mean, as DDPG)."""
-    chex.assert_rank(q_tm1, 1)
-    chex.assert_equal_shape([q_tm1, y])
-    return jnp.mean(jnp.square(y - q_tm1))
+    chex.assert_rank(q_taken, 1)
+    chex.assert_equal_shape([q_taken, y])
+    return jnp.mean(jnp.square(y - q_taken))
 
 
 def reconstruction_loss(recon: jax.Array, target: jax.Array) -> jax.Array:
@@ -224,29 +251,29 @@ def build_agent(
             critic_opt_state=critic_opt.init(_learner(params)),
             actor_opt_state=actor_opt.init(params.actor),
             steps=jnp.zeros((), jnp.int32),
-            actor_rule=jnp.asarray(RULE_INDEX[cfg.actor_rule], jnp.int32),
+            actor_rule=jnp.asarray(RULE_INDEX[cfg.actor], jnp.int32),
             tau=jnp.asarray(cfg.tau, jnp.float32),
         )
 
     def td_target_of(target: Params, batch: Transition) -> jax.Array:
-        phi_t = encode(target, batch.next_obs)
+        phi_next = encode(target, batch.next_obs)
         return td_target(
-            batch.reward, batch.discount, q(target, phi_t, act(target, phi_t)), cfg.gamma
+            batch.reward, batch.discount, q(target, phi_next, act(target, phi_next)), cfg.gamma
         )
 
     def combined_loss(
         learner: Params, target: Params, batch: Transition
     ) -> tuple[jax.Array, dict[str, jax.Array]]:
         """L_combined (eq. 9) and its parts; also returns phi_s and y for the actor step."""
-        phi_tm1 = encode(learner, batch.obs)
+        phi = encode(learner, batch.obs)
         y = td_target_of(target, batch)
-        l_critic = critic_loss(q(learner, phi_tm1, batch.action), y)
+        l_critic = critic_loss(q(learner, phi, batch.action), y)
         if nets.decoder is None:
             l_rec = jnp.zeros((), jnp.float32)
         else:
-            l_rec = reconstruction_loss(decode(learner, phi_tm1), preprocess(batch.obs))
+            l_rec = reconstruction_loss(decode(learner, phi), preprocess(batch.obs))
         total = cfg.lambda_rec * l_rec + cfg.lambda_critic * l_critic
-        return total, {"critic_loss": l_critic, "rec_loss": l_rec, "phi_tm1": phi_tm1, "y": y}
+        return total, {"critic_loss": l_critic, "rec_loss": l_rec, "phi": phi, "y": y}
 
     def critic_grads(state: AgentState, batch: Transition):
         chex.assert_rank([batch.reward, batch.discount, batch.action], [1, 1, 2])
@@ -255,23 +282,23 @@ def build_agent(
         )
         return grads, aux
 
-    def actor_grads(state: AgentState, batch: Transition, phi_tm1=None, y=None):
+    def actor_grads(state: AgentState, batch: Transition, phi=None, y=None):
         """theta^mu's loss and gradient at state.params; phi_s and y are reused when given."""
         params = state.params
-        if phi_tm1 is None:
-            phi_tm1 = encode(params, batch.obs)
+        if phi is None:
+            phi = encode(params, batch.obs)
         if rule.needs_td_target and y is None:
             y = td_target_of(state.target_params, batch)
-        phi_t = None
+        phi_next = None
         if rule.needs_next_latent:
-            phi_t = jax.lax.stop_gradient(encode(params, batch.next_obs))
+            phi_next = jax.lax.stop_gradient(encode(params, batch.next_obs))
         actor_batch = ActorBatch(
-            phi_tm1=jax.lax.stop_gradient(phi_tm1),
-            a_tm1=batch.action,
-            r_t=batch.reward,
-            discount_t=batch.discount,
-            phi_t=phi_t,
-            y_t=None if y is None else jax.lax.stop_gradient(y),
+            phi=jax.lax.stop_gradient(phi),
+            action=batch.action,
+            reward=batch.reward,
+            discount=batch.discount,
+            phi_next=phi_next,
+            y=None if y is None else jax.lax.stop_gradient(y),
             rule=state.actor_rule,
         )
         return jax.value_and_grad(rule.loss)(params.actor, params.critic, actor_batch)
@@ -299,26 +326,30 @@ def build_agent(
             state = update_targets(state)
         return state
 
-    def update(state: AgentState, batch: Transition) -> tuple[AgentState, dict[str, jax.Array]]:
+    # The updates' keys are unused: these losses are deterministic given the minibatch.
+    def update(
+        state: AgentState, batch: Transition, key: jax.Array
+    ) -> tuple[AgentState, dict[str, jax.Array]]:
         """One step of L_combined and the actor's rule, both at the step's starting params."""
+        del key
         c_grads, aux = critic_grads(state, batch)
-        actor_loss, a_grads = actor_grads(state, batch, aux["phi_tm1"], aux["y"])
+        actor_loss, a_grads = actor_grads(state, batch, aux["phi"], aux["y"])
         new_state = finish(apply_actor(apply_critic(state, c_grads), a_grads))
-        metrics = {
-            "critic_loss": aux["critic_loss"],
-            "actor_loss": actor_loss,
-            "rec_loss": aux["rec_loss"],
-        }
+        metrics = collections.OrderedDict(
+            critic_loss=aux["critic_loss"], actor_loss=actor_loss, rec_loss=aux["rec_loss"]
+        )
         return new_state, metrics
 
-    def update_critic(state: AgentState, batch: Transition):
+    def update_critic(state: AgentState, batch: Transition, key: jax.Array):
         """One step of L_combined alone (critic and autoencoder)."""
+        del key
         c_grads, aux = critic_grads(state, batch)
         new_state = finish(apply_critic(state, c_grads))
         return new_state, {"critic_loss": aux["critic_loss"], "rec_loss": aux["rec_loss"]}
 
-    def update_actor(state: AgentState, batch: Transition):
+    def update_actor(state: AgentState, batch: Transition, key: jax.Array):
         """One step of the actor's rule alone (phi_s from the current encoder, stopped)."""
+        del key
         actor_loss, a_grads = actor_grads(state, batch)
         return apply_actor(state, a_grads), {"actor_loss": actor_loss}
 
@@ -327,6 +358,7 @@ def build_agent(
         init=jax.jit(init),
         encode=encode,
         act=act,
+        explore=gaussian_explore,
         q=q,
         decode=decode,
         update=jax.jit(update),

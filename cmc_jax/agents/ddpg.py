@@ -17,10 +17,10 @@ from cmc_jax.config import AgentConfig
 from cmc_jax.networks import Networks
 
 
-def ddpg_actor_loss(q_tm1: jax.Array) -> jax.Array:
+def ddpg_actor_loss(v: jax.Array) -> jax.Array:
     """-1/n sum_i Q(s_i, mu(s_i) | theta^Q): its theta^mu gradient is eq. 2's, negated."""
-    chex.assert_rank(q_tm1, 1)
-    return -jnp.mean(q_tm1)
+    chex.assert_rank(v, 1)
+    return -jnp.mean(v)
 
 
 def make_actor_rule(nets: Networks, cfg: AgentConfig) -> ActorRule:
@@ -28,8 +28,8 @@ def make_actor_rule(nets: Networks, cfg: AgentConfig) -> ActorRule:
     del cfg
 
     def loss(actor_params: Any, critic_params: Any, b: ActorBatch) -> jax.Array:
-        mu_tm1 = nets.actor.apply(actor_params, b.phi_tm1)
-        return ddpg_actor_loss(nets.critic.apply(critic_params, b.phi_tm1, mu_tm1))
+        mu = nets.actor.apply(actor_params, b.phi)
+        return ddpg_actor_loss(nets.critic.apply(critic_params, b.phi, mu))
 
     return ActorRule(loss=loss, needs_next_latent=False)
 

@@ -1,11 +1,11 @@
 """Gradient-based model-predictive planner in the learned latent space (paper Sec. IV-A, Fig. 2).
 
-From the current encoding phi_t the planner
+From the current encoding phi the planner
   1. builds the action proposal a^(0)_{t:t+H-1} by unrolling the latent model H steps with the
-     actor choosing a^(0)_h = mu(phi_hat_h) at each predicted latent (phi_hat_t = phi_t);
+     actor choosing a^(0)_h = mu(phi_hat_h) at each predicted latent (phi_hat_t = phi);
   2. takes K gradient steps a^(i+1) = a^(i) - alpha_plan * grad L_plan(a^(i)) (eq. 5) on
      L_plan = (R* - sum_h r_hat_h)^2 (eq. 4), the r_hat_h coming from re-unrolling the model from
-     phi_t with the current sequence (backprop through time);
+     phi with the current sequence (backprop through time);
   3. returns the first action of the optimised plan.
 
 The paper names the executed action a^(K-1) after "K iterations"; we read that as K gradient steps
@@ -27,7 +27,7 @@ changes nothing.
 The loss is eq. 4's (R* - sum_h r_hat_h)^2 ('return') or the authors' 1/2 sum_h (R* - r_hat_h)^2
 ('per_step', R* = 1 in their code).
 
-`plan` is for one example (phi_t [latent_dim]); vmap it over seeds or batches outside.
+`plan` is for one example (phi [latent_dim]); vmap it over seeds or batches outside.
 """
 
 from __future__ import annotations
@@ -70,18 +70,18 @@ def propose(
     model: LatentModel,
     params: Params,
     actor: Actor,
-    phi_t: jax.Array,
+    phi: jax.Array,
     horizon: int,
     action_scale: float = 1.0,
 ) -> jax.Array:
     """The actor's proposal u^(0)_{t:t+H-1} [H, action_size] in the model's units, u^(0)_h =
     s mu(phi_hat_h) (Fig. 2)."""
-    return _propose(model, params, actor, phi_t, horizon, action_scale)[1]
+    return _propose(model, params, actor, phi, horizon, action_scale)[1]
 
 
-def _propose(model, params, actor, phi_t, horizon, action_scale):
+def _propose(model, params, actor, phi, horizon, action_scale):
     """(a^(0) in the box, u^(0) = s a^(0)), both [H, action_size]."""
-    chex.assert_rank(phi_t, 1)
+    chex.assert_rank(phi, 1)
 
     def step(phi_h, _):
         a_h = _clip(actor(phi_h))
@@ -89,28 +89,28 @@ def _propose(model, params, actor, phi_t, horizon, action_scale):
         phi_next, _ = model.apply(params, phi_h, u_h)
         return phi_next, (a_h, u_h)
 
-    _, (a, u) = jax.lax.scan(step, phi_t, None, length=horizon)
+    _, (a, u) = jax.lax.scan(step, phi, None, length=horizon)
     return a, u
 
 
 def plan_loss(
     model: LatentModel,
     params: Params,
-    phi_t: jax.Array,
+    phi: jax.Array,
     actions: jax.Array,
     r_star: float | jax.Array,
     kind: str = "return",
 ) -> jax.Array:
     """L_plan = (R* - sum_{h=t}^{t+H-1} r_hat_h)^2 (eq. 4, 'return') or 1/2 sum_h (R* - r_hat_h)^2
     ('per_step', the authors'), with r_hat_h = R_hat(phi_hat_h, a_h) along the model's own unroll
-    phi_hat_{h+1} = P_hat(phi_hat_h, a_h) from phi_hat_t = phi_t (actions in the model's units)."""
-    chex.assert_rank([phi_t, actions], [1, 2])
+    phi_hat_{h+1} = P_hat(phi_hat_h, a_h) from phi_hat_t = phi (actions in the model's units)."""
+    chex.assert_rank([phi, actions], [1, 2])
 
     def step(phi_h, a_h):
         phi_next, r_h = model.apply(params, phi_h, a_h)
         return phi_next, r_h
 
-    _, r_hat = jax.lax.scan(step, phi_t, actions)
+    _, r_hat = jax.lax.scan(step, phi, actions)
     if kind == "return":
         return jnp.square(r_star - jnp.sum(r_hat))
     if kind == "per_step":
@@ -122,7 +122,7 @@ def plan(
     model: LatentModel,
     model_params: Params,
     actor: Actor,
-    phi_t: jax.Array,
+    phi: jax.Array,
     *,
     horizon: int,
     iters: int,
@@ -132,7 +132,7 @@ def plan(
     loss: str = "return",
     clip: bool = True,
 ) -> tuple[jax.Array, PlanInfo]:
-    """Plan from phi_t and return (a_t [action_size], PlanInfo): the first action of the plan
+    """Plan from phi and return (a_t [action_size], PlanInfo): the first action of the plan
     after K = `iters` steps of eq. 5 with alpha_plan = `lr` on L_plan (`loss`: eq. 4 or the
     authors') over H = `horizon`, in units u = `action_scale` a (module docstring); a_t = u_t / s.
 
@@ -140,18 +140,18 @@ def plan(
     [latent_dim] to one action [action_size] in the box. Jittable with model, actor, horizon,
     iters, action_scale, loss and clip static; lr and r_star may be traced (a per-run value).
     """
-    chex.assert_rank(phi_t, 1)
+    chex.assert_rank(phi, 1)
     if horizon < 1 or iters < 0:
         raise ValueError(f"need horizon >= 1 and iters >= 0, got H={horizon}, K={iters}")
     if action_scale <= 0:
         raise ValueError(f"action_scale must be > 0, got {action_scale}")
-    loss_fn = functools.partial(plan_loss, model, model_params, phi_t, r_star=r_star, kind=loss)
+    loss_fn = functools.partial(plan_loss, model, model_params, phi, r_star=r_star, kind=loss)
 
     def descend(actions, _):
         stepped = actions - lr * jax.grad(loss_fn)(actions)
         return (_clip(stepped, action_scale) if clip else stepped), None
 
-    box_proposal, proposal = _propose(model, model_params, actor, phi_t, horizon, action_scale)
+    box_proposal, proposal = _propose(model, model_params, actor, phi, horizon, action_scale)
     actions, _ = jax.lax.scan(descend, proposal, None, length=iters)
     # Back in the box as the proposal plus the plan's change, so that K = 0 returns the actor's
     # action exactly (u / s would differ from it by a rounding).
@@ -162,7 +162,7 @@ def plan(
 
 def make_planner(cfg: CMCConfig, model: LatentModel, action_scale: float = 1.0):
     """`plan` with H, K, alpha_plan, R*, the loss and clipping bound from cfg and the units' scale
-    s (config.plan_action_scale): `planner(model_params, actor, phi_t)`."""
+    s (config.plan_action_scale): `planner(model_params, actor, phi)`."""
     return functools.partial(
         plan,
         model,

@@ -12,7 +12,7 @@ the state through `lax.scan`, whose carry must keep one structure.
 from __future__ import annotations
 
 import abc
-from collections.abc import Callable
+import math
 from pathlib import Path
 from typing import Any
 
@@ -20,6 +20,7 @@ import jax
 import mujoco
 from flax import struct
 
+from cmc_jax.config import REWARDS
 from cmc_jax.envs.render import Renderer
 
 Observation = dict[str, jax.Array]
@@ -54,13 +55,30 @@ class State:
 
 
 class Env(abc.ABC):
-    """Base class of our tasks. Subclasses set `_mj_model`, `_mjx_model`, `_episode_length` and
-    implement reset/step and action_size; those that render call `_init_renderer`."""
+    """Base class of our tasks. Subclasses call `_init_common` first in their constructor, set
+    `_mj_model` and `_mjx_model` and implement reset/step and action_size; those that render call
+    `_init_renderer`."""
 
     _mj_model: mujoco.MjModel
     _mjx_model: Any
+    _reward_kind: str
     _episode_length: int
+    _max_step: float
     _renderer: Renderer | None = None
+
+    def _init_common(self, reward: str, episode_length: int, max_step_deg: float) -> None:
+        """Check and keep the arguments every task's constructor takes, so that a bad one fails
+        the same way whichever task gets it: `reward` ("dense" | "sparse"), T = `episode_length`
+        and the largest per-step joint-target change `max_step_deg` (kept in radians)."""
+        if reward not in REWARDS:
+            raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
+        if episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
+        if max_step_deg <= 0:
+            raise ValueError(f"max_step_deg must be > 0, got {max_step_deg}")
+        self._reward_kind = reward
+        self._episode_length = int(episode_length)
+        self._max_step = math.radians(max_step_deg)
 
     def _init_renderer(
         self, pixels: bool, height: int, width: int, camera: str, quality: str
@@ -106,21 +124,3 @@ class Env(abc.ABC):
         """Shape of each observation entry, derived by tracing reset (no FLOPs spent)."""
         obs = jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs
         return {k: tuple(v.shape) for k, v in obs.items()}
-
-
-_REGISTRY: dict[str, Callable[..., Env]] = {}
-
-
-def register(name: str, factory: Callable[..., Env]) -> None:
-    _REGISTRY[name] = factory
-
-
-def make(name: str, **overrides: Any) -> Env:
-    """Build a registered env by name; keyword overrides go to its constructor."""
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; registered: {sorted(_REGISTRY)}")
-    return _REGISTRY[name](**overrides)
-
-
-def registered() -> tuple[str, ...]:
-    return tuple(sorted(_REGISTRY))

@@ -80,13 +80,13 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from cmc_jax.config import REWARDS
+from cmc_jax import tasks
 from cmc_jax.envs import base
 
 XML_PATH = base.mjcf_path("grasp.xml")
 
-IMAGE_HEIGHT, IMAGE_WIDTH = 32, 64
-"""The paper's 64x32 (width x height) vision sensor."""
+IMAGE_HEIGHT, IMAGE_WIDTH = tasks.spec("grasp").image_shape
+"""The paper's 64x32 (width x height) vision sensor, as registered."""
 CAMERA = "view"
 SHOULDER_LIMIT_DEG = 100.0
 """Range of the controlled shoulder joint, +-100 deg (Sec. V-B)."""
@@ -131,12 +131,7 @@ class GraspEnv(base.Env):
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
         """
-        if reward not in REWARDS:
-            raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
-        if episode_length < 1:
-            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
-        if max_step_deg <= 0:
-            raise ValueError(f"max_step_deg must be > 0, got {max_step_deg}")
+        self._init_common(reward, episode_length, max_step_deg)
         if min(substeps, solver_iterations, ls_iterations) < 1:
             raise ValueError("substeps, solver_iterations and ls_iterations must be >= 1")
 
@@ -145,9 +140,6 @@ class GraspEnv(base.Env):
         m.opt.ls_iterations = ls_iterations
         self._mj_model = m
         self._mjx_model = mjx.put_model(m, impl="jax")
-        self._reward_kind = reward
-        self._episode_length = int(episode_length)
-        self._max_step = math.radians(max_step_deg)
         self._substeps = int(substeps)
 
         self._shoulder = int(m.joint("r_shoulder").qposadr[0])
@@ -318,6 +310,3 @@ class GraspEnv(base.Env):
         if self._renderer is not None:
             obs["pixels/view_0"] = self._renderer.render(qpos, data.mocap_pos)
         return obs
-
-
-base.register("grasp", GraspEnv)

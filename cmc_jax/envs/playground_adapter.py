@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 
-from cmc_jax.config import PLAYGROUND_PREFIX, REWARDS, ConfigError, is_playground_task
+from cmc_jax.config import PLAYGROUND_PREFIX, ConfigError
 from cmc_jax.envs.base import Env, State
 
 try:
@@ -61,21 +61,18 @@ class PlaygroundEnv(Env):
           pixels: must be False: Playground's pixel observations come from its GPU renderer, not
             ours, so only state observations are offered.
           episode_length: T, steps before done with truncation.
-          max_step_deg: accepted for the shared constructor signature; Playground actions are in
-            the task's own units, so it is unused here (the trainer still scales exploration noise
-            by it: noise_std / max_step_deg in action units).
+          max_step_deg: checked like our tasks'; Playground actions are in the task's own units,
+            so it is unused here (the trainer still scales exploration noise by it: noise_std /
+            max_step_deg in action units).
           render_quality: accepted and unused (no renderer).
           config_overrides: fields of the Playground task's config, on top of {"impl": "jax"}.
         """
-        if reward not in REWARDS:
-            raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
+        self._init_common(reward, episode_length, max_step_deg)
         if pixels:
             raise ValueError(
                 f"playground:{name} offers state observations only (obs='state', pixels=False): "
                 "Playground renders pixels on the GPU with its own renderer, not ours"
             )
-        if episode_length < 1:
-            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
         registry = mujoco_playground.registry
         if name not in registry.ALL_ENVS:
             # A ConfigError (a ValueError) so that the CLI reports it as a bad --task.
@@ -89,7 +86,6 @@ class PlaygroundEnv(Env):
         self._env = registry.load(name, config_overrides=overrides)
         self._mj_model = self._env.mj_model
         self._name = name
-        self._episode_length = int(episode_length)
 
         raw = jax.eval_shape(self._env.reset, jax.random.PRNGKey(0)).obs
         self._dict_obs = isinstance(raw, Mapping)
@@ -176,10 +172,3 @@ class PlaygroundEnv(Env):
             metrics=self._metrics(state.metrics, s.metrics),
             info={**s.info, "truncation": (timeout & ~terminated).astype(jnp.float32)},
         )
-
-
-def make(name: str, **overrides: Any) -> PlaygroundEnv:
-    """`make("playground:CartpoleBalance", episode_length=100)`: what `envs.make` calls."""
-    if not is_playground_task(name):
-        raise ValueError(f"expected {PLAYGROUND_PREFIX}<EnvName>, got {name!r}")
-    return PlaygroundEnv(name[len(PLAYGROUND_PREFIX) :], **overrides)

@@ -43,7 +43,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from cmc_jax.config import REWARDS
+from cmc_jax import tasks
 from cmc_jax.envs.base import Env, State, mjcf_path
 
 XML_PATH = mjcf_path("reach.xml")
@@ -63,6 +63,8 @@ HOME_POSE = (-math.pi / 4, math.pi / 2, math.pi / 2)
 
 JOINTS = ("j1", "j2", "j3")
 CAMERA = "ceiling"
+IMAGE_HEIGHT, IMAGE_WIDTH = tasks.spec("reach").image_shape
+"""The paper's 84x84 camera image, as registered."""
 
 
 def forward_kinematics(q: jax.Array, link_lengths: jax.Array, base_xy: jax.Array) -> jax.Array:
@@ -125,8 +127,8 @@ class ReachEnv(Env):
         max_step_deg: float = 20.0,
         render_quality: str = "fast",
         home_pose: tuple[float, float, float] = HOME_POSE,
-        image_height: int = 84,
-        image_width: int = 84,
+        image_height: int = IMAGE_HEIGHT,
+        image_width: int = IMAGE_WIDTH,
     ) -> None:
         """
         Args:
@@ -138,21 +140,13 @@ class ReachEnv(Env):
           home_pose: joint angles (rad) at every reset, each within [-pi/2, pi/2].
           image_height, image_width: camera image size (the paper: 84x84).
         """
-        if reward not in REWARDS:
-            raise ValueError(f"unknown reward {reward!r}; choose one of {REWARDS}")
-        if episode_length < 1:
-            raise ValueError(f"episode_length must be >= 1, got {episode_length}")
-        if max_step_deg <= 0:
-            raise ValueError(f"max_step_deg must be > 0, got {max_step_deg}")
+        self._init_common(reward, episode_length, max_step_deg)
         if len(home_pose) != 3 or any(abs(a) > JOINT_LIMIT for a in home_pose):
             raise ValueError(f"home_pose must be 3 angles in [-pi/2, pi/2], got {home_pose}")
 
         self._mj_model = mujoco.MjModel.from_xml_path(str(XML_PATH))
         m = self._mj_model
         self._mjx_model = mjx.put_model(m, impl="jax")
-        self._reward_kind = reward
-        self._episode_length = int(episode_length)
-        self._max_step = math.radians(max_step_deg)
         self._dt = float(m.opt.timestep) * N_SUBSTEPS
 
         def obj_id(kind: mujoco.mjtObj, name: str) -> int:

@@ -1,0 +1,90 @@
+"""The runs axis: many runs of one Program (seeds x sweep variants) as one jitted function, on one
+or several local devices.
+
+`train.Program` says what one run does (`init`, `run_episode`); this module says how many runs
+step together: their starting states on a leading axis (`init_seeds`), vmap or lax.map over that
+axis (`over_seeds`, `resolve_seed_axis`), the jitted, state-donating episode (`episode_fn`), and
+the axis split over devices (`place`, and shard_map inside `episode_fn`).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+
+from cmc_jax.train import Program, RunParams, TrainState
+
+EpisodeFn = Callable[[TrainState], tuple[TrainState, dict]]
+
+
+def resolve_seed_axis(seed_axis: str, obs: str = "pixels") -> str:
+    """'auto' -> what measured fastest (BENCHMARKS.md, the seed_axis rows). Pixels: 'map', on a
+    CPU and on an H100: vmap turns the per-seed convs into grouped convs, which neither backend
+    runs well. State observations have no convs, and vmap batches the runs' small dense layers
+    into larger ones: 'vmap'. Others pass unchanged."""
+    if seed_axis == "auto":
+        return "vmap" if obs == "state" else "map"
+    return seed_axis
+
+
+def init_seeds(
+    program: Program, seed: int, num_seeds: int, run_params: RunParams | None = None
+) -> TrainState:
+    """`num_seeds` runs on a leading axis; run i uses fold_in(PRNGKey(seed), i). With
+    `run_params` (leaves [V]) there are V x num_seeds runs, variant-major: run v * num_seeds + i
+    has variant v's values and seed i's key, so it starts exactly as seed i of variant v run
+    alone."""
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
+        jnp.arange(num_seeds)
+    )
+    if run_params is None:
+        return jax.jit(jax.vmap(program.init))(keys)
+    variants = max(jnp.size(x) for x in jax.tree.leaves(run_params))
+    hp = jax.tree.map(
+        lambda x: jnp.repeat(jnp.broadcast_to(jnp.asarray(x), (variants,)), num_seeds),
+        run_params,
+    )
+    return jax.jit(jax.vmap(program.init))(jnp.tile(keys, (variants, 1)), hp)
+
+
+def over_seeds(program: Program, seed_axis: str) -> EpisodeFn:
+    """run_episode over a leading runs axis: vmap (all at once) or lax.map (one after another);
+    see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
+    seed_axis = resolve_seed_axis(seed_axis, program.cfg.env.obs)
+    if seed_axis == "vmap":
+        return jax.vmap(program.run_episode)
+    return lambda state: jax.lax.map(program.run_episode, state)
+
+
+def _mesh(num_devices: int) -> jax.sharding.Mesh:
+    return jax.make_mesh((num_devices,), ("seed",), devices=jax.local_devices()[:num_devices])
+
+
+@functools.lru_cache(maxsize=8)  # Programs are few and live for the run
+def episode_fn(program: Program, num_devices: int = 1, seed_axis: str = "vmap") -> EpisodeFn:
+    """The episode over the runs axis, jitted and donating its state (no copy a call), with the
+    axis split over `num_devices` local devices. Cached: a Program reused (train.make_program
+    caches them) compiles its episode once.
+
+    `shard_map` gives each device its own slice of runs, so each device runs the unchanged episode
+    over its runs and its own render callbacks (a jit over sharded inputs would gather every
+    world's positions to one device for the host callback).
+    """
+    fn = over_seeds(program, seed_axis)
+    if num_devices > 1:
+        spec = jax.sharding.PartitionSpec("seed")
+        fn = jax.shard_map(
+            fn, mesh=_mesh(num_devices), in_specs=spec, out_specs=spec, check_vma=False
+        )
+    return jax.jit(fn, donate_argnums=0)
+
+
+def place(state: TrainState, num_devices: int) -> TrainState:
+    """Put a runs-leading state onto `num_devices` devices, split along the runs axis."""
+    if num_devices == 1:
+        return state
+    sharding = jax.sharding.NamedSharding(_mesh(num_devices), jax.sharding.PartitionSpec("seed"))
+    return jax.device_put(state, sharding)

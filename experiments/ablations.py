@@ -1,0 +1,161 @@
+"""The state track's ablations (issue 20): one per suspected cause of CMC = no CMC at 10K
+episodes, each against its baseline on the same seeds, as a table and a figure, per setting.
+
+    python -m experiments.ablations [--setting reach_sparse|grasp_sparse] [--root results/runs]
+
+reads the runs (their commands are in results/REPRODUCTION.md, "Full length on state vectors")
+and writes results/ablations_<setting>.md and .png; runs not present are left out of both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+import numpy as np
+
+from cmc_jax import plotting
+from experiments import reproduce, stats
+
+
+def _comparisons(setting: str) -> tuple[tuple[str, str, str], ...]:
+    """(what is tested, run, baseline) of a setting: paths under --root; authors preset, state
+    observations, 10K episodes (or as many as both runs have), 5 seeds."""
+    main, abl = os.path.join("state", setting), os.path.join("state_ablations", setting)
+    if setting == "reach_sparse":
+        return (
+            ("CMC as the authors' code (alpha 0.01)", f"{main}/cacla+cmc", f"{main}/cacla"),
+            (
+                "alpha 30, the pick of the 1000-episode study (its tuning seeds 0-4)",
+                f"{abl}/plan_lr=30",
+                f"{main}/cacla",
+            ),
+            (
+                "alpha 30 on fresh seeds 100-104",
+                f"{abl}/seeds100_plan_lr=30/cacla+cmc/lr_model=0.001",
+                f"{abl}/seeds100_plan_lr=30/cacla/lr_model=0.001",
+            ),
+            (
+                "alpha 30, fresh seeds, an untrained latent model (lr_model 0): the plan's "
+                "direction without learning",
+                f"{abl}/seeds100_plan_lr=30/cacla+cmc/lr_model=0",
+                f"{abl}/seeds100_plan_lr=30/cacla/lr_model=0.001",
+            ),
+            (
+                "the learned model against the untrained one (both alpha 30, fresh seeds)",
+                f"{abl}/seeds100_plan_lr=30/cacla+cmc/lr_model=0.001",
+                f"{abl}/seeds100_plan_lr=30/cacla+cmc/lr_model=0",
+            ),
+            (
+                "exploration noise std 2 degrees (0.1 of the box) instead of 20",
+                f"{abl}/noise_std=2/cacla+cmc",
+                f"{abl}/noise_std=2/cacla",
+            ),
+            (
+                "r_int kept alive: the decay 1/(1 + D t) on the episode's step, not the global one",
+                f"{abl}/decay_clock=episode_step",
+                f"{main}/cacla",
+            ),
+        )
+    if setting == "grasp_sparse":
+        return (
+            ("CACLA: CMC as the authors' code (alpha 0.01)", f"{main}/cacla+cmc", f"{main}/cacla"),
+            ("DDPG: CMC as the authors' code (alpha 0.01)", f"{main}/ddpg+cmc", f"{main}/ddpg"),
+            (
+                "CACLA: alpha 30, sparse reach's pick (not tuned on grasp; seeds 0-4, the "
+                "baseline's)",
+                f"{abl}/plan_lr=30/cacla+cmc",
+                f"{main}/cacla",
+            ),
+            (
+                "DDPG: alpha 30, sparse reach's pick (not tuned on grasp)",
+                f"{abl}/plan_lr=30/ddpg+cmc",
+                f"{main}/ddpg",
+            ),
+        )
+    raise ValueError(f"no ablations for setting {setting!r}; have {SETTINGS}")
+
+
+SETTINGS = ("reach_sparse", "grasp_sparse")
+DIAGNOSTICS = ("planner_fraction", "plan_shift", "r_int_abs")
+
+
+def _upto(ra: dict, rb: dict) -> tuple[dict, dict]:
+    """Both runs cut to the episodes both have done."""
+    n = min(len(ra["episodes"]), len(rb["episodes"]))
+
+    def cut(r):
+        return {
+            **r,
+            "episodes": r["episodes"][:n],
+            "data": {k: v[:n] for k, v in r["data"].items()},
+        }
+
+    return cut(ra), cut(rb)
+
+
+def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str, str, str]]]:
+    """Markdown of every comparison whose two runs exist, and those comparisons."""
+    lines = [
+        "| ablation | success, run (per seed) | success, baseline (per seed) | difference "
+        "[95% bootstrap CI] | p (one-sided exact permutation) | planner share / plan shift / "
+        "abs r_int of the run | episodes |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    done = []
+    for what, a_dir, b_dir in _comparisons(setting):
+        a_path, b_path = os.path.join(root, a_dir), os.path.join(root, b_dir)
+        if not (reproduce._has_run(a_path) and reproduce._has_run(b_path)):
+            continue
+        # Compared over the episodes both have (a run stopped early against a finished one).
+        ra, rb = _upto(plotting.load_run(a_path), plotting.load_run(b_path))
+        a, b = reproduce.tail_per_seed(ra, "success"), reproduce.tail_per_seed(rb, "success")
+        lo, hi = stats.bootstrap_ci(a, b)
+        diag = " / ".join(f"{np.mean(reproduce.tail_per_seed(ra, m)):.3g}" for m in DIAGNOSTICS)
+        seeds = lambda x: f"{x.mean():.3f} ({' '.join(f'{v:.2f}' for v in x)})"  # noqa: E731
+        lines.append(
+            f"| {what} | {seeds(a)} | {seeds(b)} | {a.mean() - b.mean():+.3f} [{lo:+.3f}, "
+            f"{hi:+.3f}] | {stats.permutation_p(a, b):.3f} | {diag} | "
+            f"{len(ra['episodes'])} / {len(rb['episodes'])} |"
+        )
+        done.append((what, a_path, b_path))
+    return "\n".join(lines), done
+
+
+def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
+    import matplotlib.pyplot as plt
+
+    runs = dict.fromkeys(p for _, a, b in done for p in (a, b))
+    fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
+    for path in runs:
+        r = plotting.load_run(path)
+        label = os.path.relpath(path, os.path.commonpath(list(runs)))
+        plotting._band(ax, r["episodes"], r["data"]["success"], label, len(r["episodes"]) // 25)
+    ax.set(
+        xlabel="episode",
+        ylabel="success (mean over seeds, smoothed)",
+        title=f"{setting.replace('_', ' ')}, state, authors preset: the ablations' runs",
+    )
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.savefig(out_png, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--root", default="results/runs")
+    p.add_argument("--setting", default="reach_sparse", choices=SETTINGS)
+    p.add_argument("--out", default=None, help="default: results/ablations_<setting>")
+    a = p.parse_args(argv)
+    out = a.out or f"results/ablations_{a.setting}"
+    md, done = table(a.root, a.setting)
+    with open(out + ".md", "w") as f:
+        f.write(md + "\n")
+    if done:
+        figure(done, out + ".png", a.setting)
+    print(md)
+
+
+if __name__ == "__main__":
+    main()

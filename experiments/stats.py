@@ -1,0 +1,34 @@
+"""Tests over seeds for the claims the experiments check: seeds are few (5-10) and differ a lot,
+so an exact permutation test and a bootstrap interval, both over the per-seed values."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+
+def permutation_p(a: np.ndarray, b: np.ndarray) -> float:
+    """One-sided exact permutation test of mean(a) > mean(b) over all splits of the pooled seeds."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    pooled = np.concatenate([a, b])
+    observed = a.mean() - b.mean()
+    count = total = 0
+    for idx in itertools.combinations(range(len(pooled)), len(a)):
+        mask = np.zeros(len(pooled), bool)
+        mask[list(idx)] = True
+        total += 1
+        count += pooled[mask].mean() - pooled[~mask].mean() >= observed - 1e-12
+    return count / total
+
+
+def bootstrap_ci(
+    a: np.ndarray, b: np.ndarray, level: float = 0.95, n: int = 10_000, seed: int = 0
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of mean(a) - mean(b), resampling the seeds of each group."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    rng = np.random.default_rng(seed)
+    da = rng.choice(a, (n, len(a))).mean(axis=1)
+    db = rng.choice(b, (n, len(b))).mean(axis=1)
+    lo, hi = np.quantile(da - db, [(1 - level) / 2, (1 + level) / 2])
+    return float(lo), float(hi)

@@ -1,0 +1,34 @@
+"""experiments/ablations.py: each comparison over the episodes both runs have, from metrics.csv."""
+
+import csv
+import os
+
+from experiments import ablations
+
+
+def _run(d, episodes, success):
+    os.makedirs(d)
+    with open(os.path.join(d, "metrics.csv"), "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["episode", "seed", "success", "planner_fraction", "plan_shift", "r_int_abs"])
+        for e in range(1, episodes + 1):
+            for s, x in enumerate(success(e)):
+                w.writerow([e, s, x, 0.5, 0.1, 0.2])
+
+
+def test_a_comparison_uses_the_episodes_both_runs_have(tmp_path, monkeypatch):
+    root = str(tmp_path)
+    # The run: success 1 in its first 50 episodes; the baseline: 0 for 50, then 1 for 50 more.
+    _run(os.path.join(root, "a"), 50, lambda e: (1.0, 1.0))
+    _run(os.path.join(root, "b"), 100, lambda e: (0.0, 0.0) if e <= 50 else (1.0, 1.0))
+    comparisons = (("a vs b", "a", "b"), ("missing", "a", "c"))
+    monkeypatch.setattr(ablations, "_comparisons", lambda setting: comparisons)
+    md, done = ablations.table(root)
+    rows = md.splitlines()[2:]
+    assert len(rows) == 1 and len(done) == 1  # the comparison without its baseline is left out
+    cells = [c.strip() for c in rows[0].split("|")[1:-1]]
+    # Over episodes 1-50 (the last 5 of them), not the baseline's last 10 of 100 (all 1s).
+    assert cells[1].startswith("1.000") and cells[2].startswith("0.000")
+    assert cells[3].startswith("+1.000") and cells[-1] == "50 / 50"
+    # 2 + 2 seeds, all the run's above all the baseline's: 1 of the 6 splits.
+    assert cells[4] == "0.167"

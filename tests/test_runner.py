@@ -1,0 +1,310 @@
+"""runner.py, the host loop: chunks and the time limit, the NaN guard, loggers and plots,
+config.json old and new, sweeps (one program, one directory per point) and what the first lines
+say. Its resume contract is test_resume.py.
+
+Runs are the ci preset (2 seeds, T = 10), mostly reach CACLA+CMC, so that tests share compiled
+episodes.
+"""
+
+import csv
+import glob
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cmc_jax import agents, runner, train
+from cmc_jax import config as C
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# A committed run from before agent.actor and cmc.enabled: its config.json says agent.algo.
+LEGACY_RUN = os.path.join(REPO, "results", "runs_short", "short", "reach_dense", "ddpg+cmc")
+
+
+def _cfg(algo="cacla+cmc", episodes=2, **env):
+    return C.with_algo(C.replace(C.ci(), env=env, train={"episodes": episodes}), algo)
+
+
+def _rows(out):
+    with open(os.path.join(out, "metrics.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_time_limit_stops_at_a_chunk_boundary_with_a_checkpoint_and_resumes(tmp_path):
+    from cmc_jax.checkpoint import Checkpointer
+
+    out = str(tmp_path / "limited")
+    cfg = C.replace(_cfg(episodes=6), train={"episodes_per_chunk": 2, "checkpoint_every": 100})
+    # Any limit shorter than one chunk: the first chunk runs, then the prediction stops the run.
+    summary = runner.run(cfg, out, progress=False, plot=False, time_limit_s=1e-6)
+    assert summary["episodes"] == 2
+    assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 2
+    assert runner.run(cfg, out, resume=True, progress=False, plot=False)["episodes"] == 6
+    assert [int(r["episode"]) for r in _rows(out)][::2] == [1, 2, 3, 4, 5, 6]
+
+
+def test_nan_guard_names_loss_episode_seed_and_keeps_last_good_checkpoint(
+    tmp_path, monkeypatch, fresh_programs
+):
+    original = train.Program.run_episode
+
+    def poisoned(self, state):
+        state, m = original(self, state)
+        # Every seed goes bad in episode 2; the guard must report the first (seed 0).
+        m = {**m, "critic_loss": jnp.where(state.episode == 2, jnp.nan, m["critic_loss"])}
+        return state, m
+
+    monkeypatch.setattr(train.Program, "run_episode", poisoned)
+    out = str(tmp_path / "nan")
+    with pytest.raises(runner.RunError, match=r"critic_loss .* episode 2, seed 0"):
+        runner.run(_cfg(episodes=3), out, progress=False, plot=False)
+    from cmc_jax.checkpoint import Checkpointer
+
+    assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 1
+
+
+def test_nan_guard_without_checkpoints_does_not_promise_one():
+    losses = ("critic_loss", "model_loss")
+    metrics = {k: np.zeros((2, 3)) for k in losses}
+    metrics["critic_loss"][1, 2] = np.inf
+    with pytest.raises(runner.RunError, match=r"episode 7, seed 2; this run writes no checkpoints"):
+        runner._check_finite(metrics, losses, 5, checkpoint=False)
+    runner._check_finite({k: np.zeros((2, 3)) for k in losses}, losses, 5, checkpoint=False)
+
+
+def test_plot_command_writes_a_png(tmp_path):
+    out = str(tmp_path / "p")
+    runner.run(_cfg(episodes=2), out, progress=False, plot=True)
+    png = os.path.join(out, "plots", "learning_curve.png")
+    assert os.path.getsize(png) > 10_000
+    from experiments import plot
+
+    target = str(tmp_path / "fig.png")
+    plot.main([out, "--out", target])
+    with open(target, "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+    # Own labels and extra panels; mismatched labels and unknown columns are refused.
+    wide = str(tmp_path / "wide.png")
+    plot.main([out, "--out", wide, "--labels", "mine", "--extra", "plan_shift,r_int"])
+    assert os.path.getsize(wide) > os.path.getsize(target)
+    with pytest.raises(ValueError, match="2 labels for 1 runs"):
+        plot.main([out, "--out", wide, "--labels", "a,b"])
+    with pytest.raises(ValueError, match="no column 'nope'"):
+        plot.main([out, "--out", wide, "--extra", "nope"])
+
+
+def test_config_json_from_before_the_new_fields_reads_as_what_it_ran():
+    d = runner.config_to_dict(C.fast())
+    for section, fields in runner.LEGACY_DEFAULTS.items():
+        for name in fields:
+            del d[section][name]
+    old = runner.config_from_dict(d)
+    assert old.cmc.plan_units == "normalised" and old.cmc.r_int_forget == 1.0
+    assert old.agent.target_update == "per_gradient_step"
+    assert runner.config_from_dict(runner.config_to_dict(C.fast())) == C.fast()
+
+
+def test_a_committed_config_json_with_agent_algo_loads_as_its_actor_and_cmc_switch():
+    with open(os.path.join(LEGACY_RUN, "config.json")) as f:
+        d = json.load(f)
+    assert d["agent"]["algo"] == "ddpg+cmc" and "actor" not in d["agent"]
+    cfg = runner.load_config(os.path.join(LEGACY_RUN, "config.json"))
+    assert (cfg.agent.actor, cfg.cmc.enabled, C.algo_name(cfg)) == ("ddpg", True, "ddpg+cmc")
+    # The other fields are the file's, not the defaults'.
+    assert cfg.env.reward == d["env"]["reward"] == "dense"
+    assert cfg.agent.batch_size == d["agent"]["batch_size"]
+    # Read again as written today, the run is the same config.
+    assert runner.config_from_dict(runner.config_to_dict(cfg)) == cfg
+
+
+def test_a_plot_labels_runs_of_either_config_form(tmp_path):
+    from cmc_jax import plotting
+
+    old = plotting.load_run(LEGACY_RUN)
+    assert (old["label"], old["cmc"]) == ("DDPG+CMC", True)
+    new = str(tmp_path / "run")
+    os.makedirs(new)
+    with open(os.path.join(new, "config.json"), "w") as f:
+        json.dump(runner.config_to_dict(C.with_algo(C.ci(), "cacla")), f)
+    with open(os.path.join(new, "metrics.csv"), "w") as f:
+        f.write("episode,seed,success\n1,0,0.0\n")
+    assert (plotting.load_run(new)["label"], plotting.load_run(new)["cmc"]) == ("CACLA", False)
+
+
+def test_a_sweep_over_the_actor_rule_and_the_cmc_switch_gives_each_run_its_pair():
+    cfg = C.with_algo(C.ci(), "cacla+cmc")
+    sweep = runner.parse_sweep(["agent.actor=ddpg,cacla", "cmc.enabled=false,true"])
+    assert sweep == {"agent.actor": ("ddpg", "cacla"), "cmc.enabled": (False, True)}
+    # sweep.json keeps the values as json reads them back on a resume.
+    assert {k: tuple(v) for k, v in json.loads(json.dumps(sweep)).items()} == sweep
+    assert runner.is_mixed(sweep)
+    variants = runner.sweep_variants(cfg, sweep)
+    expected = [
+        (os.path.join("ddpg", "enabled=false"), "ddpg"),
+        (os.path.join("ddpg", "enabled=true"), "ddpg+cmc"),
+        (os.path.join("cacla", "enabled=false"), "cacla"),
+        (os.path.join("cacla", "enabled=true"), "cacla+cmc"),
+    ]
+    assert [(n, C.algo_name(v)) for n, v in variants] == expected
+    for _, v in variants:
+        hp = train.run_params(v)
+        assert int(hp.actor_rule) == agents.RULE_INDEX[v.agent.actor]
+        assert bool(hp.cmc) == v.cmc.enabled
+        assert C.replace(v, agent={"actor": "cacla"}, cmc={"enabled": True}) == cfg
+
+
+def test_the_algo_shortcut_sweeps_both_fields_under_the_shortcut_names():
+    cfg = C.ci()
+    sweep = runner.parse_sweep(["agent.algo=" + ",".join(C.ALGOS), "env.reward=dense"])
+    variants = runner.sweep_variants(cfg, sweep)
+    assert [n for n, _ in variants] == [os.path.join(a, "dense") for a in C.ALGOS]
+    for (name, v), algo in zip(variants, C.ALGOS, strict=True):
+        assert v == C.replace(C.with_algo(cfg, algo), env={"reward": "dense"}), name
+        assert bool(train.run_params(v).cmc) == algo.endswith("+cmc")
+    with pytest.raises(runner.RunError, match="either the shortcut or the fields"):
+        runner.parse_sweep(["agent.algo=ddpg,cacla", "cmc.enabled=true,false"])
+    with pytest.raises(runner.RunError, match=r"\['on'\] not among \('true', 'false'\)"):
+        runner.parse_sweep(["cmc.enabled=on"])
+    with pytest.raises(runner.RunError, match=r"\['td3'\] not among \('ddpg', 'cacla'\)"):
+        runner.parse_sweep(["agent.actor=ddpg,td3"])
+
+
+def _metrics(out):
+    with open(os.path.join(out, "metrics.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def test_a_mixed_sweep_gives_each_run_the_rows_it_has_alone(tmp_path):
+    """Actor rule, CMC on/off, reward and alpha as per-run data in ONE program: each point's rows
+    are those of the same config run alone (counts and returns exactly, losses to 1e-5)."""
+    cfg = C.replace(
+        C.ci(), env={"obs": "state"}, train={"seeds": 1, "episodes": 2, "seed_axis": "map"}
+    )
+    sweep = {
+        "agent.algo": ("ddpg", "cacla+cmc"),
+        "env.reward": ("dense", "sparse"),
+        "cmc.plan_lr": (0.01, 3.0),
+    }
+    root = str(tmp_path / "sweep")
+    runner.run(cfg, root, progress=False, plot=False, sweep=sweep)
+    names = [n for n, _ in runner.sweep_variants(cfg, sweep)]
+    assert names[0] == os.path.join("ddpg", "dense", "plan_lr=0.01") and len(names) == 8
+    # Both actor rules, CMC off and on, both rewards and both alphas, in two programs alone.
+    for algo, reward, alpha in (
+        ("ddpg", "dense", 0.01),
+        ("cacla+cmc", "sparse", 0.01),
+        ("cacla+cmc", "sparse", 3.0),
+    ):
+        alone = str(tmp_path / f"{algo}_{reward}_{alpha}")
+        one = C.replace(C.with_algo(cfg, algo), env={"reward": reward}, cmc={"plan_lr": alpha})
+        runner.run(one, alone, progress=False, plot=False)
+        point = os.path.join(root, algo, reward, f"plan_lr={alpha:g}")
+        with open(os.path.join(point, "config.json")) as f:
+            assert runner.config_from_dict(json.load(f)) == one
+        for a, b in zip(_metrics(alone), _metrics(point), strict=True):
+            for k in ("episode", "seed", "env_steps", "success", "return_ext", "planner_fraction"):
+                assert a[k] == b[k], (algo, reward, alpha, k, a[k], b[k])
+            for k in train.make_program(one).metric_names:
+                x, y = float(a[k]), float(b[k])
+                assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (algo, reward, alpha, k, x, y)
+
+
+def test_a_one_valued_choice_sweep_runs_that_value_not_the_base(tmp_path):
+    """`--sweep agent.algo=ddpg` on a cacla+cmc base is not mixed; its program is DDPG's."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seeds": 1, "episodes": 2})
+    root, alone = str(tmp_path / "sweep"), str(tmp_path / "alone")
+    runner.run(cfg, root, progress=False, plot=False, sweep={"agent.algo": ("ddpg",)})
+    runner.run(C.with_algo(cfg, "ddpg"), alone, progress=False, plot=False)
+    a, b = _metrics(alone), _metrics(os.path.join(root, "ddpg"))
+    assert [r["planner_fraction"] for r in b] == [r["planner_fraction"] for r in a]
+    for ra, rb in zip(a, b, strict=True):
+        ra.pop("wall_s"), rb.pop("wall_s")
+        assert ra == rb
+
+
+def test_a_sweep_resumes_to_the_rows_of_an_uninterrupted_one_and_refuses_another_grid(tmp_path):
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seeds": 1, "episodes": 4})
+    sweep = {"cmc.plan_lr": (0.01, 1.0)}
+    straight, split = str(tmp_path / "straight"), str(tmp_path / "split")
+    runner.run(cfg, straight, progress=False, plot=False, sweep=sweep)
+    half = C.replace(cfg, train={"episodes": 2})
+    runner.run(half, split, progress=False, plot=False, sweep=sweep)
+    with pytest.raises(runner.RunError, match="the sweep is"):
+        runner.run(cfg, split, resume=True, progress=False, sweep={"cmc.plan_lr": (0.5,)})
+    runner.run(cfg, split, resume=True, progress=False, plot=False)  # the saved grid
+    for name, _ in runner.sweep_variants(cfg, sweep):
+        a, b = _metrics(os.path.join(straight, name)), _metrics(os.path.join(split, name))
+        assert len(a) == len(b) == 4
+        for ra, rb in zip(a, b, strict=True):
+            ra.pop("wall_s"), rb.pop("wall_s")
+            assert ra == rb
+
+
+def test_the_first_lines_name_the_device_the_compile_and_a_cpu_pixel_runs_cost():
+    cpu = jax.devices("cpu")[0]
+    lines = runner._first_lines(C.fast(), 5, cpu)
+    assert "on cpu" in lines[0].lower() and "compiles" in lines[0]
+    assert any("pixels on a CPU" in line and "--obs state" in line for line in lines)
+    # A state run, or the tiny ci preset, gets no warning.
+    assert len(runner._first_lines(C.replace(C.fast(), env={"obs": "state"}), 5, cpu)) == 1
+    assert len(runner._first_lines(C.ci(), 2, cpu)) == 1
+    # A sweep names what it sweeps, not the base config's value.
+    sweep = {"agent.algo": C.ALGOS, "env.reward": ("dense", "sparse"), "cmc.plan_lr": (0.1, 1.0)}
+    (line,) = runner._first_lines(C.ci(), 40, cpu, sweep)
+    assert "reach dense/sparse" in line and "ddpg/cacla/ddpg+cmc/cacla+cmc" in line, line
+    assert "cmc.plan_lr=0.1,1.0" in line
+
+
+def test_the_runner_traces_the_episode_program_once_over_chunks_and_checkpoints(
+    tmp_path, monkeypatch, fresh_programs
+):
+    """The path the runner really uses (chunks, the time-limit prediction, checkpoints, the
+    metrics' host transfer) must not retrace: each retrace is a recompile (10-60 s a chunk)."""
+    traces = []
+    real = train.Program.run_episode
+
+    def counted(self, state):
+        traces.append(None)  # runs once per trace, never per call
+        return real(self, state)
+
+    monkeypatch.setattr(train.Program, "run_episode", counted)
+    cfg = C.replace(
+        C.ci(),
+        env={"obs": "state"},
+        train={"seeds": 2, "episodes": 6, "episodes_per_chunk": 2, "checkpoint_every": 2},
+    )
+    runner.run(cfg, str(tmp_path / "run"), progress=False, plot=False, time_limit_s=1e6)
+    assert len(traces) == 1
+    assert len(_metrics(str(tmp_path / "run"))) == 12
+
+
+# -- loggers --------------------------------------------------------------------------------------
+@pytest.mark.parametrize("logger", ["tensorboard", "wandb"])
+def test_logger_writes_its_files(logger, tmp_path, monkeypatch):
+    pytest.importorskip({"tensorboard": "tensorboardX", "wandb": "wandb"}[logger])
+    # No network here, and none needed: the run is offline whatever the environment says.
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    cfg = C.replace(C.ci(), env={"obs": "state"})  # the trace-count test's program
+    out = str(tmp_path / logger)
+    runner.run(cfg, out, logger=logger, progress=False, plot=False)
+    rows = _rows(out)
+    assert len(rows) == 2 * 2 and all(np.isfinite(float(v)) for r in rows for v in r.values())
+    if logger == "tensorboard":
+        events = glob.glob(os.path.join(out, "tb", "events.out.tfevents.*"))
+        assert events and os.path.getsize(events[0]) > 0
+    else:
+        found = glob.glob(os.path.join(out, "wandb", "offline-run-*"))
+        (log,) = glob.glob(os.path.join(found[0], "run-*.wandb"))
+        with open(log, "rb") as f:
+            records = f.read()
+        # The run's record log holds the resolved config and the logged scalars.
+        assert b"cacla" in records and b"seed0/return_ext" in records
+
+
+def test_unknown_logger_is_refused(tmp_path):
+    with pytest.raises(runner.RunError, match="unknown logger 'mlflow'"):
+        runner._Loggers(str(tmp_path), [], "mlflow", ())

@@ -1,0 +1,104 @@
+"""runs.py, the runs axis: vmap and lax.map over runs give the same rows, runs of a sweep equal
+the same runs alone, and a Program's episode compiles once however often it is reused. Runs split
+over devices: test_sharding.py."""
+
+import csv
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cmc_jax import config as C
+from cmc_jax import runner, runs, train
+
+
+def _cfg(algo="cacla+cmc", episodes=2, **env):
+    return C.with_algo(C.replace(C.ci(), env=env, train={"episodes": episodes}), algo)
+
+
+def _rows(out):
+    with open(os.path.join(out, "metrics.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _leaves_close(a, b, rtol=1e-6, atol=1e-7):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=rtol, atol=atol)
+
+
+def test_episode_program_is_traced_once(monkeypatch, fresh_programs):
+    traces = []
+    original = train.Program.run_episode
+
+    def counted(self, state):
+        traces.append(1)
+        return original(self, state)
+
+    monkeypatch.setattr(train.Program, "run_episode", counted)
+    program = train.make_program(_cfg(obs="state"))  # tracing does not depend on the obs
+    fn = runs.episode_fn(program)
+    state = runs.init_seeds(program, 0, 2)
+    for _ in range(4):
+        state, m = fn(state)
+    jax.block_until_ready(m)
+    # A second run of the same settings (other episodes / seeds) reuses the compiled program.
+    again = train.make_program(C.replace(_cfg(obs="state"), train={"episodes": 7, "seeds": 3}))
+    assert again is program
+    state, m = runs.episode_fn(again)(state)
+    assert len(traces) == 1
+    assert int(state.episode[0]) == 5
+
+
+def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
+    """lax.map over seeds (the CPU default) and vmap compute the same per-seed episodes; only the
+    convolution kernels differ (grouped under vmap), so losses agree to float rounding."""
+    rows = {}
+    for axis in ("vmap", "map"):
+        cfg = C.replace(_cfg(episodes=2), train={"seed_axis": axis})
+        runner.run(cfg, str(tmp_path / axis), progress=False, plot=False)
+        rows[axis] = _rows(str(tmp_path / axis))
+    assert len(rows["vmap"]) == len(rows["map"]) == 4
+    for a, b in zip(rows["vmap"], rows["map"], strict=True):
+        for k in ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext"):
+            assert a[k] == b[k], (k, a, b)
+        for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error"):
+            x, y = float(a[k]), float(b[k])
+            assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
+    assert runs.resolve_seed_axis("auto") == "map"  # pixels, on a CPU backend
+    assert runs.resolve_seed_axis("auto", "state") == "vmap"
+
+
+def test_runs_inside_a_sweep_equal_the_same_runs_alone():
+    """Two points (alpha_plan, tau, the critic's and the model's learning rates) x 2 seeds as one
+    program: each run's metrics are those of the same config run alone (exact under lax.map for
+    counts and returns, 1e-5 for losses)."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seed_axis": "map"})
+    points = [
+        {"cmc": {"plan_lr": 0.01, "lr_model": 1e-3}, "agent": {"tau": 1e-3, "lr_critic": 1e-3}},
+        {"cmc": {"plan_lr": 3.0, "lr_model": 1e-2}, "agent": {"tau": 0.5, "lr_critic": 1e-2}},
+    ]
+    configs = [C.replace(cfg, **p) for p in points]
+    prog = train.make_program(cfg)
+    hp = jax.tree.map(lambda *xs: jnp.stack(xs), *[train.run_params(c) for c in configs])
+    swept = runs.init_seeds(prog, 0, 2, run_params=hp)
+    run = jax.jit(runs.over_seeds(prog, "map"))
+    for _ in range(2):
+        swept, m_swept = run(swept)
+    for v, alone_cfg in enumerate(configs):
+        alone_prog = train.make_program(alone_cfg)
+        alone = runs.init_seeds(alone_prog, 0, 2)
+        alone_run = jax.jit(runs.over_seeds(alone_prog, "map"))
+        for _ in range(2):
+            alone, m_alone = alone_run(alone)
+        for k, x in m_alone.items():
+            got = np.asarray(m_swept[k])[2 * v : 2 * v + 2]
+            if k in ("env_steps", "success", "return_ext", "planner_fraction"):
+                np.testing.assert_array_equal(got, np.asarray(x), err_msg=k)
+            else:
+                np.testing.assert_allclose(got, np.asarray(x), rtol=1e-5, atol=1e-7, err_msg=k)
+        _leaves_close(jax.tree.map(lambda x, v=v: x[2 * v : 2 * v + 2], swept.agent), alone.agent)
+    # The points really differ in what the planner did and how far the targets moved.
+    shift = np.asarray(m_swept["plan_shift"])
+    assert not np.allclose(shift[:2], shift[2:])
+    np.testing.assert_allclose(swept.agent.tau, [1e-3, 1e-3, 0.5, 0.5], rtol=1e-7)
