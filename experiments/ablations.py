@@ -17,10 +17,14 @@ import numpy as np
 from cmc_jax import plotting
 from experiments import reproduce, stats
 
+Runs = str | tuple[str, ...]
+"""A run's directory under --root, or several whose seeds are pooled as one run's (the same
+settings on other seeds: a 5-seed run and its 5-seed continuation on fresh seeds)."""
 
-def _comparisons(setting: str) -> tuple[tuple[str, str, str], ...]:
+
+def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
     """(what is tested, run, baseline) of a setting: paths under --root; authors preset, state
-    observations, 10K episodes (or as many as both runs have), 5 seeds."""
+    observations, 10K episodes (or as many as both runs have), 5 seeds unless pooled."""
     main, abl = os.path.join("state", setting), os.path.join("state_ablations", setting)
     if setting == "reach_sparse":
         return (
@@ -34,6 +38,17 @@ def _comparisons(setting: str) -> tuple[tuple[str, str, str], ...]:
                 "alpha 30 on fresh seeds 100-104",
                 f"{abl}/seeds100_plan_lr=30/cacla+cmc/lr_model=0.001",
                 f"{abl}/seeds100_plan_lr=30/cacla/lr_model=0.001",
+            ),
+            (
+                "alpha 30 on 10 fresh seeds (100-104 and 105-109 pooled)",
+                (
+                    f"{abl}/seeds100_plan_lr=30/cacla+cmc/lr_model=0.001",
+                    f"{abl}/seeds105_plan_lr=30/cacla+cmc",
+                ),
+                (
+                    f"{abl}/seeds100_plan_lr=30/cacla/lr_model=0.001",
+                    f"{abl}/seeds105_plan_lr=30/cacla",
+                ),
             ),
             (
                 "alpha 30, fresh seeds, an untrained latent model (lr_model 0): the plan's "
@@ -80,6 +95,23 @@ SETTINGS = ("reach_sparse", "grasp_sparse")
 DIAGNOSTICS = ("planner_fraction", "plan_shift", "r_int_abs")
 
 
+def _paths(root: str, runs: Runs) -> tuple[str, ...]:
+    return tuple(os.path.join(root, d) for d in ((runs,) if isinstance(runs, str) else runs))
+
+
+def _load(paths: tuple[str, ...]) -> dict:
+    """One run, or several pooled: their seeds side by side over the episodes all of them have."""
+    loaded = [plotting.load_run(p) for p in paths]
+    n = min(len(r["episodes"]) for r in loaded)
+    return {
+        **loaded[0],
+        "episodes": loaded[0]["episodes"][:n],
+        "data": {
+            k: np.concatenate([r["data"][k][:n] for r in loaded], axis=1) for k in loaded[0]["data"]
+        },
+    }
+
+
 def _upto(ra: dict, rb: dict) -> tuple[dict, dict]:
     """Both runs cut to the episodes both have done."""
     n = min(len(ra["episodes"]), len(rb["episodes"]))
@@ -103,12 +135,12 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     done = []
-    for what, a_dir, b_dir in _comparisons(setting):
-        a_path, b_path = os.path.join(root, a_dir), os.path.join(root, b_dir)
-        if not (reproduce._has_run(a_path) and reproduce._has_run(b_path)):
+    for what, a_runs, b_runs in _comparisons(setting):
+        a_path, b_path = _paths(root, a_runs), _paths(root, b_runs)
+        if not all(reproduce._has_run(p) for p in a_path + b_path):
             continue
         # Compared over the episodes both have (a run stopped early against a finished one).
-        ra, rb = _upto(plotting.load_run(a_path), plotting.load_run(b_path))
+        ra, rb = _upto(_load(a_path), _load(b_path))
         a, b = reproduce.tail_per_seed(ra, "success"), reproduce.tail_per_seed(rb, "success")
         lo, hi = stats.bootstrap_ci(a, b)
         diag = " / ".join(f"{np.mean(reproduce.tail_per_seed(ra, m)):.3g}" for m in DIAGNOSTICS)
@@ -125,7 +157,8 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
 def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
     import matplotlib.pyplot as plt
 
-    runs = dict.fromkeys(p for _, a, b in done for p in (a, b))
+    # A pooled run's curve is drawn from each of its directories (the pool is the table's).
+    runs = dict.fromkeys(p for _, a, b in done for p in a + b)
     fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
     for path in runs:
         r = plotting.load_run(path)

@@ -32,3 +32,26 @@ def test_a_comparison_uses_the_episodes_both_runs_have(tmp_path, monkeypatch):
     assert cells[3].startswith("+1.000") and cells[-1] == "50 / 50"
     # 2 + 2 seeds, all the run's above all the baseline's: 1 of the 6 splits.
     assert cells[4] == "0.167"
+
+
+def test_pooled_runs_put_their_seeds_side_by_side_over_the_episodes_all_have(tmp_path, monkeypatch):
+    root = str(tmp_path)
+    _run(os.path.join(root, "a1"), 60, lambda e: (1.0, 1.0))
+    _run(os.path.join(root, "a2"), 50, lambda e: (0.0, 1.0) if e <= 50 else (9.0, 9.0))
+    _run(os.path.join(root, "b1"), 50, lambda e: (0.0, 0.0))
+    _run(os.path.join(root, "b2"), 80, lambda e: (0.0, 0.0) if e <= 50 else (1.0, 1.0))
+    comparisons = (("pooled", ("a1", "a2"), ("b1", "b2")), ("one missing", ("a1", "a3"), "b1"))
+    monkeypatch.setattr(ablations, "_comparisons", lambda setting: comparisons)
+    md, done = ablations.table(root)
+    rows = md.splitlines()[2:]
+    assert len(rows) == 1 and len(done) == 1  # a pool with a missing member is left out
+    cells = [c.strip() for c in rows[0].split("|")[1:-1]]
+    # Four seeds a side, over episodes 1-50: the run's 1 1 0 1, the baseline's 0 0 0 0.
+    assert cells[1] == "0.750 (1.00 1.00 0.00 1.00)", cells[1]
+    assert cells[2] == "0.000 (0.00 0.00 0.00 0.00)", cells[2]
+    assert cells[-1] == "50 / 50"
+    # Exact p: of the C(8, 4) = 70 splits of the pooled 1 1 1 0 0 0 0 0, those whose run side
+    # holds all three 1s (5 of them) reach the difference 0.75.
+    assert cells[4] == f"{5 / 70:.3f}", cells[4]
+    ablations.figure(done, os.path.join(root, "f.png"))
+    assert os.path.getsize(os.path.join(root, "f.png")) > 0
