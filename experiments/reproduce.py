@@ -203,9 +203,6 @@ def jobs(figure: str, budget: str, root: str):
     ]
 
 
-FINAL_FRACTION, FINAL_MIN_EPISODES = 0.1, 5
-
-
 def final_reward(out: str) -> dict:
     """What the table says of one run: the mean episode reward of each seed over the last 10% of
     its episodes (at least 5: 10% of a short run is 2 episodes, too few to mean anything), then
@@ -224,9 +221,7 @@ def final_reward(out: str) -> dict:
     }
 
 
-def tail_length(episodes: int) -> int:
-    """The episodes a run's final value is read over: the last 10%, at least 5."""
-    return min(episodes, max(FINAL_MIN_EPISODES, int(round(episodes * FINAL_FRACTION))))
+tail_length = stats.tail_length
 
 
 def tail_per_seed(run: dict, metric: str) -> np.ndarray:

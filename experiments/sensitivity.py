@@ -27,7 +27,7 @@ import numpy as np
 
 from cmc_jax import config as C
 from cmc_jax import plotting, runner, tasks
-from experiments.stats import permutation_p
+from experiments.stats import permutation_p, tail_length
 
 VALUES = {
     # Two decades and more either side of each preset's starting value, in the planner's units:
@@ -41,7 +41,6 @@ VALUES = {
     "authors": (1e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 1.0, 10.0, 30.0, 100.0, 1000.0),
 }
 TUNING_SEED, FRESH_SEED, SEEDS = 0, 100, 5
-TAIL = 0.1  # success is read over the last 10% of episodes
 REPORT_METRICS = ("success", "plan_shift", "planner_fraction", "r_int_abs", "return_ext")
 
 
@@ -78,10 +77,10 @@ def _done(out: str, episodes: int) -> bool:
 
 
 def tail_stats(run_dir: str) -> dict:
-    """Per metric: the per-seed means over the last 10% of episodes, and episodes done."""
+    """Per metric: the per-seed means over the last 10% of episodes (at least 5, as every table
+    of results/), and episodes done."""
     r = plotting.load_run(run_dir)
-    n = len(r["episodes"])
-    k = max(1, int(round(TAIL * n)))
+    k = tail_length(len(r["episodes"]))
     stats = {m: np.nanmean(r["data"][m][-k:], axis=0) for m in REPORT_METRICS}
     return {"episodes": int(r["episodes"].max()), "tail": k, **stats}
 

@@ -7,6 +7,14 @@ import itertools
 
 import numpy as np
 
+FINAL_FRACTION, FINAL_MIN_EPISODES = 0.1, 5
+
+
+def tail_length(episodes: int) -> int:
+    """The episodes a run's final value is read over, in every table of results/: the last 10%,
+    at least 5 (10% of a short run is 2 episodes, too few to mean anything)."""
+    return min(episodes, max(FINAL_MIN_EPISODES, int(round(episodes * FINAL_FRACTION))))
+
 
 def permutation_p(a: np.ndarray, b: np.ndarray) -> float:
     """One-sided exact permutation test of mean(a) > mean(b) over all splits of the pooled seeds."""

@@ -28,3 +28,9 @@ def test_bootstrap_interval():
     assert stats.bootstrap_ci(a, b, level=0.4) == pytest.approx((0.5, 0.5))
     lo, hi = stats.bootstrap_ci(np.arange(5.0), np.arange(5.0) + 10)
     assert lo < -10 < hi < -8
+
+
+def test_the_tail_is_the_last_tenth_at_least_five_episodes():
+    # 10% rounded, never fewer than 5, never more than the run has.
+    cases = {1: 1, 4: 4, 5: 5, 10: 5, 54: 5, 56: 6, 100: 10, 10_000: 1000}
+    assert {n: stats.tail_length(n) for n in cases} == cases
