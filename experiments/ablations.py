@@ -147,7 +147,7 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
         seeds = lambda x: f"{x.mean():.3f} ({' '.join(f'{v:.2f}' for v in x)})"  # noqa: E731
         lines.append(
             f"| {what} | {seeds(a)} | {seeds(b)} | {a.mean() - b.mean():+.3f} [{lo:+.3f}, "
-            f"{hi:+.3f}] | {stats.permutation_p(a, b):.3f} | {diag} | "
+            f"{hi:+.3f}] | {stats.format_p(stats.permutation_p(a, b))} | {diag} | "
             f"{len(ra['episodes'])} / {len(rb['episodes'])} |"
         )
         done.append((what, a_path, b_path))
@@ -155,23 +155,46 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
 
 
 def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
+    """One panel per comparison: the run against its baseline (pooled runs as one band, over the
+    episodes all of their directories have), success smoothed over 1/25 of the episodes."""
+    import textwrap
+
     import matplotlib.pyplot as plt
 
-    # A pooled run's curve is drawn from each of its directories (the pool is the table's).
-    runs = dict.fromkeys(p for _, a, b in done for p in a + b)
-    fig, ax = plt.subplots(figsize=(8, 4.2), constrained_layout=True)
-    for path in runs:
-        r = plotting.load_run(path)
-        label = os.path.relpath(path, os.path.commonpath(list(runs)))
-        plotting._band(ax, r["episodes"], r["data"]["success"], label, len(r["episodes"]) // 25)
-    ax.set(
-        xlabel="episode",
-        ylabel="success (mean over seeds, smoothed)",
-        title=f"{setting.replace('_', ' ')}, state, authors preset: the ablations' runs",
+    cols = 2 if len(done) > 1 else 1
+    rows = -(-len(done) // cols)
+    fig, axes = plt.subplots(
+        rows,
+        cols,
+        figsize=(6.2 * cols, 2.9 * rows),
+        sharey=True,
+        squeeze=False,
+        constrained_layout=True,
     )
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
-    fig.savefig(out_png, dpi=120)
+    for ax, (what, a_path, b_path) in zip(axes.flat, done, strict=False):
+        ra, rb = _upto(_load(a_path), _load(b_path))
+        window = max(1, len(ra["episodes"]) // 25)
+        n = lambda r: r["data"]["success"].shape[1]  # noqa: E731
+        plotting._band(ax, ra["episodes"], ra["data"]["success"], f"run ({n(ra)} seeds)", window)
+        plotting._band(
+            ax, rb["episodes"], rb["data"]["success"], f"baseline ({n(rb)} seeds)", window
+        )
+        ax.set_title("\n".join(textwrap.wrap(what, 60)), fontsize=8.5)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="upper left")
+    for ax in axes.flat[len(done) :]:
+        ax.set_visible(False)
+    for ax in axes[-1]:
+        ax.set_xlabel("episode")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("success")
+    fig.suptitle(
+        f"{setting.replace('_', ' ')}, state, authors preset: each ablation against its baseline "
+        "(mean +- std over seeds)",
+        fontsize=10,
+    )
+    fig.savefig(out_png, dpi=110)
     plt.close(fig)
 
 

@@ -260,7 +260,7 @@ def orderings(budget: str, root: str) -> str:
             lines.append(
                 f"| {task} | {reward} | {cmc} > {base} | {metric} | {seeds(a)} | {seeds(b)} "
                 f"| {fmt.format(a.mean() - b.mean())} [{fmt.format(lo)}, {fmt.format(hi)}] "
-                f"| {stats.permutation_p(a, b):.3f} | {eps} |"
+                f"| {stats.format_p(stats.permutation_p(a, b))} | {eps} |"
             )
     return "\n".join(lines) if len(lines) > 2 else ""
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from cmc_jax import config as C
 from cmc_jax import plotting, runner, tasks
-from experiments.stats import permutation_p, tail_length
+from experiments.stats import format_p, permutation_p, tail_length
 
 VALUES = {
     # Two decades and more either side of each preset's starting value, in the planner's units:
@@ -194,7 +194,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             f"({' '.join(f'{x:.2f}' for x in a['success'])}) vs CACLA "
             f"{b['success'].mean():.3f} +- {b['success'].std():.3f} "
             f"({' '.join(f'{x:.2f}' for x in b['success'])}); one-sided exact permutation test "
-            f"of CMC > no CMC over seeds: p = {p:.3f}.",
+            f"of CMC > no CMC over seeds: p = {format_p(p)}.",
         ]
     md = "\n".join(lines) + "\n"
     base = os.path.join(results, f"sensitivity_{preset}_{task}{suffix}")

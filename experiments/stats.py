@@ -30,6 +30,12 @@ def permutation_p(a: np.ndarray, b: np.ndarray) -> float:
     return count / total
 
 
+def format_p(p: float) -> str:
+    """A p-value for a table: 3 decimals, or 2 significant digits below 0.001 (10 seeds against
+    10 can give 1 / C(20, 10) = 5.4e-06, which 3 decimals would print as 0.000)."""
+    return f"{p:.3f}" if p >= 1e-3 else f"{p:.1e}"
+
+
 def bootstrap_ci(
     a: np.ndarray, b: np.ndarray, level: float = 0.95, n: int = 10_000, seed: int = 0
 ) -> tuple[float, float]:

@@ -34,3 +34,9 @@ def test_the_tail_is_the_last_tenth_at_least_five_episodes():
     # 10% rounded, never fewer than 5, never more than the run has.
     cases = {1: 1, 4: 4, 5: 5, 10: 5, 54: 5, 56: 6, 100: 10, 10_000: 1000}
     assert {n: stats.tail_length(n) for n in cases} == cases
+
+
+def test_p_values_print_three_decimals_or_two_digits_below_a_thousandth():
+    assert stats.format_p(0.4681) == "0.468" and stats.format_p(0.001) == "0.001"
+    p = stats.permutation_p(np.arange(10.0) + 10, np.arange(10.0))  # every a above every b
+    assert p == pytest.approx(1 / 184756) and stats.format_p(p) == "5.4e-06"
