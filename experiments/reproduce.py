@@ -408,6 +408,27 @@ def table(budget: str, root: str) -> str:
     return "\n".join(lines)
 
 
+def selected_jobs(a: argparse.Namespace) -> list[tuple[C.Config, str]]:
+    """The figure's (config, run directory) pairs that --only, --algos and --episodes leave."""
+    settings = a.only.split(",") if a.only else None
+    algos = a.algos.split(",") if a.algos else None
+    for name in algos or ():
+        if name not in C.ALGOS:
+            raise SystemExit(f"--algos: unknown algo {name!r}; choose from {', '.join(C.ALGOS)}")
+    todo = []
+    for cfg, out in jobs(a.figure, a.budget, a.root):
+        if settings and f"{cfg.env.task}_{cfg.env.reward}" not in settings:
+            continue
+        if algos and C.algo_name(cfg) not in algos:
+            continue
+        if a.episodes:
+            cfg = dataclasses.replace(
+                cfg, train=dataclasses.replace(cfg.train, episodes=a.episodes)
+            )
+        todo.append((cfg, out))
+    return todo
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
@@ -417,6 +438,12 @@ def main(argv=None):
     p.add_argument("--root", default="results/runs", help="where the runs go (resumed if present)")
     p.add_argument("--results", default="results", help="where figN.png and REPRODUCTION.md go")
     p.add_argument("--only", default=None, help="comma-separated task_reward settings to run")
+    p.add_argument(
+        "--algos",
+        default=None,
+        help="comma-separated algos to run (default: all four; e.g. cacla,cacla+cmc, the pair a "
+        "claim is about, when time allows only two)",
+    )
     p.add_argument("--no-run", action="store_true", help="only plot and tabulate existing runs")
     p.add_argument("--episodes", type=int, default=None, help="override the budget's episodes")
     p.add_argument(
@@ -439,16 +466,7 @@ def main(argv=None):
         return
     os.makedirs(a.results, exist_ok=True)
     if not a.no_run:
-        todo = []
-        for cfg, out in jobs(a.figure, a.budget, a.root):
-            setting = f"{cfg.env.task}_{cfg.env.reward}"
-            if a.only and setting not in a.only.split(","):
-                continue
-            if a.episodes:
-                cfg = dataclasses.replace(
-                    cfg, train=dataclasses.replace(cfg.train, episodes=a.episodes)
-                )
-            todo.append((cfg, out))
+        todo = selected_jobs(a)
         if a.parallel:
             _run_parallel(todo, a.time_limit, checkpoint=not a.no_checkpoint)
         elif a.figure == "10":  # H shapes the program: one program per horizon

@@ -2,6 +2,7 @@
 figures it writes from runs' metrics.csv (synthetic runs with hand-computed answers; the runs
 themselves are the training program's, tested in test_train.py)."""
 
+import argparse
 import csv
 import gzip
 import json
@@ -175,6 +176,26 @@ def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
     assert [c.cmc.horizon for c, _ in ten] == list(reproduce.HORIZONS)
     assert len({out for _, out in ten}) == 5  # one directory per horizon
     assert np.all([c.env.task == "grasp" for c, _ in ten])
+
+
+def test_only_algos_and_episodes_select_the_figures_runs(tmp_path):
+    def args(**kw):
+        base = {"figure": "8", "budget": "state", "root": str(tmp_path), "only": None}
+        return argparse.Namespace(**{**base, "algos": None, "episodes": None, **kw})
+
+    assert len(reproduce.selected_jobs(args())) == 8
+    todo = reproduce.selected_jobs(args(only="grasp_dense", algos="cacla,cacla+cmc", episodes=7))
+    assert [(C.algo_name(c), c.env.reward, c.train.episodes) for c, _ in todo] == [
+        ("cacla", "dense", 7),
+        ("cacla+cmc", "dense", 7),
+    ]
+    # The pair still goes to the run directories the figure and the table read.
+    assert [out for _, out in todo] == [
+        reproduce.run_dir(str(tmp_path), "state", "grasp", "dense", a)
+        for a in ("cacla", "cacla+cmc")
+    ]
+    with pytest.raises(SystemExit, match="unknown algo 'sac'"):
+        reproduce.selected_jobs(args(algos="cacla,sac"))
 
 
 def test_a_settings_four_algos_run_as_one_program_into_the_run_dirs(tmp_path, monkeypatch):
