@@ -1,6 +1,7 @@
 """experiments/plan_diag.py against values recomputed by hand from the same checkpoint."""
 
 import json
+import shutil
 
 import numpy as np
 
@@ -23,18 +24,28 @@ def _run(tmp_path, name, iters):
 
 
 def test_plan_diag_is_zero_without_plan_steps_and_consistent_with_them(tmp_path):
-    # K = 0: the plan is the actor's proposal, so every shift and flip must be exactly 0.
-    rows = plan_diag.planner_vs_actor(_run(tmp_path, "k0", 0))
-    assert len(rows) == 2 and rows[0]["checkpoint_episode"] == 2
-    for r in rows:
-        assert r["states"] > 0
-        assert r["abs_shift"] == [0.0] * 3 and r["sign_flips"] == [0.0] * 3
     # K = 3 steps of alpha 1.0 move the plan; |mean shift| can never exceed mean |shift|.
-    rows = plan_diag.planner_vs_actor(_run(tmp_path, "k3", 3))
+    k3 = _run(tmp_path, "k3", 3)
+    rows = plan_diag.planner_vs_actor(k3)
+    assert len(rows) == 2 and rows[0]["checkpoint_episode"] == 2
     moved = np.array([r["abs_shift"] for r in rows])
     assert moved.max() > 1e-3
     assert np.all(np.abs([r["shift"] for r in rows]) <= moved + 1e-7)
     flips = np.array([r["sign_flips"] for r in rows])
     assert np.all((flips >= 0) & (flips <= 1))
     with open(tmp_path / "k3" / "config.json") as f:
-        assert json.load(f)["cmc"]["plan_iters"] == 3
+        cfg = json.load(f)
+    assert cfg["cmc"]["plan_iters"] == 3
+    # K = 0 on the same checkpoint (K shapes only the planner's loop, not what is saved): the
+    # plan is the actor's proposal, so every shift and flip must be exactly 0. One training run
+    # serves both (a second one was ~40 s of the suite).
+    k0 = tmp_path / "k0"
+    shutil.copytree(k3, k0)
+    cfg["cmc"]["plan_iters"] = 0
+    with open(k0 / "config.json", "w") as f:
+        json.dump(cfg, f)
+    rows = plan_diag.planner_vs_actor(str(k0))
+    assert len(rows) == 2
+    for r in rows:
+        assert r["states"] > 0
+        assert r["abs_shift"] == [0.0] * 3 and r["sign_flips"] == [0.0] * 3
