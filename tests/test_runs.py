@@ -54,11 +54,14 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
     """lax.map over seeds (the CPU default) and vmap compute the same per-seed episodes; only the
     convolution kernels differ (grouped under vmap), so losses agree to float rounding."""
     rows = {}
+    # One episode: it already learns (ci warms up on 8 of its 10 steps), and a pixel episode
+    # under vmap costs ~10 s of the 2-core CPU (grouped convolutions).
     for axis in ("vmap", "map"):
-        cfg = C.replace(_cfg(episodes=2), train={"seed_axis": axis})
+        cfg = C.replace(_cfg(episodes=1), train={"seed_axis": axis})
         runner.run(cfg, str(tmp_path / axis), progress=False, plot=False)
         rows[axis] = _rows(str(tmp_path / axis))
-    assert len(rows["vmap"]) == len(rows["map"]) == 4
+    assert len(rows["vmap"]) == len(rows["map"]) == 2
+    assert float(rows["map"][0]["critic_loss"]) > 0  # the episode made updates
     for a, b in zip(rows["vmap"], rows["map"], strict=True):
         for k in ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext"):
             assert a[k] == b[k], (k, a, b)
