@@ -80,23 +80,28 @@ def test_each_algo_runs_with_finite_metrics_and_distinct_seeds(algo, obs, tmp_pa
 
 
 def test_planner_diagnostics_measure_the_plans_change(tmp_path):
-    """K = 0 gradient steps return the actor's proposal: no shift, no gain. K > 0 moves it.
-    Model-free algos log zeros. (State observations: the diagnostics do not depend on pixels, and
-    three pixel programs cost the suite ~100 s of compiling.)"""
-    rows = {}
-    for name, algo, iters in (("k0", "cacla+cmc", 0), ("k5", "cacla+cmc", 5), ("mf", "cacla", 5)):
-        cfg = C.replace(
-            C.with_algo(C.ci(), algo),
-            env={"obs": "state"},
-            cmc={"plan_iters": iters},
-            train={"episodes": 2},
-        )
-        runner.run(cfg, str(tmp_path / name), progress=False, plot=False)
-        rows[name] = _rows(str(tmp_path / name))
-    for r in rows["k0"] + rows["mf"]:
-        assert float(r["plan_shift"]) == 0.0 and float(r["plan_gain"]) == 0.0
-    assert all(float(r["plan_shift"]) > 0.0 for r in rows["k5"])
-    assert all(float(r["plan_gain"]) <= 1.0 for r in rows["k5"])
+    """A plan that does not move (K = 0 gradient steps, or steps of alpha 0) is the actor's
+    proposal: no shift, no gain. K > 0 steps of alpha > 0 move it. Model-free runs log zeros.
+    (State observations: the diagnostics do not depend on pixels. The alpha and algo variants
+    are one sweep program, as a study runs them.)"""
+    base = C.replace(C.ci(), env={"obs": "state"}, train={"episodes": 2})
+    k0 = C.replace(C.with_algo(base, "cacla+cmc"), cmc={"plan_iters": 0})
+    runner.run(k0, str(tmp_path / "k0"), progress=False, plot=False)
+    k5 = C.replace(base, cmc={"plan_iters": 5})
+    sweep = {"agent.algo": ("cacla+cmc", "cacla"), "cmc.plan_lr": (0.0, 1.0)}
+    runner.run(k5, str(tmp_path / "k5"), progress=False, plot=False, sweep=sweep)
+    still = [_rows(str(tmp_path / "k0"))] + [
+        _rows(str(tmp_path / "k5" / v))
+        for v in ("cacla+cmc/plan_lr=0", "cacla/plan_lr=0", "cacla/plan_lr=1")
+    ]
+    for rows in still:
+        assert len(rows) == 4
+        for r in rows:
+            assert float(r["plan_shift"]) == 0.0 and float(r["plan_gain"]) == 0.0, r
+    moved = _rows(str(tmp_path / "k5" / "cacla+cmc/plan_lr=1"))
+    assert len(moved) == 4
+    assert all(float(r["plan_shift"]) > 0.0 for r in moved)
+    assert all(float(r["plan_gain"]) <= 1.0 for r in moved)
 
 
 def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
