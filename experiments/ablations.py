@@ -126,14 +126,25 @@ def _upto(ra: dict, rb: dict) -> tuple[dict, dict]:
     return cut(ra), cut(rb)
 
 
+def _toppled(run: dict) -> dict:
+    """The run with a 'toppled' column: sparse grasp's episode reward is +1 (success), -1 (the
+    glass toppled; both end the episode) or 0, so an episode toppled where its reward is -1."""
+    return {**run, "data": {**run["data"], "toppled": (run["data"]["return_ext"] < -0.5) * 1.0}}
+
+
 def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str, str, str]]]:
-    """Markdown of every comparison whose two runs exist, and those comparisons."""
-    lines = [
+    """Markdown of every comparison whose runs exist, and those comparisons. Success per seed with
+    its test; the episode reward (the paper's figures' metric) with its own p; on sparse grasp
+    the share of episodes that toppled the glass (reward = success - toppled there)."""
+    grasp = setting.startswith("grasp")
+    head = (
         "| ablation | success, run (per seed) | success, baseline (per seed) | difference "
-        "[95% bootstrap CI] | p (one-sided exact permutation) | planner share / plan shift / "
-        "abs r_int of the run | episodes |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
+        "[95% bootstrap CI] | p (one-sided exact permutation) | episode reward, run / baseline "
+        "(p) |"
+        + (" toppled, run / baseline |" if grasp else "")
+        + " planner share / plan shift / abs r_int of the run | episodes |"
+    )
+    lines = [head, "|" + " --- |" * (head.count("|") - 1)]
     done = []
     for what, a_runs, b_runs in _comparisons(setting):
         a_path, b_path = _paths(root, a_runs), _paths(root, b_runs)
@@ -141,13 +152,22 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
             continue
         # Compared over the episodes both have (a run stopped early against a finished one).
         ra, rb = _upto(_load(a_path), _load(b_path))
-        a, b = reproduce.tail_per_seed(ra, "success"), reproduce.tail_per_seed(rb, "success")
+        tail = lambda r, m: reproduce.tail_per_seed(r, m)  # noqa: E731
+        a, b = tail(ra, "success"), tail(rb, "success")
         lo, hi = stats.bootstrap_ci(a, b)
-        diag = " / ".join(f"{np.mean(reproduce.tail_per_seed(ra, m)):.3g}" for m in DIAGNOSTICS)
+        ret_a, ret_b = tail(ra, "return_ext"), tail(rb, "return_ext")
+        reward = (
+            f"{ret_a.mean():.3f} / {ret_b.mean():.3f} "
+            f"({stats.format_p(stats.permutation_p(ret_a, ret_b))})"
+        )
+        if grasp:
+            ta, tb = tail(_toppled(ra), "toppled"), tail(_toppled(rb), "toppled")
+            reward += f" | {ta.mean():.3f} / {tb.mean():.3f}"
+        diag = " / ".join(f"{np.mean(tail(ra, m)):.3g}" for m in DIAGNOSTICS)
         seeds = lambda x: f"{x.mean():.3f} ({' '.join(f'{v:.2f}' for v in x)})"  # noqa: E731
         lines.append(
             f"| {what} | {seeds(a)} | {seeds(b)} | {a.mean() - b.mean():+.3f} [{lo:+.3f}, "
-            f"{hi:+.3f}] | {stats.format_p(stats.permutation_p(a, b))} | {diag} | "
+            f"{hi:+.3f}] | {stats.format_p(stats.permutation_p(a, b))} | {reward} | {diag} | "
             f"{len(ra['episodes'])} / {len(rb['episodes'])} |"
         )
         done.append((what, a_path, b_path))

@@ -236,9 +236,12 @@ ORDERINGS = (("ddpg+cmc", "ddpg"), ("cacla+cmc", "cacla"))
 
 def orderings(budget: str, root: str) -> str:
     """Markdown table testing CMC > no CMC for each actor rule in each setting that has both
-    runs: success (sparse) or episode reward (dense) over the last 10% of episodes, per seed; the
-    difference of the means with its 95% bootstrap interval over seeds, and the one-sided exact
-    permutation test's p-value."""
+    runs: the paper's metric, the episode reward (Figs. 5 and 8: "mean episode extrinsic
+    reward"), over the last 10% of episodes, per seed; on sparse reach, where the reward is +1 on
+    success and 0 else, it is the success rate and is named so; on sparse grasp a toppled glass
+    gives -1, so there reward and success differ and the reward is the claim's. The difference
+    of the means with its 95% bootstrap interval over seeds, and the one-sided exact permutation
+    test's p-value."""
     lines = [
         "| task | reward | ordering | metric (last 10%) | CMC, per seed | no CMC, per seed "
         "| difference [95% bootstrap CI] | p (one-sided exact permutation) | episodes |",
@@ -251,10 +254,10 @@ def orderings(budget: str, root: str) -> str:
             if not (_has_run(a_dir) and _has_run(b_dir)):
                 continue
             ra, rb = plotting.load_run(a_dir), plotting.load_run(b_dir)
-            metric = "success" if reward == "sparse" else "return_ext"
+            metric = "success" if (task, reward) == ("reach", "sparse") else "return_ext"
             a, b = tail_per_seed(ra, metric), tail_per_seed(rb, metric)
             lo, hi = stats.bootstrap_ci(a, b)
-            fmt = "{:.2f}" if metric == "success" else "{:.1f}"
+            fmt = "{:.2f}" if reward == "sparse" else "{:.1f}"
             seeds = lambda x, fmt=fmt: " ".join(fmt.format(v) for v in x)  # noqa: E731
             eps = f"{len(ra['episodes'])} / {len(rb['episodes'])}"
             lines.append(

@@ -90,6 +90,13 @@ def test_orderings_test_cmc_against_the_same_actor_rule(tmp_path):
     assert "| reach | dense | ddpg+cmc > ddpg | return_ext | 18.0 36.0 | 18.0 36.0 |" in row
     assert "| 0.833 |" in row
     assert "CMC against the same actor rule" in reproduce.table("state", root)
+    # Sparse grasp is tested on the episode reward, the paper's metric (a topple gives -1 there,
+    # so it is not the success rate): last 5 of 20 episodes, 18 and 36 per seed in both runs.
+    grasp = lambda algo: reproduce.run_dir(root, "state", "grasp", "sparse", algo)  # noqa: E731
+    for algo in ("cacla+cmc", "cacla"):
+        _fake_run(grasp(algo), algo, 20, success=(1.0, 1.0))
+    row = [r for r in reproduce.orderings("state", root).splitlines() if "| grasp |" in r][0]
+    assert "| grasp | sparse | cacla+cmc > cacla | return_ext | 18.00 36.00 | 18.00 36.00 |" in row
 
 
 def test_diagnostics_first_and_last_tenth_of_the_cmc_runs(tmp_path):
