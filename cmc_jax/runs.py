@@ -41,13 +41,21 @@ def init_seeds(
         jnp.arange(num_seeds)
     )
     if run_params is None:
-        return jax.jit(jax.vmap(program.init))(keys)
+        return _init_fn(program)(keys)
     variants = max(jnp.size(x) for x in jax.tree.leaves(run_params))
     hp = jax.tree.map(
         lambda x: jnp.repeat(jnp.broadcast_to(jnp.asarray(x), (variants,)), num_seeds),
         run_params,
     )
-    return jax.jit(jax.vmap(program.init))(jnp.tile(keys, (variants, 1)), hp)
+    return _init_fn(program)(jnp.tile(keys, (variants, 1)), hp)
+
+
+@functools.lru_cache(maxsize=8)
+def _init_fn(program: Program) -> Callable:
+    """program.init over the runs axis, jitted once per Program: a fresh jax.jit each call
+    traced and compiled it again (~5 s for a pixel program on the 2-core CPU) for every run,
+    resume and checkpoint restore of the same Program."""
+    return jax.jit(jax.vmap(program.init))
 
 
 def over_seeds(program: Program, seed_axis: str) -> EpisodeFn:
