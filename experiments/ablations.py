@@ -132,10 +132,11 @@ def _toppled(run: dict) -> dict:
     return {**run, "data": {**run["data"], "toppled": (run["data"]["return_ext"] < -0.5) * 1.0}}
 
 
-def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str, str, str]]]:
-    """Markdown of every comparison whose runs exist, and those comparisons. Success per seed with
-    its test; the episode reward (the paper's figures' metric) with its own p; on sparse grasp
-    the share of episodes that toppled the glass (reward = success - toppled there)."""
+def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str, dict, dict]]]:
+    """Markdown of every comparison whose runs exist, and those comparisons as (what, run,
+    baseline), both loaded and cut to the episodes both have (the figure draws them). Success
+    per seed with its test; the episode reward (the paper's figures' metric) with its own p; on
+    sparse grasp the share of episodes that toppled the glass (reward = success - toppled)."""
     grasp = setting.startswith("grasp")
     head = (
         "| ablation | success, run (per seed) | success, baseline (per seed) | difference "
@@ -152,7 +153,7 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
             continue
         # Compared over the episodes both have (a run stopped early against a finished one).
         ra, rb = _upto(_load(a_path), _load(b_path))
-        tail = lambda r, m: reproduce.tail_per_seed(r, m)  # noqa: E731
+        tail = reproduce.tail_per_seed
         a, b = tail(ra, "success"), tail(rb, "success")
         lo, hi = stats.bootstrap_ci(a, b)
         ret_a, ret_b = tail(ra, "return_ext"), tail(rb, "return_ext")
@@ -170,13 +171,14 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
             f"{hi:+.3f}] | {stats.format_p(stats.permutation_p(a, b))} | {reward} | {diag} | "
             f"{len(ra['episodes'])} / {len(rb['episodes'])} |"
         )
-        done.append((what, a_path, b_path))
+        done.append((what, ra, rb))
     return "\n".join(lines), done
 
 
 def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
-    """One panel per comparison: the run against its baseline (pooled runs as one band, over the
-    episodes all of their directories have), success smoothed over 1/25 of the episodes."""
+    """One panel per comparison of `table`'s: the run against its baseline (pooled runs as one
+    band, over the episodes all of their directories have), success smoothed over 1/25 of the
+    episodes."""
     import textwrap
 
     import matplotlib.pyplot as plt
@@ -191,8 +193,7 @@ def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
         squeeze=False,
         constrained_layout=True,
     )
-    for ax, (what, a_path, b_path) in zip(axes.flat, done, strict=False):
-        ra, rb = _upto(_load(a_path), _load(b_path))
+    for ax, (what, ra, rb) in zip(axes.flat, done, strict=False):
         window = max(1, len(ra["episodes"]) // 25)
         n = lambda r: r["data"]["success"].shape[1]  # noqa: E731
         plotting._band(ax, ra["episodes"], ra["data"]["success"], f"run ({n(ra)} seeds)", window)

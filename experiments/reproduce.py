@@ -221,13 +221,10 @@ def final_reward(out: str) -> dict:
     }
 
 
-tail_length = stats.tail_length
-
-
 def tail_per_seed(run: dict, metric: str) -> np.ndarray:
     """Each seed's mean of `metric` over the last 10% of the episodes (at least 5)."""
     x = run["data"][metric]
-    return np.nanmean(x[-tail_length(len(x)) :], axis=0)
+    return np.nanmean(x[-stats.tail_length(len(x)) :], axis=0)
 
 
 ORDERINGS = (("ddpg+cmc", "ddpg"), ("cacla+cmc", "cacla"))
@@ -292,7 +289,7 @@ def diagnostics(budget: str, root: str) -> str:
                 cells.append("-")
                 continue
             x = r["data"][m]
-            n = tail_length(len(x))
+            n = stats.tail_length(len(x))
             first, last = np.nanmean(x[:n]), np.nanmean(x[-n:])
             cells.append(f"{first:.3g} -> {last:.3g}")
         lines.append(
@@ -416,8 +413,10 @@ def selected_jobs(a: argparse.Namespace) -> list[tuple[C.Config, str]]:
     settings = a.only.split(",") if a.only else None
     algos = a.algos.split(",") if a.algos else None
     for name in algos or ():
-        if name not in C.ALGOS:
-            raise SystemExit(f"--algos: unknown algo {name!r}; choose from {', '.join(C.ALGOS)}")
+        try:
+            C.algo_fields(name)  # the config's own check of a shortcut name
+        except C.ConfigError as e:
+            raise SystemExit(f"--algos: {e}") from None
     todo = []
     for cfg, out in jobs(a.figure, a.budget, a.root):
         if settings and f"{cfg.env.task}_{cfg.env.reward}" not in settings:
