@@ -414,7 +414,12 @@ def run(
     # A restored state comes committed to its device(s); commit a fresh one too, so that both
     # are one jit cache entry (else a resume compiles the episode again, in memory and on disk).
     state = jax.device_put(state, jax.tree.map(lambda x: x.sharding, state))
-    ckpt = Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
+    # No checkpoints/ folder for a run that writes none and resumes none.
+    ckpt = (
+        Checkpointer(os.path.join(out, "checkpoints"), keep=tc.keep_checkpoints)
+        if checkpoint or resume
+        else None
+    )
 
     done, wall0 = 0, 0.0
     kept: list[list[dict]] = [[] for _ in dirs]
@@ -484,7 +489,7 @@ def run(
                 now - t_start + (now - t_chunk) > time_limit_s
             )
             due = done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time
-            if checkpoint and due:
+            if ckpt is not None and checkpoint and due:
                 ckpt.save(done, state)
                 last_ckpt = done
             if out_of_time:
@@ -493,7 +498,8 @@ def run(
         bar.close()
         for lg in loggers:
             lg.close()
-        ckpt.close()
+        if ckpt is not None:
+            ckpt.close()
 
     summary = {"episodes": done, "wall_s": wall0 + time.perf_counter() - t_start, "out": out}
     if plot:

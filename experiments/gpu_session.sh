@@ -23,6 +23,15 @@
 #     under runs/sens (git-ignored, kept by the warm machine), so the same command resumes them
 #   experiments/gpu_session.sh readings OUT [SECONDS]   bench's `readings` rows: what an episode
 #     of each preset costs, pixels and state, 1 to 40 runs in one program
+#   experiments/gpu_session.sh pixstart OUT SECONDS [RUN FLAGS ...]   one long pixel run that
+#     outlives the command: times one run of the same program first (bench_pix1.json), then
+#     starts the run in a process session of its own (setsid), which the machine keeps running
+#     between commands, writing runs/pix/ (no checkpoints: 20 pixel replays of 100K frames are
+#     ~42 GB, a checkpoint a minute of disk); it stops itself at a chunk boundary after SECONDS.
+#     The command then watches it as `pixwatch` does.
+#   experiments/gpu_session.sh pixwatch OUT SECONDS   the next commands on the same warm machine:
+#     print the run's progress until it ends or SECONDS pass, then pack runs/pix (pix.tgz) and
+#     its log into OUT, so that each command brings back the metrics so far
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -69,6 +78,31 @@ sens() {  # $1: seconds for each study; then PRESET:TASK ...
   for f in runs/sens_*.log; do echo "== $f"; quiet <"$f" | tail -n 25; done
   tar czf "$out/sens.tgz" -C runs --exclude=checkpoints sens sens_results $(cd runs && ls sens_*.log)
 }
+pixwatch() {  # $1: seconds to watch
+  local end=$((SECONDS + $1))
+  while [ $SECONDS -lt $end ] && pgrep -f "experiments.run .*--out runs/pix" >/dev/null; do
+    sleep 30
+    # episode, seed and wall_s of the first run's latest row (the log is quiet: --no-progress)
+    f=$(ls runs/pix/*/metrics.csv runs/pix/metrics.csv 2>/dev/null | head -1)
+    [ -n "$f" ] && tail -n 1 "$f" | awk -F, -v s=$SECONDS '{print s " s: episode " $1 ", wall_s " $NF}'
+  done
+  nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv,noheader
+  quiet <runs/pix.log | tail -n 5
+  tar czf "$out/pix.tgz" -C runs pix pix.log
+}
+pixstart() {  # $1: seconds the run may take; then the run's flags
+  limit=$1
+  shift
+  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  # one cacla+cmc run of the authors' reach pixels (100K replay), 3 episodes after the compile
+  [ -n "${SKIP_BENCH:-}" ] || timeout 240 python -c "import json, sys; from experiments import bench
+r = bench.bench_train([('authors', 'reach')], (1,), 3); print(r)
+json.dump(r, open(sys.argv[1], 'w'), indent=1)" "$out/bench_pix1.json" 2>&1 | quiet | tail -5
+  mkdir -p runs
+  setsid nohup python -m experiments.run "$@" --time-limit "$limit" --no-checkpoint \
+    --no-progress --out runs/pix --overwrite >runs/pix.log 2>&1 </dev/null &
+  sleep 5
+}
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
@@ -76,5 +110,7 @@ repro) repro "${3:-420}" "${@:4}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
 sens) sens "$3" "${@:4}" ;;
 readings) bench "${3:-300}" readings norender ;;
+pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
+pixwatch) pixwatch "${3:-560}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac

@@ -60,6 +60,10 @@ class Args:
     """Local devices to split the seeds over (default: all that divide --seeds)."""
     time_limit: float | None = None
     """Seconds after which the run stops at a chunk boundary, checkpointed (--resume goes on)."""
+    checkpoint: bool = True
+    """Write checkpoints (--no-checkpoint: none; metrics.csv still grows chunk by chunk). For a
+    run nothing will resume where the replay makes each checkpoint large: 20 pixel runs of a
+    100K replay are ~42 GB a checkpoint."""
     sweep: tuple[str, ...] = ()
     """Per-run values as one program: FIELD=V1,V2,... (several make a grid), e.g. `--sweep
     cmc.plan_lr=0.01,0.1,1 agent.noise_std=1,20`; each point writes OUT/<field=value...>/.
@@ -150,6 +154,7 @@ def main(argv: list[str] | None = None) -> None:
             progress=args.progress,
             devices=args.devices,
             time_limit_s=args.time_limit,
+            checkpoint=args.checkpoint,
         )
         specs = list(args.sweep)
         if args.algo == "all":
