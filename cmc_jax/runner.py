@@ -378,6 +378,12 @@ def run(
                     "given; drop --sweep or start a new run"
                 )
             sweep = saved_sweep
+        if not os.path.isdir(os.path.join(out, "checkpoints")):
+            raise RunError(
+                f"--resume: {out!r} has no checkpoints/ (a run with --no-checkpoint, or one "
+                "stopped before its first checkpoint); it cannot go on: start a new run in "
+                "another --out (its metrics.csv stays as it is)"
+            )
     prepare_out_dir(out, resume, overwrite)
     with open(cfg_path, "w") as f:
         json.dump(config_to_dict(cfg), f, indent=2)

@@ -359,3 +359,19 @@ def test_refuses_non_empty_out_dir_without_resume(tmp_path):
     with pytest.raises(runner.RunError, match="not empty.*--resume"):
         runner.run(_cfg(), str(out), progress=False, plot=False)
     assert (out / "something.txt").read_text() == "keep me"
+
+
+def test_no_checkpoint_writes_the_same_rows_and_no_checkpoints_and_refuses_a_resume(
+    finished, tmp_path
+):
+    out = str(tmp_path / "run")
+    run.main([*_argv(out, 2), "--no-checkpoint"])
+    def learned(rows):
+        return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+    assert learned(_rows(out)) == learned(_rows(finished))
+    assert not os.path.exists(os.path.join(out, "checkpoints"))
+    before = _files(out)
+    with pytest.raises(SystemExit, match="has no checkpoints/.*cannot go on"):
+        run.main(["--resume", *_argv(out, 4)])
+    assert _files(out) == before
