@@ -1,7 +1,8 @@
 """The state track's ablations (issue 20): one per suspected cause of CMC = no CMC at 10K
 episodes, each against its baseline on the same seeds, as a table and a figure, per setting.
 
-    python -m experiments.ablations [--setting reach_sparse|grasp_sparse] [--root results/runs]
+    python -m experiments.ablations [--setting reach_sparse|grasp_sparse|pixels_reach_sparse]
+                                    [--root results/runs]
 
 reads the runs (their commands are in results/REPRODUCTION.md, "Full length on state vectors")
 and writes results/ablations_<setting>.md and .png; runs not present are left out of both.
@@ -88,10 +89,20 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
                 f"{main}/ddpg",
             ),
         )
+    if setting == "pixels_reach_sparse":  # the pixel track (84x84, one program on a GPU)
+        pix = "pixels_authors/reach_sparse/seeds100_plan_lr=30"
+        return (
+            (
+                "pixels (84x84): alpha 30, the state track's pick (not tuned on pixels), fresh "
+                "seeds 100-109, CACLA and CACLA+CMC as one 20-run program",
+                f"{pix}/cacla+cmc",
+                f"{pix}/cacla",
+            ),
+        )
     raise ValueError(f"no ablations for setting {setting!r}; have {SETTINGS}")
 
 
-SETTINGS = ("reach_sparse", "grasp_sparse")
+SETTINGS = ("reach_sparse", "grasp_sparse", "pixels_reach_sparse")
 DIAGNOSTICS = ("planner_fraction", "plan_shift", "r_int_abs")
 
 
@@ -210,9 +221,13 @@ def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
         ax.set_xlabel("episode")
     for ax in axes[:, 0]:
         ax.set_ylabel("success")
+    obs, task = ("pixels", setting[7:]) if setting.startswith("pixels_") else ("state", setting)
+    title = (
+        f"{task.replace('_', ' ')}, {obs}, authors preset: each ablation against its baseline "
+        "(mean +- std over seeds)"
+    )
     fig.suptitle(
-        f"{setting.replace('_', ' ')}, state, authors preset: each ablation against its baseline "
-        "(mean +- std over seeds)",
+        "\n".join(textwrap.wrap(title, 70 * cols)),
         fontsize=10,
     )
     fig.savefig(out_png, dpi=110)
