@@ -14,6 +14,7 @@ import pytest
 
 from cmc_jax import config as C
 from cmc_jax import replay, runner, runs, train
+from cmc_jax.cmc import model
 
 
 def _cfg(algo="cacla+cmc", episodes=2, **env):
@@ -222,6 +223,14 @@ def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_ta
     s = agent.update_targets(s, a.tau)
     _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
     assert int(new.agent.steps) == int(state.agent.steps) + a.updates_per_step
+    # The model's steps: latents of the same minibatch from the encoder the critic steps left
+    # (the phase computes them once; here each step encodes again, as the loop reads).
+    update_model = model.make_model_update(prog.latent_model, cfg.cmc)
+    m = state.model
+    for _ in range(cfg.cmc.model_updates_per_step):
+        phi, phi_next = agent.encode(s.params, batch.obs), agent.encode(s.params, batch.next_obs)
+        m, _ = update_model(m, phi, prog.action_scale * batch.action, phi_next, batch.reward_ext)
+    _leaves_close(new.model, m, rtol=1e-5, atol=1e-6)
     assert float(losses["actor_loss"]) > 0 and float(losses["model_loss"]) > 0
 
 
