@@ -333,34 +333,22 @@ class Program:
                 return replay.sample(state.replay, k, a.batch_size)
 
         joint = a.actor_updates is None
-        agent = self.agent
-        # One minibatch for the whole phase: what fixed weights make of it is computed once.
-        # The targets move within the critic steps only under per-gradient-step updates.
-        y = None
-        if a.reuse_minibatch and not joint and a.target_update != "per_gradient_step":
-            y = agent.td_target(state.agent, one)
-
-        def ac_step(s, k):
-            if joint:
-                return agent.update(s, sample(k), _update_key(k))
-            return agent.update_critic(s, sample(k), _update_key(k), y)
-
+        ac_update = self.agent.update if joint else self.agent.update_critic
         agent_state, ac_metrics = jax.lax.scan(
-            ac_step, state.agent, jax.random.split(k_ac, a.updates_per_step)
+            lambda s, k: ac_update(s, sample(k), _update_key(k)),
+            state.agent,
+            jax.random.split(k_ac, a.updates_per_step),
         )
         losses = _means(ac_metrics, self.agent_metric_names)
-        # Actor-only steps change theta^mu alone and the model's steps no agent weights: on the
-        # phase's one minibatch they all see the latents of the critic steps' last encoder.
-        lat = agent.latents(agent_state, one, y) if a.reuse_minibatch else None
         if not joint:
             agent_state, actor_metrics = jax.lax.scan(
-                lambda s, k: agent.update_actor(s, sample(k), _update_key(k), lat),
+                lambda s, k: self.agent.update_actor(s, sample(k), _update_key(k)),
                 agent_state,
                 jax.random.split(k_actor, a.actor_updates),
             )
             losses.update(_means(actor_metrics, tuple(actor_metrics)))
         if a.target_update == "per_phase":
-            agent_state = agent.update_targets(agent_state)
+            agent_state = self.agent.update_targets(agent_state)
         new = state.replace(agent=agent_state)
         if self.with_cmc and c.model_updates_per_step > 0:
             update_model = model.make_model_update(self.latent_model, c)
@@ -368,13 +356,11 @@ class Program:
 
             def model_step(model_state, k):
                 batch = sample(k)
-                if lat is not None:
-                    phi, phi_next = lat.phi, lat.phi_next
-                else:  # latents from the current encoder, stopped (DESIGN: stored phi go stale)
-                    phi = jax.lax.stop_gradient(agent.encode(agent_state.params, batch.obs))
-                    phi_next = jax.lax.stop_gradient(
-                        agent.encode(agent_state.params, batch.next_obs)
-                    )
+                # Latents from the current encoder, gradients stopped (DESIGN: stored phi go stale).
+                phi = jax.lax.stop_gradient(self.agent.encode(agent_state.params, batch.obs))
+                phi_next = jax.lax.stop_gradient(
+                    self.agent.encode(agent_state.params, batch.next_obs)
+                )
                 return update_model(
                     model_state, phi, scale * batch.action, phi_next, batch.reward_ext
                 )

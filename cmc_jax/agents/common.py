@@ -89,20 +89,6 @@ class ActorBatch:
     rule: jax.Array | None = None
 
 
-@struct.dataclass
-class Latents:
-    """One minibatch seen through fixed networks, computed once for the steps of a learning phase
-    that reuse the minibatch (AgentConfig.reuse_minibatch, the authors'): phi = f(s | omega) and
-    phi_next = f(s' | omega) (online encoder, stopped) and y, the critic's target r + gamma d
-    Q'(s', mu'(s')) (target networks). An actor-only step changes theta^mu alone, and the model's
-    steps none of the agent's parameters, so each of those steps would encode the same images
-    through the same weights again: 15 + 10 steps, 50 encoder passes, for the authors' phase."""
-
-    phi: jax.Array
-    phi_next: jax.Array
-    y: jax.Array
-
-
 @dataclasses.dataclass(frozen=True)
 class ActorRule:
     """An algorithm's actor update: loss(theta^mu, theta^Q, ActorBatch) -> scalar to minimise."""
@@ -124,12 +110,8 @@ class Agent:
     q(params, phi [B, L], a [B, A]) -> Q(phi, a) [B]
     decode(params, phi [B, L]) -> g(phi) [B, *obs_shape] (pixels only)
     update(state, batch: Transition, key) -> (state, {"critic_loss", "actor_loss", "rec_loss"})
-    update_critic(state, batch, key[, y]) -> (state, {"critic_loss", "rec_loss"}); y: the
-        critic's target, when the caller has it (targets that do not move within the phase)
-    update_actor(state, batch, key[, latents]) -> (state, {"actor_loss"}); latents: the batch's
-        Latents at this state's encoder and targets, when the caller has them
-    td_target(state, batch) -> y [B], the critic's target (target networks)
-    latents(state, batch[, y]) -> Latents of the batch at this state
+    update_critic(state, batch, key) -> (state, {"critic_loss", "rec_loss"})
+    update_actor(state, batch, key) -> (state, {"actor_loss"})
     update_targets(state[, tau]) -> state, theta' <- tau theta + (1 - tau) theta' (tau:
         the state's own by default)
 
@@ -154,8 +136,6 @@ class Agent:
         [AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]
     ]
     update_targets: Callable[..., AgentState]
-    td_target: Callable[[AgentState, Transition], jax.Array]
-    latents: Callable[..., Latents]
 
 
 def gaussian_explore(
@@ -282,12 +262,11 @@ def build_agent(
         )
 
     def combined_loss(
-        learner: Params, target: Params, batch: Transition, y: jax.Array | None = None
+        learner: Params, target: Params, batch: Transition
     ) -> tuple[jax.Array, dict[str, jax.Array]]:
-        """L_combined (eq. 9) and its parts; also returns phi_s and y for the actor step. y is
-        computed from the targets unless given (it takes no gradient either way)."""
+        """L_combined (eq. 9) and its parts; also returns phi_s and y for the actor step."""
         phi = encode(learner, batch.obs)
-        y = td_target_of(target, batch) if y is None else y
+        y = td_target_of(target, batch)
         l_critic = critic_loss(q(learner, phi, batch.action), y)
         if nets.decoder is None:
             l_rec = jnp.zeros((), jnp.float32)
@@ -296,26 +275,22 @@ def build_agent(
         total = cfg.lambda_rec * l_rec + cfg.lambda_critic * l_critic
         return total, {"critic_loss": l_critic, "rec_loss": l_rec, "phi": phi, "y": y}
 
-    def critic_grads(state: AgentState, batch: Transition, y: jax.Array | None = None):
+    def critic_grads(state: AgentState, batch: Transition):
         chex.assert_rank([batch.reward, batch.discount, batch.action], [1, 1, 2])
         (_, aux), grads = jax.value_and_grad(combined_loss, has_aux=True)(
-            _learner(state.params), state.target_params, batch, y
+            _learner(state.params), state.target_params, batch
         )
         return grads, aux
 
-    def actor_grads(state: AgentState, batch: Transition, phi=None, y=None, phi_next=None):
-        """theta^mu's loss and gradient at state.params; phi_s, y and phi_next are reused when
-        given."""
+    def actor_grads(state: AgentState, batch: Transition, phi=None, y=None):
+        """theta^mu's loss and gradient at state.params; phi_s and y are reused when given."""
         params = state.params
         if phi is None:
             phi = encode(params, batch.obs)
-        if not rule.needs_td_target:
-            y = None
-        elif y is None:
+        if rule.needs_td_target and y is None:
             y = td_target_of(state.target_params, batch)
-        if not rule.needs_next_latent:
-            phi_next = None
-        elif phi_next is None:
+        phi_next = None
+        if rule.needs_next_latent:
             phi_next = jax.lax.stop_gradient(encode(params, batch.next_obs))
         actor_batch = ActorBatch(
             phi=jax.lax.stop_gradient(phi),
@@ -365,39 +340,18 @@ def build_agent(
         )
         return new_state, metrics
 
-    def update_critic(
-        state: AgentState, batch: Transition, key: jax.Array, y: jax.Array | None = None
-    ):
-        """One step of L_combined alone (critic and autoencoder); y as in combined_loss."""
+    def update_critic(state: AgentState, batch: Transition, key: jax.Array):
+        """One step of L_combined alone (critic and autoencoder)."""
         del key
-        c_grads, aux = critic_grads(state, batch, y)
+        c_grads, aux = critic_grads(state, batch)
         new_state = finish(apply_critic(state, c_grads))
         return new_state, {"critic_loss": aux["critic_loss"], "rec_loss": aux["rec_loss"]}
 
-    def update_actor(
-        state: AgentState, batch: Transition, key: jax.Array, latents: Latents | None = None
-    ):
-        """One step of the actor's rule alone (phi_s from the current encoder, stopped, or the
-        given latents: they must be this state's, see Latents)."""
+    def update_actor(state: AgentState, batch: Transition, key: jax.Array):
+        """One step of the actor's rule alone (phi_s from the current encoder, stopped)."""
         del key
-        if latents is None:
-            actor_loss, a_grads = actor_grads(state, batch)
-        else:
-            actor_loss, a_grads = actor_grads(
-                state, batch, latents.phi, latents.y, latents.phi_next
-            )
+        actor_loss, a_grads = actor_grads(state, batch)
         return apply_actor(state, a_grads), {"actor_loss": actor_loss}
-
-    def batch_td_target(state: AgentState, batch: Transition) -> jax.Array:
-        return jax.lax.stop_gradient(td_target_of(state.target_params, batch))
-
-    def latents(state: AgentState, batch: Transition, y: jax.Array | None = None) -> Latents:
-        stop = jax.lax.stop_gradient
-        return Latents(
-            phi=stop(encode(state.params, batch.obs)),
-            phi_next=stop(encode(state.params, batch.next_obs)),
-            y=batch_td_target(state, batch) if y is None else y,
-        )
 
     return Agent(
         networks=nets,
@@ -411,6 +365,4 @@ def build_agent(
         update_critic=jax.jit(update_critic),
         update_actor=jax.jit(update_actor),
         update_targets=jax.jit(update_targets),
-        td_target=jax.jit(batch_td_target),
-        latents=jax.jit(latents),
     )
