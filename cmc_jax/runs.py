@@ -20,14 +20,20 @@ from cmc_jax.train import Program, RunParams, TrainState
 EpisodeFn = Callable[[TrainState], tuple[TrainState, dict]]
 
 
-def resolve_seed_axis(seed_axis: str, obs: str = "pixels") -> str:
-    """'auto' -> what measured fastest (BENCHMARKS.md, the seed_axis rows). Pixels: 'map', on a
-    CPU and on an H100: vmap turns the per-seed convs into grouped convs, which neither backend
-    runs well. State observations have no convs, and vmap batches the runs' small dense layers
-    into larger ones: 'vmap'. Others pass unchanged."""
-    if seed_axis == "auto":
-        return "vmap" if obs == "state" else "map"
-    return seed_axis
+def resolve_seed_axis(seed_axis: str, obs: str = "pixels", learn_every: str = "step") -> str:
+    """'auto' -> what measured fastest (BENCHMARKS.md). State observations have no convs, and
+    vmap batches the runs' small dense layers into larger ones: 'vmap'. Pixels with updates every
+    step: 'map', on a CPU and on an H100: vmap turns the per-seed convs into grouped convs, which
+    neither backend runs well, and the updates are the cost. Pixels learning once per episode
+    (the authors' schedule) on a GPU: 'vmap', since there the 50 acting steps are most of a
+    run's episode and batch under vmap (one render callback for all worlds): 20 runs 0.113 s a
+    run and episode on an H200 against 0.253 under map (5 runs, another day), and map's stacked
+    outputs copy the replays (20 of 100K frames did not fit). Others pass unchanged."""
+    if seed_axis != "auto":
+        return seed_axis
+    if obs == "state":
+        return "vmap"
+    return "vmap" if learn_every == "episode" and jax.default_backend() == "gpu" else "map"
 
 
 def init_seeds(
@@ -61,7 +67,7 @@ def _init_fn(program: Program) -> Callable:
 def over_seeds(program: Program, seed_axis: str) -> EpisodeFn:
     """run_episode over a leading runs axis: vmap (all at once) or lax.map (one after another);
     see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
-    seed_axis = resolve_seed_axis(seed_axis, program.cfg.env.obs)
+    seed_axis = resolve_seed_axis(seed_axis, program.cfg.env.obs, program.cfg.agent.learn_every)
     if seed_axis == "vmap":
         return jax.vmap(program.run_episode)
     return lambda state: jax.lax.map(program.run_episode, state)

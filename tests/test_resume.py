@@ -366,6 +366,7 @@ def test_no_checkpoint_writes_the_same_rows_and_no_checkpoints_and_refuses_a_res
 ):
     out = str(tmp_path / "run")
     run.main([*_argv(out, 2), "--no-checkpoint"])
+
     def learned(rows):
         return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
 

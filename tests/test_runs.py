@@ -70,6 +70,15 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
             assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
     assert runs.resolve_seed_axis("auto") == "map"  # pixels, on a CPU backend
     assert runs.resolve_seed_axis("auto", "state") == "vmap"
+    assert runs.resolve_seed_axis("auto", "pixels", "episode") == "map"  # still the CPU
+
+
+def test_auto_seed_axis_vmaps_pixel_runs_that_learn_once_per_episode_on_a_gpu(monkeypatch):
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert runs.resolve_seed_axis("auto", "pixels", "episode") == "vmap"
+    assert runs.resolve_seed_axis("auto", "pixels", "step") == "map"
+    assert runs.resolve_seed_axis("auto", "state", "step") == "vmap"
+    assert runs.resolve_seed_axis("map", "pixels", "episode") == "map"
 
 
 def test_runs_inside_a_sweep_equal_the_same_runs_alone():
