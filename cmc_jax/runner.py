@@ -380,9 +380,8 @@ def run(
             sweep = saved_sweep
         if not os.path.isdir(os.path.join(out, "checkpoints")):
             raise RunError(
-                f"--resume: {out!r} has no checkpoints/ (a run with --no-checkpoint, or one "
-                "stopped before its first checkpoint); it cannot go on: start a new run in "
-                "another --out (its metrics.csv stays as it is)"
+                f"--resume: {out!r} has no checkpoints/ (a run with --no-checkpoint); it cannot "
+                "go on: start a new run in another --out (its metrics.csv stays as it is)"
             )
     prepare_out_dir(out, resume, overwrite)
     with open(cfg_path, "w") as f:
@@ -495,7 +494,7 @@ def run(
                 now - t_start + (now - t_chunk) > time_limit_s
             )
             due = done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time
-            if ckpt is not None and checkpoint and due:
+            if checkpoint and due:
                 ckpt.save(done, state)
                 last_ckpt = done
             if out_of_time:

@@ -1,10 +1,12 @@
-"""The state track's ablations (issue 20): one per suspected cause of CMC = no CMC at 10K
-episodes, each against its baseline on the same seeds, as a table and a figure, per setting.
+"""The ablations of issue 20: on state vectors, one per suspected cause of CMC = no CMC at 10K
+episodes, and the pixel track's CMC against no CMC; each run against its baseline on the same
+seeds, as a table and a figure, per setting.
 
     python -m experiments.ablations [--setting reach_sparse|grasp_sparse|pixels_reach_sparse]
                                     [--root results/runs]
 
-reads the runs (their commands are in results/REPRODUCTION.md, "Full length on state vectors")
+reads the runs (their commands are in results/REPRODUCTION.md, "Full length on state vectors"
+and "The pixel track's first run")
 and writes results/ablations_<setting>.md and .png; runs not present are left out of both.
 """
 

@@ -223,8 +223,7 @@ def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_ta
     s = agent.update_targets(s, a.tau)
     _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
     assert int(new.agent.steps) == int(state.agent.steps) + a.updates_per_step
-    # The model's steps: latents of the same minibatch from the encoder the critic steps left
-    # (the phase computes them once; here each step encodes again, as the loop reads).
+    # The model's steps: latents of the same minibatch from the encoder the critic steps left.
     update_model = model.make_model_update(prog.latent_model, cfg.cmc)
     m = state.model
     for _ in range(cfg.cmc.model_updates_per_step):
