@@ -8,7 +8,11 @@ observations:
   2. pick: the value with the highest success over the last 10% of episodes, mean over the tuning
      seeds (ties: the smaller step);
   3. fresh: the pick against CACLA without CMC on 5 fresh seeds (base seed 100: runs 100-104 of
-     the sweep's key scheme), same episodes.
+     the sweep's key scheme), same episodes, the two as one program.
+`--ahead V ...` runs stage 3 before the pick, for candidate values, as ONE program beside the
+tuning (a GPU command that cannot wait for the pick): CACLA and CACLA+CMC at each candidate, fresh
+seeds. The pick is still made on the tuning seeds alone; if it is a candidate, its fresh runs are
+the ones reported (the report says they ran ahead); if not, stage 3 runs it as usual.
 Every stage resumes what `--root` already holds, so a study that does not fit one 10-minute GPU
 command goes on in the next; `--time-limit` bounds this command. `--no-run` only writes the
 report (results/sensitivity_<preset>_<task>.md and .png) from the metrics on disk: every value
@@ -94,10 +98,56 @@ def variant_dirs(tune: str) -> list[tuple[float, str]]:
     ]
 
 
+def sweep_values(d: str) -> list[float]:
+    """The alphas a sweep in `d` runs."""
+    with open(os.path.join(d, "sweep.json")) as f:
+        return list(json.load(f)["sweep"]["cmc.plan_lr"])
+
+
 def pick(tune: str) -> float:
     """The alpha of the highest mean tail success over the tuning seeds (the smaller on ties)."""
     scored = [(float(np.mean(tail_stats(d)["success"])), -v, v) for v, d in variant_dirs(tune)]
     return max(scored)[2]
+
+
+FRESH, AHEAD = "fresh", "fresh_ahead"
+ALGOS = ("cacla+cmc", "cacla")
+
+
+def fresh_dirs(out: str, alpha: float | None) -> dict[str, str]:
+    """The fresh runs of the pick `alpha`, per algo, where they have metrics: the pick's point of
+    fresh/ (stage 3) or of fresh_ahead/ (--ahead), or fresh_<algo>/ (studies before stage 3 was
+    one program)."""
+    found = {}
+    for algo in ALGOS:
+        point = [os.path.join(out, d, algo, f"plan_lr={alpha:g}") for d in (FRESH, AHEAD)]
+        for d in [os.path.join(out, f"fresh_{algo}"), *(point if alpha is not None else [])]:
+            if plotting.metrics_path(d) is not None:
+                found[algo] = d
+                break
+    return found
+
+
+def run_fresh(args, d: str, values, time_limit_s: float | None) -> None:
+    """CACLA+CMC and CACLA at each alpha of `values` on the fresh seeds: ONE program (a mixed
+    sweep), resumed where `d` holds it."""
+    values = sweep_values(d) if _has_sweep(d) else list(values)
+    cfg = C.replace(base_config(args.preset, args.task, args.episodes), train={"seed": FRESH_SEED})
+    runner.run(
+        cfg,
+        d,
+        resume=os.path.isdir(d),
+        sweep={"agent.algo": ALGOS, "cmc.plan_lr": tuple(values)},
+        time_limit_s=time_limit_s,
+        progress=args.progress,
+    )
+
+
+def run_ahead(args) -> None:
+    d = os.path.join(study_dir(args.root, args.preset, args.task), AHEAD)
+    if _has_sweep(d) and sorted(sweep_values(d)) != sorted(args.ahead):
+        raise SystemExit(f"{d} ran ahead for {sweep_values(d)}, not {list(args.ahead)}")
+    run_fresh(args, d, args.ahead, args.time_limit)
 
 
 def run_study(args) -> None:
@@ -125,19 +175,17 @@ def run_study(args) -> None:
         return
     alpha = pick(tune)
     print(f"pick: alpha_plan = {alpha:g}")
-    for algo in ("cacla+cmc", "cacla"):
-        d = os.path.join(out, f"fresh_{algo}")
-        if _done(d, args.episodes):
-            continue
-        if left() is not None and left() < 30:
-            print(f"fresh: out of time; run again to resume {d}")
-            return
-        cfg = C.replace(
-            base_config(args.preset, args.task, args.episodes, algo),
-            cmc={"plan_lr": alpha},
-            train={"seed": FRESH_SEED},
-        )
-        runner.run(cfg, d, resume=os.path.isdir(d), time_limit_s=left(), progress=args.progress)
+    found = fresh_dirs(out, alpha)
+    if len(found) == 2 and all(_done(d, args.episodes) for d in found.values()):
+        return
+    ahead = os.path.join(out, AHEAD)
+    if _has_sweep(ahead) and alpha in sweep_values(ahead):
+        print(f"fresh: the pick's runs are {ahead}'s; run --ahead again to finish them")
+        return
+    if left() is not None and left() < 30:
+        print(f"fresh: out of time; run again to resume {os.path.join(out, FRESH)}")
+        return
+    run_fresh(args, os.path.join(out, FRESH), (alpha,), left())
 
 
 def report(root: str, preset: str, task: str, results: str, suffix: str = "") -> str | None:
@@ -177,15 +225,20 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             f"{s['plan_shift'].mean():.4f} | {s['planner_fraction'].mean():.3f} | "
             f"{s['r_int_abs'].mean():.3f} |"
         )
-    fresh = {
-        a: os.path.join(out, f"fresh_{a}")
-        for a in ("cacla+cmc", "cacla")
-        if plotting.metrics_path(os.path.join(out, f"fresh_{a}")) is not None
-    }
-    if eps >= _episodes_of(tune):
-        lines += ["", f"Pick (highest mean tuning success, smaller on ties): **{pick(tune):g}**."]
+    picked = pick(tune) if eps >= _episodes_of(tune) else None
+    fresh = fresh_dirs(out, picked) if picked is not None else {}
+    if picked is not None:
+        lines += ["", f"Pick (highest mean tuning success, smaller on ties): **{picked:g}**."]
+    if any(os.sep + AHEAD + os.sep in d for d in fresh.values()):
+        cands = ", ".join(f"{v:g}" for v in sweep_values(os.path.join(out, AHEAD)))
+        lines += [
+            "",
+            f"The fresh runs ran ahead of the pick, beside the tuning, as one program of "
+            f"CACLA and CACLA+CMC at candidates {cands}; the pick was made on the tuning seeds "
+            "alone.",
+        ]
     if len(fresh) == 2:
-        a, b = (tail_stats(fresh[k]) for k in ("cacla+cmc", "cacla"))
+        a, b = (tail_stats(fresh[k]) for k in ALGOS)
         p = permutation_p(a["success"], b["success"])
         lines += [
             "",
@@ -240,7 +293,18 @@ def main(argv=None) -> None:
     p.add_argument("--no-run", action="store_true", help="only write the report")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--suffix", default="", help="with --no-run: report an earlier study")
+    p.add_argument(
+        "--ahead",
+        type=float,
+        nargs="+",
+        help="only run the fresh seeds, before the pick, for these candidate alphas",
+    )
     args = p.parse_args(argv)
+    if args.ahead:
+        if args.no_run or args.suffix:
+            raise SystemExit("--ahead runs the fresh seeds; it takes neither --no-run nor --suffix")
+        run_ahead(args)
+        return
     if not args.no_run:
         if args.suffix:
             raise SystemExit("--suffix is for --no-run reports of earlier studies")
