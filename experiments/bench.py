@@ -428,10 +428,12 @@ def bench_planner(batches) -> list[dict]:
 
 
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
-def bench_train(programs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
+def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap") -> list[dict]:
     """programs: (preset, task[, agent overrides[, episode length[, obs]]]); a shorter episode times
     the same per-step cost where a whole one would take minutes (the paper preset). An axis of
-    'auto' times what the runner would pick (runs.resolve_seed_axis).
+    'auto' times what the runner would pick (runs.resolve_seed_axis). One-run rows use
+    `one_axis`: vmap by default (one run batches nothing), map for rows whose warm-up never ends
+    (acting only), since under vmap the warm-up's cond becomes a select that runs the updates.
 
     Warm-up is 1 transition unless a row overrides it: the timed episodes are the first of a
     fresh program, and warm-up steps skip the updates (under map), so with a preset's warm-up
@@ -442,7 +444,7 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",)) -> list[dict]:
         env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
         if len(rest) > 2:
             env_over["obs"] = rest[2]
-        for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else ("vmap",))]:
+        for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else (one_axis,))]:
             cfg = C.replace(C.preset(name), env=env_over, agent=agent_over, train={"seeds": seeds})
             program = train.make_program(cfg)
             fn = runs.episode_fn(program, 1, axis)

@@ -20,7 +20,9 @@
 #     device keeps it between commands; the next command with the same ROOT resumes each run)
 #   experiments/gpu_session.sh sens OUT SECONDS PRESET:TASK ...   the alpha_plan sensitivity
 #     studies (experiments/sensitivity.py) side by side, each bounded by SECONDS; they checkpoint
-#     under runs/sens (git-ignored, kept by the warm machine), so the same command resumes them
+#     under runs/sens (git-ignored, kept by the warm machine), so the same command resumes them.
+#     AHEAD="V ..." also runs each study's fresh seeds for those candidate alphas beside its
+#     tuning (sensitivity --ahead), for a session that has one command for the whole study
 #   experiments/gpu_session.sh readings OUT [SECONDS]   bench's `readings` rows: what an episode
 #     of each preset costs, pixels and state, 1 to 40 runs in one program
 #   experiments/gpu_session.sh pixstart OUT SECONDS [RUN FLAGS ...]   one long pixel run that
@@ -32,6 +34,10 @@
 #   experiments/gpu_session.sh pixwatch OUT SECONDS   the next commands on the same warm machine:
 #     print the run's progress until it ends or SECONDS pass, then pack runs/pix (pix.tgz) and
 #     its log into OUT, so that each command brings back the metrics so far
+#   experiments/gpu_session.sh ab19 OUT [SECONDS]   issue 19's same-run A/B of 20 authors pixel
+#     runs (reach, 20K replays): one run, 20 under map and 20 under vmap, each with learning and
+#     acting only (warm-up never ends: under map its cond skips the updates; under vmap a cond
+#     becomes a select, so acting only is timed under map alone) -> ab19.json
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -72,6 +78,9 @@ sens() {  # $1: seconds for each study; then PRESET:TASK ...
     timeout -k 10 $(($limit + 60)) python -m experiments.sensitivity --preset "${pt%%:*}" \
       --task "${pt#*:}" --root runs/sens --results runs/sens_results --time-limit "$limit" \
       --no-progress >"runs/sens_${pt%%:*}_${pt#*:}.log" 2>&1 &
+    [ -z "${AHEAD:-}" ] || timeout -k 10 $(($limit + 60)) python -m experiments.sensitivity \
+      --preset "${pt%%:*}" --task "${pt#*:}" --root runs/sens --results runs/sens_results \
+      --time-limit "$limit" --no-progress --ahead $AHEAD >"runs/sens_${pt%%:*}_${pt#*:}_ahead.log" 2>&1 &
   done
   sleep 60; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
   wait
@@ -103,6 +112,18 @@ json.dump(r, open(sys.argv[1], 'w'), indent=1)" "$out/bench_pix1.json" 2>&1 | qu
     --no-progress --out runs/pix --overwrite >runs/pix.log 2>&1 </dev/null &
   sleep 5
 }
+ab19() {  # $1: seconds for the rows
+  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  timeout "$1" python -c "import json, sys; from experiments import bench
+rows, small = [], {'replay_capacity': 20000}
+for over, axes in (({**small, 'warmup_steps': 10**9}, ('map',)), (small, ('map', 'vmap'))):
+    rows += bench.bench_train([('authors', 'reach', over, 50, 'pixels')], (1, 20), 3, axes, axes[0])
+    json.dump(rows, open(sys.argv[1], 'w'), indent=1)
+for r in rows:
+    print(r['seeds'], r['seed_axis'], r['warmup_steps'], round(r['s_per_episode'], 3),
+          round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('peak_device_gib'))
+" "$out/ab19.json" 2>&1 | quiet | tail -12
+}
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
@@ -112,5 +133,6 @@ sens) sens "$3" "${@:4}" ;;
 readings) bench "${3:-300}" readings norender ;;
 pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
 pixwatch) pixwatch "${3:-560}" ;;
+ab19) ab19 "${3:-400}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
