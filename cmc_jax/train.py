@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -202,7 +203,24 @@ def make_env(cfg: Config, pixels: bool | None = None) -> envs.Env:
         "render_quality": e.render_quality,
     }
     takes = envs.declared(e.task)
-    return envs.make(e.task, **{k: v for k, v in values.items() if k in takes})
+    return _make_env(e.task, tuple((k, v) for k, v in values.items() if k in takes))
+
+
+@functools.lru_cache(maxsize=8)
+def _make_env(task: str, values: tuple[tuple[str, Any], ...]) -> envs.Env:
+    """One env object per task and constructor values, so that the Programs of one env (runs
+    that differ in agent or CMC settings) share it and its traced reset and step (env_fns)."""
+    return envs.make(task, **dict(values))
+
+
+@functools.lru_cache(maxsize=8)
+def env_fns(env: envs.Env) -> tuple[Callable, Callable]:
+    """env.reset and env.step under jax.jit, one pair per env object. The episode calls these,
+    so every program of one env traces MJX's reset and step once per process, not once per
+    program: they are ~70% of tracing a state episode (ci reach: a second program of the same
+    env traced in 1.7 s instead of 5.4 s, 2-core CPU, 2026-12-17). XLA inlines the calls; the
+    compiled episode is the same."""
+    return jax.jit(env.reset), jax.jit(env.step)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -212,6 +230,10 @@ class Program:
     agent: agents.Agent
     latent_model: model.LatentModel
     obs_key: str
+    obs_spec: jax.ShapeDtypeStruct
+    """Shape and dtype of the observation the agent sees (env.reset's obs[obs_key]), traced once
+    when the program is made: tracing reset (MJX's forward kinematics) costs ~1 s of the 2-core
+    CPU, and init and its eval_shape would otherwise trace it again each time."""
     mixed: bool = False
     """Runs differ in their actor rule, CMC switch or reward (RunParams): the program computes
     both actor losses, the CMC parts and both rewards for every run and selects by its values."""
@@ -251,7 +273,7 @@ class Program:
     def init(self, key: jax.Array, hp: RunParams | None = None) -> TrainState:
         """A fresh run from key; `hp` its per-run values (default: the config's)."""
         k_agent, k_model, k_rng = jax.random.split(key, 3)
-        obs_spec = jax.eval_shape(self.env.reset, k_rng).obs[self.obs_key]
+        obs_spec = self.obs_spec
         a = self.cfg.agent
         hp = run_params(self.cfg) if hp is None else hp
         agent_state = agents.with_run_values(
@@ -400,7 +422,8 @@ class Program:
         cfg = self.cfg
         per_step = cfg.agent.learn_every == "step"
         rng, k_reset, k_steps, k_phase = jax.random.split(state.rng, 4)
-        env_state = self.env.reset(k_reset)
+        env_reset, env_step = env_fns(self.env)
+        env_state = env_reset(k_reset)
         state = state.replace(
             rng=rng, replay=replay.start_episode(state.replay, env_state.obs[self.obs_key])
         )
@@ -413,7 +436,7 @@ class Program:
             obs = env_state.obs[self.obs_key]
             phi = self._encode1(state.agent.params, obs)
             action, use_plan, plan_diag = self._choose_action(state, phi, k_act)
-            next_env = finite_or_stop(env_state, self.env.step(env_state, action))
+            next_env = finite_or_stop(env_state, env_step(env_state, action))
             next_obs = next_env.obs[self.obs_key]
             r_ext = next_env.reward
             if self.mixed and "reward/sparse" in next_env.metrics:
@@ -541,11 +564,24 @@ def _make_program(env_cfg, agent_cfg, cmc_cfg, mixed=False) -> Program:
     cfg = Config(env=env_cfg, agent=agent_cfg, cmc=cmc_cfg)
     env = make_env(cfg)
     obs_key = PIXELS if cfg.env.obs == "pixels" else "state"
-    obs_spec = jax.eval_shape(env.reset, jax.random.PRNGKey(0)).obs[obs_key]
+    # Through the jitted reset: the episodes' reset reuses this trace.
+    obs_spec = jax.eval_shape(env_fns(env)[0], jax.random.PRNGKey(0)).obs[obs_key]
     make = agents.make_mixed_agent if mixed else agents.make_agent
     agent = make(cfg.agent, tuple(obs_spec.shape), obs_spec.dtype, env.action_size)
     latent = model.make_model(cfg.cmc, cfg.agent.latent_dim, env.action_size)
-    return Program(cfg=cfg, env=env, agent=agent, latent_model=latent, obs_key=obs_key, mixed=mixed)
+    return Program(
+        cfg=cfg,
+        env=env,
+        agent=agent,
+        latent_model=latent,
+        obs_key=obs_key,
+        obs_spec=obs_spec,
+        mixed=mixed,
+    )
 
 
-clear_program_cache = _make_program.cache_clear
+def clear_program_cache() -> None:
+    """Forget the cached Programs, envs and their jitted reset and step (tests that patch them)."""
+    _make_program.cache_clear()
+    _make_env.cache_clear()
+    env_fns.cache_clear()
