@@ -77,16 +77,21 @@ def _mesh(num_devices: int) -> jax.sharding.Mesh:
     return jax.make_mesh((num_devices,), ("seed",), devices=jax.local_devices()[:num_devices])
 
 
-@functools.lru_cache(maxsize=8)  # Programs are few and live for the run
 def episode_fn(program: Program, num_devices: int = 1, seed_axis: str = "vmap") -> EpisodeFn:
     """The episode over the runs axis, jitted and donating its state (no copy a call), with the
     axis split over `num_devices` local devices. Cached: a Program reused (train.make_program
-    caches them) compiles its episode once.
+    caches them) compiles its episode once, whether its axis is named or 'auto' resolves to it.
 
     `shard_map` gives each device its own slice of runs, so each device runs the unchanged episode
     over its runs and its own render callbacks (a jit over sharded inputs would gather every
     world's positions to one device for the host callback).
     """
+    axis = resolve_seed_axis(seed_axis, program.cfg.env.obs, program.cfg.agent.learn_every)
+    return _episode_fn(program, num_devices, axis)
+
+
+@functools.lru_cache(maxsize=8)  # Programs are few and live for the run
+def _episode_fn(program: Program, num_devices: int, seed_axis: str) -> EpisodeFn:
     fn = over_seeds(program, seed_axis)
     if num_devices > 1:
         spec = jax.sharding.PartitionSpec("seed")
