@@ -33,7 +33,7 @@ run: setup
 	    --episodes $(EPISODES) --seeds 2 --out runs/default --overwrite
 
 test: setup
-	$(PY) -m pytest -n 2 --durations=20
+	$(PY) -m pytest -n 2 --dist loadgroup --durations=20
 
 lint: setup
 	$(PY) -m ruff check .

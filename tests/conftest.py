@@ -4,11 +4,13 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 # The tests' programs are tiny and mostly compile: LLVM's cheapest code generation cuts the
-# suite's compile time by a quarter or more (same results: fast-math stays off). Subprocesses
-# that set XLA_FLAGS keep the parent's.
-FAST_COMPILE = "--xla_backend_optimization_level=0"
-if FAST_COMPILE not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
+# suite's compile time by a quarter or more, and XLA:CPU's older elemental emitters compile
+# fusions in ~30% less time than its MLIR fusion emitters (authors reach state: 8.0/7.7 s vs
+# 5.8/5.2 s, alternating, 2-core CPU, 2026-12-17). Same math either way (fast-math stays off);
+# only the tests' compiles change. Subprocesses that set XLA_FLAGS keep the parent's.
+for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
+    if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {flag}".strip()
 
 import jax  # noqa: E402
 

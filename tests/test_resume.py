@@ -318,15 +318,19 @@ def _cfg(algo="cacla+cmc", episodes=2, **env):
     return C.with_algo(C.replace(C.ci(), env=env, train={"episodes": episodes}), algo)
 
 
+@pytest.mark.xdist_group("ci_pixels")  # test_train's CACLA+CMC pixel program, compiled once
 def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
-    cfg4 = _cfg(episodes=4)
+    """A pixel run (its replay of frames in the checkpoint) stopped after episode 1 and resumed
+    gives the rows of the run that did not stop: episode 2 learns from the restored replay, keys
+    and optimiser states (ci learns from step 8 of episode 1 on)."""
+    cfg2 = _cfg(episodes=2)
     straight = str(tmp_path / "straight")
-    runner.run(cfg4, straight, progress=False, plot=False)
+    runner.run(cfg2, straight, progress=False, plot=False)
     split = str(tmp_path / "split")
-    runner.run(_cfg(episodes=2), split, progress=False, plot=False)
-    runner.run(cfg4, split, resume=True, progress=False, plot=False)
+    runner.run(_cfg(episodes=1), split, progress=False, plot=False)
+    runner.run(cfg2, split, resume=True, progress=False, plot=False)
     a, b = _rows(straight), _rows(split)
-    assert len(a) == len(b) == 8
+    assert len(a) == len(b) == 4
     for ra, rb in zip(a, b, strict=True):
         ra.pop("wall_s"), rb.pop("wall_s")
         assert ra == rb
@@ -334,7 +338,8 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
 
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):
     out = str(tmp_path / "run")
-    cfg = C.replace(_cfg(episodes=3), train={"checkpoint_every": 2})
+    # State observations: test_resume_reproduces_the_uninterrupted_rows resumes a pixel run.
+    cfg = C.replace(_cfg(episodes=3, obs="state"), train={"checkpoint_every": 2})
     runner.run(cfg, out, progress=False, plot=False)
     # Simulate a crash after episode 3 was logged but before its checkpoint: drop checkpoint 3.
     ckpt_dir = os.path.join(out, "checkpoints")

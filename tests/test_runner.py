@@ -37,7 +37,10 @@ def test_time_limit_stops_at_a_chunk_boundary_with_a_checkpoint_and_resumes(tmp_
     from cmc_jax.checkpoint import Checkpointer
 
     out = str(tmp_path / "limited")
-    cfg = C.replace(_cfg(episodes=6), train={"episodes_per_chunk": 2, "checkpoint_every": 100})
+    # State observations: pixel runs' checkpoints resume in test_resume.
+    cfg = C.replace(
+        _cfg(episodes=6, obs="state"), train={"episodes_per_chunk": 2, "checkpoint_every": 100}
+    )
     # Any limit shorter than one chunk: the first chunk runs, then the prediction stops the run.
     summary = runner.run(cfg, out, progress=False, plot=False, time_limit_s=1e-6)
     assert summary["episodes"] == 2
@@ -60,7 +63,7 @@ def test_nan_guard_names_loss_episode_seed_and_keeps_last_good_checkpoint(
     monkeypatch.setattr(train.Program, "run_episode", poisoned)
     out = str(tmp_path / "nan")
     with pytest.raises(runner.RunError, match=r"critic_loss .* episode 2, seed 0"):
-        runner.run(_cfg(episodes=3), out, progress=False, plot=False)
+        runner.run(_cfg(episodes=3, obs="state"), out, progress=False, plot=False)
     from cmc_jax.checkpoint import Checkpointer
 
     assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 1
@@ -77,7 +80,7 @@ def test_nan_guard_without_checkpoints_does_not_promise_one():
 
 def test_plot_command_writes_a_png(tmp_path):
     out = str(tmp_path / "p")
-    runner.run(_cfg(episodes=2), out, progress=False, plot=True)
+    runner.run(_cfg(episodes=2, obs="state"), out, progress=False, plot=True)
     png = os.path.join(out, "plots", "learning_curve.png")
     assert os.path.getsize(png) > 10_000
     from experiments import plot

@@ -8,6 +8,7 @@ import os
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from cmc_jax import config as C
 from cmc_jax import runner, runs, train
@@ -50,6 +51,7 @@ def test_episode_program_is_traced_once(monkeypatch, fresh_programs):
     assert int(state.episode[0]) == 5
 
 
+@pytest.mark.xdist_group("ci_pixels")  # its map run is test_train's CACLA+CMC pixel program
 def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
     """lax.map over seeds (the CPU default) and vmap compute the same per-seed episodes; only the
     convolution kernels differ (grouped under vmap), so losses agree to float rounding."""
@@ -69,6 +71,9 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
             x, y = float(a[k]), float(b[k])
             assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
     assert runs.resolve_seed_axis("auto") == "map"  # pixels, on a CPU backend
+    # ... and 'auto' is the same compiled episode as the axis it resolves to.
+    program = train.make_program(_cfg())
+    assert runs.episode_fn(program, 1, "auto") is runs.episode_fn(program, 1, "map")
     assert runs.resolve_seed_axis("auto", "state") == "vmap"
     assert runs.resolve_seed_axis("auto", "pixels", "episode") == "map"  # still the CPU
 

@@ -11,7 +11,7 @@ SCRIPT = textwrap.dedent(
     import jax
     from cmc_jax import config as C, runner
     assert jax.local_device_count() == 2, jax.devices()
-    cfg = C.replace(C.ci(), train={"episodes": 2, "seeds": 4})
+    cfg = C.replace(C.ci(), train={"episodes": 1, "seeds": 4})  # episode 1 learns from step 8
     out = sys.argv[1]
     rows = {}
     for n in (1, 2):
@@ -43,7 +43,7 @@ def test_four_seeds_on_two_devices_match_one_device(tmp_path):
 
     rows = json.loads(proc.stdout.split("ROWS", 1)[1])
     one, two = rows["1"], rows["2"]
-    assert len(one) == len(two) == 8
+    assert len(one) == len(two) == 4
     assert "local device" in rows["error"]
     exact = ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext")
     for a, b in zip(one, two, strict=True):

@@ -46,20 +46,27 @@ COLUMNS = (
 
 
 # Each algo once; two of them from state vectors (the pixel path is the same encoder for all four,
-# and each pixel program costs the suite ~20 s of compiling).
+# and each pixel program costs the suite ~20 s of compiling). One episode: ci learns from its
+# step 8 on. CACLA+CMC on pixels is the program of test_resume's and test_runs' pixel runs: one
+# xdist worker (make test's --dist loadgroup) compiles it once for the three.
 @pytest.mark.parametrize(
     ("algo", "obs"),
-    [("ddpg", "pixels"), ("cacla", "state"), ("ddpg+cmc", "state"), ("cacla+cmc", "pixels")],
+    [
+        ("ddpg", "pixels"),
+        ("cacla", "state"),
+        ("ddpg+cmc", "state"),
+        pytest.param("cacla+cmc", "pixels", marks=pytest.mark.xdist_group("ci_pixels")),
+    ],
 )
 def test_each_algo_runs_with_finite_metrics_and_distinct_seeds(algo, obs, tmp_path):
     out = str(tmp_path / algo)
-    runner.run(_cfg(algo, obs=obs), out, progress=False, plot=False)
+    runner.run(_cfg(algo, episodes=1, obs=obs), out, progress=False, plot=False)
     rows = _rows(out)
-    assert len(rows) == 2 * 2  # episodes x seeds
+    assert len(rows) == 1 * 2  # episodes x seeds
     # The agent's columns come from its update (Program.metric_names); results/ and the
     # experiments read these, in this order.
     assert tuple(rows[0]) == ("episode", "seed", *COLUMNS, "wall_s")
-    assert train.make_program(_cfg(algo, obs=obs)).metric_names == COLUMNS
+    assert train.make_program(_cfg(algo, episodes=1, obs=obs)).metric_names == COLUMNS
     for r in rows:
         for k, v in r.items():
             assert np.isfinite(float(v)), (k, r)
@@ -110,7 +117,9 @@ def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
     target moves and the losses read 0 until the replay holds warmup_steps transitions, and the
     first episode after it does update. (Under vmap the cond is a select of both branches; the
     map-vs-vmap test above checks that the two give the same rows through a warm-up.)"""
-    cfg = C.replace(_cfg(episodes=2), agent={"warmup_steps": 11}, train={"seed_axis": "map"})
+    cfg = C.replace(
+        _cfg(episodes=2, obs="state"), agent={"warmup_steps": 11}, train={"seed_axis": "map"}
+    )
     prog = train.make_program(cfg)
     run = jax.jit(runs.over_seeds(prog, "map"))
     start = runs.init_seeds(prog, 0, 2)
