@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 
+from cmc_jax import config as C
 from experiments import bench
 from experiments.bench import flops_of
 
@@ -27,7 +28,9 @@ def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
     # The quick GPU suite measures the 5-seed rows before the 1-seed ones, in separate calls.
     monkeypatch.setattr(bench, "TRAIN_ROWS", {})
     monkeypatch.setattr(bench, "RESULT", {})
-    row = ("ci", "reach", {}, 10, "state")  # state: the ratio's bookkeeping needs no convs
+    # State (the ratio's bookkeeping needs no convs), and ci's own warm-up: the program of the
+    # other tests' ci state runs, whose compiled episode (in memory or on disk) serves here.
+    row = ("ci", "reach", {"warmup_steps": C.ci().agent.warmup_steps}, 10, "state")
     (two,) = bench.bench_train([row], (2,), 1)
     assert "cost_vs_1_seed" not in two
     (one,) = bench.bench_train([row], (1,), 1)
