@@ -217,9 +217,9 @@ def _make_env(task: str, values: tuple[tuple[str, Any], ...]) -> envs.Env:
 def env_fns(env: envs.Env) -> tuple[Callable, Callable]:
     """env.reset and env.step under jax.jit, one pair per env object. The episode calls these,
     so every program of one env traces MJX's reset and step once per process, not once per
-    program: they are ~70% of tracing a state episode (ci reach: a second program of the same
-    env traced in 1.7 s instead of 5.4 s, 2-core CPU, 2026-12-17). XLA inlines the calls; the
-    compiled episode is the same."""
+    program (ci reach state: a second program of the same env traces its episode in 0.85 s
+    instead of 5.4 s, 2-core CPU, 2026-12-17). XLA inlines the calls; the compiled episode runs
+    as fast as before (BENCHMARKS.md)."""
     return jax.jit(env.reset), jax.jit(env.step)
 
 
@@ -273,7 +273,6 @@ class Program:
     def init(self, key: jax.Array, hp: RunParams | None = None) -> TrainState:
         """A fresh run from key; `hp` its per-run values (default: the config's)."""
         k_agent, k_model, k_rng = jax.random.split(key, 3)
-        obs_spec = self.obs_spec
         a = self.cfg.agent
         hp = run_params(self.cfg) if hp is None else hp
         agent_state = agents.with_run_values(
@@ -284,7 +283,7 @@ class Program:
             model=model.init_state(self.latent_model, self.cfg.cmc, k_model, hp.lr_model),
             curiosity=curiosity.init(self.cfg.cmc),
             replay=replay.init(
-                a.replay_capacity, obs_spec.shape, obs_spec.dtype, self.env.action_size
+                a.replay_capacity, self.obs_spec.shape, self.obs_spec.dtype, self.env.action_size
             ),
             rng=k_rng,
             episode=jnp.zeros((), jnp.int32),

@@ -114,14 +114,14 @@ FRESH, AHEAD = "fresh", "fresh_ahead"
 ALGOS = ("cacla+cmc", "cacla")
 
 
-def fresh_dirs(out: str, alpha: float | None) -> dict[str, str]:
+def fresh_dirs(out: str, alpha: float) -> dict[str, str]:
     """The fresh runs of the pick `alpha`, per algo, where they have metrics: the pick's point of
     fresh/ (stage 3) or of fresh_ahead/ (--ahead), or fresh_<algo>/ (studies before stage 3 was
     one program)."""
     found = {}
     for algo in ALGOS:
-        point = [os.path.join(out, d, algo, f"plan_lr={alpha:g}") for d in (FRESH, AHEAD)]
-        for d in [os.path.join(out, f"fresh_{algo}"), *(point if alpha is not None else [])]:
+        points = [os.path.join(out, d, algo, f"plan_lr={alpha:g}") for d in (FRESH, AHEAD)]
+        for d in [os.path.join(out, f"fresh_{algo}"), *points]:
             if plotting.metrics_path(d) is not None:
                 found[algo] = d
                 break
@@ -161,7 +161,7 @@ def run_study(args) -> None:
     if not _done(tune, args.episodes):
         cfg = base_config(args.preset, args.task, args.episodes)
         # A study resumes with the grid it started with (VALUES may have grown since).
-        values = [v for v, _ in variant_dirs(tune)] if _has_sweep(tune) else VALUES[args.preset]
+        values = sweep_values(tune) if _has_sweep(tune) else VALUES[args.preset]
         runner.run(
             cfg,
             tune,
