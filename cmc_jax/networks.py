@@ -27,6 +27,7 @@ import chex
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from cmc_jax.config import AgentConfig, ConfigError
 
@@ -98,6 +99,84 @@ class StateEncoder(nn.Module):
         return nn.relu(nn.Dense(self.latent_dim)(x))
 
 
+def subpixel_kernel(kernel: jax.Array, stride: int) -> jax.Array:
+    """The kernel that computes nearest-neighbour upsampling by `stride` followed by a SAME conv
+    with `kernel` [k, k, C, F] as ONE conv at the low resolution, followed by depth-to-space.
+
+    Output pixel (s i + a, s j + b) of the upsampled conv reads input row s i + a + du - lo for
+    tap du (lo = (k - 1) // 2 is SAME's leading pad), which lies in low-resolution row
+    i + floor((a + du - lo) / s): so phase (a, b) is a conv of the low-resolution map whose taps
+    are sums of the taps of `kernel` that land on the same low-resolution pixel. Zero padding
+    agrees too (a high-resolution row is outside the image exactly when its low row is). Returns
+    [k', k', C, s * s * F], output channels ordered (a, b, f); pad the input by `subpixel_pads`.
+    """
+    k, s = kernel.shape[0], stride
+    lo = (k - 1) // 2
+    m = (np.arange(s)[:, None] + np.arange(k)[None, :] - lo) // s  # [phase, tap] -> low offset
+    m_min = int(m.min())
+    select = np.zeros((s, k, int(m.max()) - m_min + 1), np.float32)  # [phase, tap, low tap]
+    for a in range(s):
+        for du in range(k):
+            select[a, du, m[a, du] - m_min] = 1.0
+    w = jnp.einsum("aut,bvw,uvcf->twcabf", select, select, kernel)
+    kp, c, f = w.shape[0], kernel.shape[2], kernel.shape[3]
+    return w.reshape(kp, kp, c, s * s * f)
+
+
+def subpixel_pads(kernel_size: int, stride: int) -> tuple[int, int]:
+    """(before, after) padding of the low-resolution input for `subpixel_kernel`'s conv."""
+    lo = (kernel_size - 1) // 2
+    return (-((0 - lo) // stride), (stride - 1 + kernel_size - 1 - lo) // stride)
+
+
+def depth_to_space(x: jax.Array, s: int) -> jax.Array:
+    """[B, H, W, s * s * F] with channels ordered (a, b, f) -> [B, s H, s W, F]."""
+    b, h, w, c = x.shape
+    x = x.reshape(b, h, w, s, s, c // (s * s))
+    return x.transpose(0, 1, 3, 2, 4, 5).reshape(b, h * s, w * s, c // (s * s))
+
+
+class UpsampleConv(nn.Module):
+    """Nearest-neighbour upsampling by `stride`, then a k x k SAME conv: the decoder's 'repeat'.
+
+    Computed without the upsampled input: one conv at the low resolution with stride^2 times the
+    output channels (`subpixel_kernel`), then depth-to-space. Same function, same parameters
+    (a plain conv's kernel [k, k, C, F] and bias [F]) and same FLOPs as upsampling first, but the
+    input the conv reads (and its gradient writes) is stride^2 times smaller. Stride 1 is a
+    plain conv. `materialize=True` upsamples first instead (what 'repeat' did until 2026-12-17;
+    the benchmark's A/B and the exactness test use it).
+    """
+
+    features: int
+    kernel_size: int
+    stride: int
+    dtype: jnp.dtype = jnp.float32
+    materialize: bool = False
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        k, s = self.kernel_size, self.stride
+        kernel = self.param(
+            "kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features)
+        )
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        if s == 1 or self.materialize:
+            x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
+            w, pads, s = kernel, ((k - 1) // 2, k - 1 - (k - 1) // 2), 1
+        else:
+            w, pads = subpixel_kernel(kernel, s), subpixel_pads(k, s)
+        y = jax.lax.conv_general_dilated(
+            x.astype(self.dtype),
+            w.astype(self.dtype),
+            window_strides=(1, 1),
+            padding=(pads, pads),
+            dimension_numbers=("NHWC", "HWIO", "NHWC"),
+        )
+        if s != 1:
+            y = depth_to_space(y, s)
+        return y + bias.astype(self.dtype)
+
+
 class ConvDecoder(nn.Module):
     """g(phi | omega~): dense (ReLU) to the encoder's last feature map, then convs to the image.
 
@@ -115,6 +194,8 @@ class ConvDecoder(nn.Module):
     upsample: str = "transpose"
     output: str = "linear"
     """The last conv's activation: 'linear' (module docstring) or 'sigmoid' (the authors')."""
+    materialize: bool = False
+    """'repeat' only: build the upsampled map before each conv (UpsampleConv), for A/Bs."""
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
@@ -129,14 +210,16 @@ class ConvDecoder(nn.Module):
         n = len(self.encoder_strides)
         k = (self.kernel_size, self.kernel_size)
         for j, (f, s) in enumerate(zip(out_features, strides, strict=True)):
-            if s == 1:
+            if self.upsample == "repeat":
+                # Named as nn.Conv's own would be, so the parameters are those of a plain conv.
+                x = UpsampleConv(
+                    f, self.kernel_size, s, self.dtype, self.materialize, name=f"Conv_{j}"
+                )(x)
+            elif s == 1:
                 x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
             else:
-                if self.upsample == "repeat":
-                    x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
-                    x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
-                else:
-                    x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x)
+                x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x)
+            if s != 1:
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
             if j < len(out_features) - 1:
                 x = nn.relu(x)

@@ -21,6 +21,8 @@ Sections (see BENCHMARKS.md for the latest table):
 from __future__ import annotations
 
 import argparse
+import contextlib
+import dataclasses
 import datetime
 import functools
 import json
@@ -38,6 +40,7 @@ import numpy as np
 
 from cmc_jax import agents, envs, replay, runs, tasks, train
 from cmc_jax import config as C
+from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
 from cmc_jax.cmc import planner
 
@@ -312,17 +315,45 @@ def _decoder_grad(agent, p, phi):
     return jax.grad(lambda d: jnp.sum(agent.decode(p.replace(decoder=d), phi) ** 2))(p.decoder)
 
 
+MATERIALIZED = "repeat_materialized"
+"""bench_breakdown's name for the 'repeat' decoder computed the old way (upsample, then conv)."""
+
+
+@contextlib.contextmanager
+def _materialized_repeat():
+    """Agents built inside get 'repeat' decoders that build the upsampled map before each conv
+    (networks.UpsampleConv's materialize): the same network, for the A/B against depth-to-space."""
+    original = agents_common.make_networks
+
+    def make(*args, **kw):
+        nets = original(*args, **kw)
+        return dataclasses.replace(nets, decoder=nets.decoder.clone(materialize=True))
+
+    agents_common.make_networks = make
+    try:
+        yield
+    finally:
+        agents_common.make_networks = original
+
+
 def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) -> list[dict]:
     """One actor-critic update taken apart: encoder forward, encoder forward and
     backward, decoder forward and backward, the whole update; per compute dtype and decoder
-    upsampling. `hlo_dir`: also write the optimised HLO of each whole update there."""
+    upsampling (`MATERIALIZED`: 'repeat' computed by upsampling first). `hlo_dir`: also write
+    the optimised HLO of each whole update there."""
     out = []
     for name in presets:
         for dtype in dtypes:
             for up in upsamples:
-                _, _, agent, state, batch = _pixel_agent(
-                    name, batch_size=batch_size, compute_dtype=dtype, decoder_upsample=up
-                )
+                if up == MATERIALIZED and set(C.preset(name).agent.conv_strides) == {1}:
+                    continue  # nothing is upsampled: the same program as 'repeat'
+                with _materialized_repeat() if up == MATERIALIZED else contextlib.nullcontext():
+                    _, _, agent, state, batch = _pixel_agent(
+                        name,
+                        batch_size=batch_size,
+                        compute_dtype=dtype,
+                        decoder_upsample="repeat" if up == MATERIALIZED else up,
+                    )
                 phi = agent.encode(state.params, batch.obs)
                 p = state.params
 
@@ -537,8 +568,13 @@ def main(argv=None):
             hlo = os.path.join(os.path.dirname(os.path.abspath(a.out)), "hlo") if gpu else None
             # On a CPU the paper-sized update takes seconds: the fast preset at batch 16 there.
             presets, b = (("fast", "paper"), 256) if gpu else (("fast",), 16)
-            # Quick on a GPU: today's decoder only (the transposed one is the full suite's A/B).
-            ups = ("repeat",) if gpu and a.quick else ("transpose", "repeat")
+            # Quick on a GPU: the 'repeat' decoder by depth-to-space and by upsampling first (the
+            # transposed one is the full suite's A/B).
+            ups = (
+                (MATERIALIZED, "repeat")
+                if gpu and a.quick
+                else ("transpose", MATERIALIZED, "repeat")
+            )
             bench_breakdown(presets, ("float32", "bfloat16"), ups, b, hlo)
         elif section == "planner":
             bench_planner((1, 5, 256))

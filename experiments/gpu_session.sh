@@ -38,6 +38,9 @@
 #     runs (reach, 20K replays): one run, 20 under map and 20 under vmap, each with learning and
 #     acting only (warm-up never ends: under map its cond skips the updates; under vmap a cond
 #     becomes a select, so acting only is timed under map alone) -> ab19.json
+#   experiments/gpu_session.sh d2s OUT [SECONDS]   the decoder's depth-to-space conv against
+#     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256) -> d2s.json;
+#     `ab19d2s OUT AB_S D2S_S` runs ab19 then d2s in one command
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -124,6 +127,16 @@ for r in rows:
           round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('peak_device_gib'))
 " "$out/ab19.json" 2>&1 | quiet | tail -12
 }
+d2s() {  # $1: seconds; the depth-to-space decoder against upsampling first, fast, fp32 and bf16
+  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  timeout "$1" python -c "import json, sys; from experiments import bench
+rows = bench.bench_breakdown(('fast',), ('float32', 'bfloat16'), (bench.MATERIALIZED, 'repeat'))
+json.dump(rows, open(sys.argv[1], 'w'), indent=1)
+for r in rows:
+    print(r['compute_dtype'], r['decoder_upsample'], *(round(r[k + '_ms'], 3) for k in
+          ('encoder_forward', 'encoder_fwd_bwd', 'decoder_fwd_bwd', 'whole_update')))
+" "$out/d2s.json" 2>&1 | quiet | tail -8
+}
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
@@ -134,5 +147,7 @@ readings) bench "${3:-300}" readings norender ;;
 pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
 pixwatch) pixwatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
+d2s) d2s "${3:-200}" ;;
+ab19d2s) ab19 "${3:-380}"; d2s "${4:-180}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac

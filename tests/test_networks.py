@@ -11,6 +11,7 @@ from cmc_jax.networks import (
     ConvDecoder,
     ConvEncoder,
     StateEncoder,
+    UpsampleConv,
     conv_output_sizes,
     decoder_strides,
     make_networks,
@@ -57,6 +58,41 @@ def test_repeat_decoder_matches_a_numpy_reference():
         for j in range(6):
             ref[:, i, j] = np.einsum("nhwc,hwco->no", xp[:, i : i + 3, j : j + 3], k) + b
     np.testing.assert_allclose(out, ref[:, :5, :5], rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    "k,s,hw", [(3, 2, (11, 7)), (5, 3, (4, 6)), (4, 2, (5, 6)), (1, 2, (3, 3))]
+)
+def test_depth_to_space_conv_is_the_upsample_then_conv(k, s, hw):
+    """One low-resolution conv with s^2 x the channels, then depth-to-space (UpsampleConv), is
+    nearest-neighbour upsampling then a k x k SAME conv: same parameters, values and gradients."""
+    x = jax.random.normal(KEY, (2, *hw, 3))
+    fast, ref = UpsampleConv(5, k, s), UpsampleConv(5, k, s, materialize=True)
+    params = fast.init(KEY, x)
+    assert jax.tree.map(jnp.shape, params) == jax.tree.map(jnp.shape, ref.init(KEY, x))
+    params = jax.tree.map(lambda p: p + 0.1, params)  # a nonzero bias too
+    np.testing.assert_allclose(fast.apply(params, x), ref.apply(params, x), rtol=1e-5, atol=1e-5)
+    assert fast.apply(params, x).shape == (2, s * hw[0], s * hw[1], 5)
+
+    def grads(m):
+        return jax.grad(lambda p, x: jnp.sum(jnp.sin(m.apply(p, x))), argnums=(0, 1))(params, x)
+
+    for a, b in zip(jax.tree.leaves(grads(fast)), jax.tree.leaves(grads(ref)), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_fast_decoder_is_the_same_network_computed_either_way():
+    """fast's decoder (84 -> 11 x 11 x 32, three stride-2 'repeat' layers with crops): the
+    depth-to-space path gives the materialised one's image from the same parameters."""
+    cfg = config.fast().agent
+    nets = make_networks(cfg, (84, 84, 3), action_size=3)
+    phi = jax.random.normal(KEY, (2, cfg.latent_dim))
+    params = nets.decoder.init(KEY, phi)
+    ref = nets.decoder.clone(materialize=True)
+    assert jax.tree.map(jnp.shape, ref.init(KEY, phi)) == jax.tree.map(jnp.shape, params)
+    out = nets.decoder.apply(params, phi)
+    assert out.shape == (2, 84, 84, 3)
+    np.testing.assert_allclose(out, ref.apply(params, phi), rtol=1e-5, atol=1e-5)
 
 
 def test_paper_autoencoder_has_7_conv_and_2_dense_layers():
