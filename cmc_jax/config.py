@@ -186,7 +186,8 @@ class AgentConfig:
     """Std of the exploration noise N(0, sigma^2), in degrees (Algorithm 1 line 19: N(0, 1))."""
     decoder_upsample: Literal["repeat", "transpose"] = "repeat"
     """How the decoder g undoes a stride: 'repeat' (nearest-neighbour upsampling, then a stride-1
-    conv) or 'transpose' (a strided transposed conv). The paper does not say; 'repeat' is our
+    conv; computed as one low-resolution conv and depth-to-space, networks.UpsampleConv) or
+    'transpose' (a strided transposed conv). The paper does not say; 'repeat' is our
     default because the gradient of XLA's strided transposed conv is slow at fast's 32 channels,
     on the GPU and the CPU alike (BENCHMARKS.md, the decoder rows). The tiny ci preset (4
     channels) is faster with 'transpose' and uses it. Stride 1 (paper preset): no upsampling,
