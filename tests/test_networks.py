@@ -166,3 +166,38 @@ def test_bfloat16_convs_compute_in_bf16_and_stay_close_to_float32():
     assert 0 < rerr < 3e-2 * float(jnp.max(jnp.abs(r32)))
     text = jax.jit(n16.encoder.apply).lower(enc, obs).as_text()
     assert "bf16" in text
+
+
+def test_updates_with_the_depth_to_space_decoder_follow_the_materialised_one():
+    """Five actor-critic updates of the tiny fast pixel agent (stride-2 'repeat' layers, grasp's
+    64 x 32 image) on one minibatch, once per way of computing the decoder: the same losses and
+    parameters up to float rounding."""
+    import contextlib
+
+    from cmc_jax import agents
+    from experiments import bench
+
+    cfg = config.tiny(config.fast()).agent
+    assert cfg.decoder_upsample == "repeat" and set(cfg.conv_strides) == {2}
+    obs_shape = (32, 64, 3)
+    batch = bench._synthetic_batch(obs_shape, jnp.uint8, 3, 8, KEY)
+    out = {}
+    for name in (bench.MATERIALIZED, "repeat"):
+        materialized = bench._materialized_repeat() if name == bench.MATERIALIZED else None
+        with materialized or contextlib.nullcontext():
+            agent = agents.make_agent(cfg, obs_shape, jnp.uint8, 3)
+        state = agent.init(KEY)
+
+        def five(state, batch, agent=agent):
+            def body(s, _):
+                s, m = agent.update(s, batch, KEY)
+                return s, m["rec_loss"]
+
+            return jax.lax.scan(body, state, None, length=5)
+
+        out[name] = jax.jit(five)(state, batch)
+    (s_ref, rec_ref), (s_new, rec_new) = out[bench.MATERIALIZED], out["repeat"]
+    assert rec_ref[-1] < rec_ref[0]  # it learns
+    np.testing.assert_allclose(rec_new, rec_ref, rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(s_new.params), jax.tree.leaves(s_ref.params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
