@@ -568,13 +568,13 @@ def main(argv=None):
             hlo = os.path.join(os.path.dirname(os.path.abspath(a.out)), "hlo") if gpu else None
             # On a CPU the paper-sized update takes seconds: the fast preset at batch 16 there.
             presets, b = (("fast", "paper"), 256) if gpu else (("fast",), 16)
-            # Quick on a GPU: the 'repeat' decoder by depth-to-space and by upsampling first (the
-            # transposed one is the full suite's A/B).
-            ups = (
-                (MATERIALIZED, "repeat")
-                if gpu and a.quick
-                else ("transpose", MATERIALIZED, "repeat")
-            )
+            # Quick: on a GPU the 'repeat' decoder by depth-to-space and by upsampling first, on a
+            # CPU 'repeat' and 'transpose' (as before the depth-to-space change, so that the CPU
+            # quick suite keeps its time); the full suite has all three.
+            if a.quick:
+                ups = (MATERIALIZED, "repeat") if gpu else ("transpose", "repeat")
+            else:
+                ups = ("transpose", MATERIALIZED, "repeat")
             bench_breakdown(presets, ("float32", "bfloat16"), ups, b, hlo)
         elif section == "planner":
             bench_planner((1, 5, 256))
