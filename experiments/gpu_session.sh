@@ -40,7 +40,7 @@
 #     becomes a select, so acting only is timed under map alone) -> ab19.json
 #   experiments/gpu_session.sh d2s OUT [SECONDS]   the decoder's depth-to-space conv against
 #     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256) -> d2s.json;
-#     `ab19d2s OUT AB_S D2S_S` runs ab19 then d2s in one command
+#     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -148,6 +148,6 @@ pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
 pixwatch) pixwatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;
-ab19d2s) ab19 "${3:-380}"; d2s "${4:-180}" ;;
+d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
