@@ -180,9 +180,11 @@ class UpsampleConv(nn.Module):
 class ConvDecoder(nn.Module):
     """g(phi | omega~): dense (ReLU) to the encoder's last feature map, then convs to the image.
 
-    Strided layers are transposed convs (SAME gives size * stride) cropped to the size the encoder
-    saw at that depth, so the output is exactly `image_shape` for any H, W (e.g. 84 -> 42 -> 21 ->
-    11 -> 22 cropped to 21). The output conv is linear (module docstring). [B,L] -> [B,H,W,C].
+    Strided layers upsample by their stride, then crop to the size the encoder saw at that depth,
+    so the output is exactly `image_shape` for any H, W (e.g. 84 -> 42 -> 21 -> 11 -> 22 cropped
+    to 21): `upsample="transpose"` by a transposed conv (SAME gives size * stride), "repeat" by
+    nearest-neighbour upsampling and a conv (UpsampleConv, computed as one low-resolution conv
+    and depth-to-space). The output conv is linear (module docstring). [B,L] -> [B,H,W,C].
     """
 
     image_shape: tuple[int, int, int]
