@@ -17,12 +17,10 @@ sysdeps:
 	    libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 libopengl0 >/dev/null; \
 	fi
 
-# --no-compile: no .pyc for every module of every package up front (half the install's time:
-# 69 -> 31 s on the 2-core CPU, pip's cache warm); Python writes them for what it imports.
 $(STAMP): pyproject.toml
 	python3 -m venv .venv
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q --no-compile -e '.[dev,ecosystem]'
+	$(PY) -m pip install -q -e '.[dev,ecosystem]'
 	touch $(STAMP)
 
 # The first run a newcomer sees: DDPG+CMC on the reach task's state vector, dense reward, 300
