@@ -99,7 +99,7 @@ class StateEncoder(nn.Module):
         return nn.relu(nn.Dense(self.latent_dim)(x))
 
 
-def subpixel_kernel(kernel: jax.Array, stride: int) -> jax.Array:
+def subpixel_kernel(kernel: jax.Array, stride: int) -> tuple[jax.Array, tuple[int, int]]:
     """The kernel that computes nearest-neighbour upsampling by `stride` followed by a SAME conv
     with `kernel` [k, k, C, F] as ONE conv at the low resolution, followed by depth-to-space.
 
@@ -108,25 +108,20 @@ def subpixel_kernel(kernel: jax.Array, stride: int) -> jax.Array:
     i + floor((a + du - lo) / s): so phase (a, b) is a conv of the low-resolution map whose taps
     are sums of the taps of `kernel` that land on the same low-resolution pixel. Zero padding
     agrees too (a high-resolution row is outside the image exactly when its low row is). Returns
-    [k', k', C, s * s * F], output channels ordered (a, b, f); pad the input by `subpixel_pads`.
+    the kernel [k', k', C, s * s * F], output channels ordered (a, b, f), and the (before, after)
+    padding of the low-resolution input (the low offsets span -before .. after).
     """
     k, s = kernel.shape[0], stride
     lo = (k - 1) // 2
     m = (np.arange(s)[:, None] + np.arange(k)[None, :] - lo) // s  # [phase, tap] -> low offset
-    m_min = int(m.min())
-    select = np.zeros((s, k, int(m.max()) - m_min + 1), np.float32)  # [phase, tap, low tap]
+    m_min, m_max = int(m.min()), int(m.max())
+    select = np.zeros((s, k, m_max - m_min + 1), np.float32)  # [phase, tap, low tap]
     for a in range(s):
         for du in range(k):
             select[a, du, m[a, du] - m_min] = 1.0
     w = jnp.einsum("aut,bvw,uvcf->twcabf", select, select, kernel)
     kp, c, f = w.shape[0], kernel.shape[2], kernel.shape[3]
-    return w.reshape(kp, kp, c, s * s * f)
-
-
-def subpixel_pads(kernel_size: int, stride: int) -> tuple[int, int]:
-    """(before, after) padding of the low-resolution input for `subpixel_kernel`'s conv."""
-    lo = (kernel_size - 1) // 2
-    return (-((0 - lo) // stride), (stride - 1 + kernel_size - 1 - lo) // stride)
+    return w.reshape(kp, kp, c, s * s * f), (-m_min, m_max)
 
 
 def depth_to_space(x: jax.Array, s: int) -> jax.Array:
@@ -160,11 +155,13 @@ class UpsampleConv(nn.Module):
             "kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features)
         )
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
-        if s == 1 or self.materialize:
-            x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
-            w, pads, s = kernel, ((k - 1) // 2, k - 1 - (k - 1) // 2), 1
+        subpixel = s > 1 and not self.materialize
+        if subpixel:
+            w, pads = subpixel_kernel(kernel, s)
         else:
-            w, pads = subpixel_kernel(kernel, s), subpixel_pads(k, s)
+            if s > 1:
+                x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
+            w, pads = kernel, ((k - 1) // 2, k - 1 - (k - 1) // 2)  # SAME
         y = jax.lax.conv_general_dilated(
             x.astype(self.dtype),
             w.astype(self.dtype),
@@ -172,7 +169,7 @@ class UpsampleConv(nn.Module):
             padding=(pads, pads),
             dimension_numbers=("NHWC", "HWIO", "NHWC"),
         )
-        if s != 1:
+        if subpixel:
             y = depth_to_space(y, s)
         return y + bias.astype(self.dtype)
 
