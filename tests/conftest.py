@@ -17,11 +17,45 @@ import jax  # noqa: E402
 _CACHE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".cache", "jax")
 jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+# ... and the same cache for the processes the tests start (a CLI run, a 2-device child).
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
 
 import pytest  # noqa: E402
 
 from cmc_jax import train  # noqa: E402
+
+# The tests that take 20-50 s of the 2-core CPU, heaviest first (xdist group "ci_pixels" is one
+# worker's ~90 s). make test's two xdist workers take them first, so that the suite ends on
+# short tests on both workers instead of one worker finishing a long one alone (~40 s of wall
+# time at the end of the suite, 2026-12-17). Order only: every test still runs.
+HEAVY_FIRST = (
+    "tests/test_sharding.py",
+    "tests/test_resume.py::test_resume_reproduces",
+    "tests/test_runs.py::test_seed_axis_map",
+    "tests/test_train.py::test_each_algo",
+    "tests/test_sensitivity.py",
+    "tests/test_runner.py::test_a_mixed_sweep",
+    "tests/test_ecosystem.py::test_brax_sac",
+    "tests/test_ecosystem.py::test_brax_ppo",
+    "tests/test_bench.py::test_bench_train",
+    "tests/test_train.py::test_planner_diagnostics",
+    "tests/test_resume.py::test_sigkill",
+    "tests/test_runs.py::test_runs_inside",
+    "tests/test_train.py::test_per_step_phase",
+    "tests/test_grasp.py::test_scripted_grasp",
+    "tests/test_train.py::test_each_reading",
+)
+
+
+def pytest_collection_modifyitems(items):
+    def rank(item):
+        return next(
+            (i for i, p in enumerate(HEAVY_FIRST) if item.nodeid.startswith(p)), len(HEAVY_FIRST)
+        )
+
+    items.sort(key=rank)  # stable: collection order within a rank
 
 
 @pytest.fixture
