@@ -1,55 +1,71 @@
-"""Seeds split over devices: a 4-seed run on 2 (forced CPU) devices gives the rows of 1 device."""
+"""Seeds split over devices: a run on 2 (forced CPU) devices gives the rows of the same run on 1."""
 
+import csv
+import json
 import os
 import subprocess
 import sys
 import textwrap
 
+import jax
+import pytest
+
+from cmc_jax import config as C
+from cmc_jax import runner
+
+# test_train's CACLA+CMC pixel run (episode 1 learns from step 8 on): in this xdist group its
+# one-device program is compiled once for the four tests that run it, so only the child's
+# two-device program is new here (a second compile in the child was ~25 s of the suite).
+CFG = C.with_algo(C.replace(C.ci(), env={"obs": "pixels"}, train={"episodes": 1}), "cacla+cmc")
+
 SCRIPT = textwrap.dedent(
     """
-    import csv, json, sys
+    import json, sys
     import jax
     from cmc_jax import config as C, runner
     assert jax.local_device_count() == 2, jax.devices()
-    cfg = C.replace(C.ci(), train={"episodes": 1, "seeds": 4})  # episode 1 learns from step 8
-    out = sys.argv[1]
-    rows = {}
-    for n in (1, 2):
-        d = f"{out}/d{n}"
-        runner.run(cfg, d, progress=False, plot=False, devices=n)
-        with open(f"{d}/metrics.csv") as f:
-            rows[n] = list(csv.DictReader(f))
+    cfg = runner.config_from_dict(json.loads(sys.argv[2]))
+    runner.run(cfg, sys.argv[1], progress=False, plot=False, devices=2)
     try:
         runner.num_devices(4, 3)
     except runner.RunError as e:
-        rows["error"] = str(e)
-    print("ROWS" + json.dumps(rows))
+        print("ERROR" + str(e))
     """
 )
 
 
-def test_four_seeds_on_two_devices_match_one_device(tmp_path):
+def _rows(out):
+    with open(os.path.join(out, "metrics.csv"), newline="") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.mark.xdist_group("ci_pixels")
+def test_seeds_on_two_devices_match_one_device(tmp_path):
+    one_dir, two_dir = str(tmp_path / "d1"), str(tmp_path / "d2")
     flags = f"--xla_force_host_platform_device_count=2 {os.environ.get('XLA_FLAGS', '')}"
     env = {**os.environ, "XLA_FLAGS": flags}
+    with open(tmp_path / "cfg.json", "w") as f:
+        json.dump(runner.config_to_dict(CFG), f)
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, str(tmp_path)],
+        [sys.executable, "-c", SCRIPT, two_dir, (tmp_path / "cfg.json").read_text()],
         env=env,
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
-    import json
-
-    rows = json.loads(proc.stdout.split("ROWS", 1)[1])
-    one, two = rows["1"], rows["2"]
-    assert len(one) == len(two) == 4
-    assert "local device" in rows["error"]
+    assert "local device" in proc.stdout.split("ERROR", 1)[1]
+    assert jax.local_device_count() == 1
+    runner.run(CFG, one_dir, progress=False, plot=False)
+    one, two = _rows(one_dir), _rows(two_dir)
+    # One seed a device: device 1's rows must be seed 1's, computed from seed 1's keys.
+    assert len(one) == len(two) == CFG.train.seeds == 2
     exact = ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext")
     for a, b in zip(one, two, strict=True):
         for k in exact:
             assert a[k] == b[k], (k, a, b)
-        # XLA's CPU kernels at batch 4 and batch 2 round differently in the last bits.
+        # XLA's CPU kernels at batch 2 and batch 1 round differently in the last bits.
         for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error", "lp"):
             x, y = float(a[k]), float(b[k])
             assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
+    assert float(two[1]["critic_loss"]) > 0 and one[0]["critic_loss"] != one[1]["critic_loss"]
