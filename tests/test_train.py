@@ -87,6 +87,7 @@ def test_each_algo_runs_with_finite_metrics_and_distinct_seeds(algo, obs, tmp_pa
     assert os.path.exists(os.path.join(out, "config.json"))
 
 
+@pytest.mark.xdist_group("ci_state_k0")  # its K = 0 run is test_plan_diag's training run
 def test_planner_diagnostics_measure_the_plans_change(tmp_path):
     """A plan that does not move (K = 0 gradient steps, or steps of alpha 0) is the actor's
     proposal: no shift, no gain. K > 0 steps of alpha > 0 move it. Model-free runs log zeros.
@@ -186,9 +187,11 @@ def _state_after_one_episode(cfg):
 
 def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     """Algorithm 1 lines 25-26: U actor-critic updates, then theta' <- tau theta + (1-tau) theta'
-    once, whatever U is."""
+    once, whatever U is. Both readings' phases learn from the same state (the update count and
+    the target rule shape the phase only, not the state it starts from)."""
     cfg = C.replace(C.ci(), env={"obs": "state"}, agent={"updates_per_step": 3})
-    prog, state = _state_after_one_episode(cfg)
+    _, state = _state_after_one_episode(C.replace(cfg, agent={"updates_per_step": 2}))
+    prog = train.make_program(cfg)
     new, _ = jax.jit(prog._learn)(state, jax.random.PRNGKey(7))
     tau = cfg.agent.tau
     assert int(new.agent.steps) - int(state.agent.steps) == 3
@@ -196,13 +199,11 @@ def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     expected = jax.tree.map(lambda t, o: tau * o + (1 - tau) * t, state.agent.target_params, online)
     _leaves_close(new.agent.target_params, expected)
     # The old reading (after every gradient step) moves them three times: a different target.
-    old = C.replace(cfg, agent={"target_update": "per_gradient_step"})
-    prog_old, state_old = _state_after_one_episode(old)
-    new_old, _ = jax.jit(prog_old._learn)(state_old, jax.random.PRNGKey(7))
+    prog_old = train.make_program(C.replace(cfg, agent={"target_update": "per_gradient_step"}))
+    new_old, _ = jax.jit(prog_old._learn)(state, jax.random.PRNGKey(7))
+    assert int(new_old.agent.steps) - int(state.agent.steps) == 3
     online_old = new_old.agent.params.replace(decoder=None)
-    once = jax.tree.map(
-        lambda t, o: tau * o + (1 - tau) * t, state_old.agent.target_params, online_old
-    )
+    once = jax.tree.map(lambda t, o: tau * o + (1 - tau) * t, state.agent.target_params, online_old)
     diffs = [
         float(jnp.max(jnp.abs(x - y)))
         for x, y in zip(
@@ -262,12 +263,13 @@ def test_authors_schedule_learns_once_per_episode_from_the_first_one_on():
 
 PRESET_CASES = [
     ("authors", "reach", "pixels"),
-    ("authors", "reach", "state"),
     ("authors", "grasp", "pixels"),
     ("authors", "grasp", "state"),
-    ("paper", "reach", "state"),
     ("paper", "grasp", "state"),
 ]
+"""Reach from state vectors is no case here: paper's is ci's own (ci = tiny(paper()); state
+ignores the decoder), which most tests of the suite run, and the authors' is the runner's
+program in test_sensitivity and the phase tests' above."""
 
 
 @pytest.mark.parametrize(("preset", "task", "obs"), PRESET_CASES)
