@@ -17,7 +17,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-from cmc_jax import compat, envs, runner, tasks  # noqa: E402
+from cmc_jax import compat, envs, tasks  # noqa: E402
 from cmc_jax import config as C  # noqa: E402
 
 CARTPOLE = "playground:CartpoleBalance"
@@ -140,16 +140,19 @@ def _brax_trainer_metrics(train_fn, env, num_timesteps, **kw):
     )
     assert [step for step, _ in reports] == [num_timesteps]  # one report, after all the env steps
     metrics = reports[0][1]
-    assert 0 < metrics["eval/avg_episode_length"] <= T_TRAIN
-    for k in ("eval/episode_reward", "eval/episode_success", "eval/episode_distance"):
-        assert np.isfinite(metrics[k]), (k, metrics)
+    if kw.get("run_evals", True):  # the report holds the evaluator's episodes of our env
+        assert 0 < metrics["eval/avg_episode_length"] <= T_TRAIN
+        for k in ("eval/episode_reward", "eval/episode_success", "eval/episode_distance"):
+            assert np.isfinite(metrics[k]), (k, metrics)
     for leaf in jax.tree.leaves(params):
         assert np.isfinite(np.asarray(leaf)).all()
     return metrics, params
 
 
 def test_brax_ppo_trains_on_reach_state():
-    """Brax's own PPO on our state reach: 5 updates of 40 env steps, 8-unit networks."""
+    """Brax's own PPO on our state reach: 5 updates of 40 env steps, 8-unit networks. No eval
+    episodes (their unroll is one more compile of our env, ~7 s of the suite): SAC's run and
+    test_brax_evaluator_runs_our_env_through_playground_wrapper evaluate."""
     pytest.importorskip("brax")
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
@@ -164,6 +167,7 @@ def test_brax_ppo_trains_on_reach_state():
         num_minibatches=2,
         num_updates_per_batch=1,
         use_pmap_on_reset=False,
+        run_evals=False,
         network_factory=functools.partial(
             ppo_networks.make_ppo_networks,
             policy_hidden_layer_sizes=(8,),
@@ -268,32 +272,22 @@ def test_playground_names_and_arguments_are_checked():
     assert C.EnvConfig(task=CARTPOLE, obs="state").task == CARTPOLE
 
 
-def test_cli_trains_ddpg_on_a_playground_task(tmp_path):
+def test_cli_trains_on_a_playground_task(tmp_path):
+    """The command line (so the runner) on a Playground task: CACLA without CMC, 3 episodes of
+    2 seeds (one run: the actor rule and CMC are task-independent, and a second run of the
+    trainer on the same task was ~17 s of the suite)."""
     pytest.importorskip("mujoco_playground")
     from experiments import run
 
-    out = str(tmp_path / "ddpg")
+    out = str(tmp_path / "cacla")
     run.main(
-        f"--task {CARTPOLE} --obs state --algo ddpg --preset ci --episodes 3 --seeds 2 "
+        f"--task {CARTPOLE} --obs state --algo cacla --preset ci --episodes 3 --seeds 2 "
         f"--out {out} --no-progress".split()
     )
-    _assert_finite_rows(_rows(out), 3 * 2)
-
-
-def test_runner_trains_cacla_on_a_playground_task(tmp_path):
-    pytest.importorskip("mujoco_playground")
-    cfg = C.replace(
-        C.ci(),
-        env={"task": CARTPOLE, "obs": "state"},
-        agent={"actor": "cacla"},
-        cmc={"enabled": False},
-        train={"episodes": 2},
-    )
-    out = str(tmp_path / "cacla")
-    runner.run(cfg, out, progress=False, plot=False)
     rows = _rows(out)
-    _assert_finite_rows(rows, 2 * 2)
+    _assert_finite_rows(rows, 3 * 2)
     assert float(rows[-1]["critic_loss"]) > 0.0  # learning started (warm-up is 8 steps)
+    assert all(float(r["planner_fraction"]) == 0.0 for r in rows)
 
 
 # -- one world as a gymnasium.Env -----------------------------------------------------------------

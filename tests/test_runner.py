@@ -195,12 +195,9 @@ def test_a_mixed_sweep_gives_each_run_the_rows_it_has_alone(tmp_path):
     runner.run(cfg, root, progress=False, plot=False, sweep=sweep)
     names = [n for n, _ in runner.sweep_variants(cfg, sweep)]
     assert names[0] == os.path.join("ddpg", "dense", "plan_lr=0.01") and len(names) == 8
-    # Both actor rules, CMC off and on, both rewards and both alphas, in two programs alone.
-    for algo, reward, alpha in (
-        ("ddpg", "dense", 0.01),
-        ("cacla+cmc", "sparse", 0.01),
-        ("cacla+cmc", "sparse", 3.0),
-    ):
+    # Both actor rules, CMC off and on, both rewards and an alpha other than the base's, alone
+    # (alphas alone: test_runs' test_runs_inside_a_sweep_equal_the_same_runs_alone).
+    for algo, reward, alpha in (("ddpg", "dense", 0.01), ("cacla+cmc", "sparse", 3.0)):
         alone = str(tmp_path / f"{algo}_{reward}_{alpha}")
         one = C.replace(C.with_algo(cfg, algo), env={"reward": reward}, cmc={"plan_lr": alpha})
         runner.run(one, alone, progress=False, plot=False)
