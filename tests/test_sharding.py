@@ -1,6 +1,5 @@
 """Seeds split over devices: a run on 2 (forced CPU) devices gives the rows of the same run on 1."""
 
-import csv
 import json
 import os
 import subprocess
@@ -11,7 +10,7 @@ import jax
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import runner
+from cmc_jax import plotting, runner
 
 # test_train's CACLA+CMC pixel run (episode 1 learns from step 8 on): in this xdist group its
 # one-device program is compiled once for the four tests that run it, so only the child's
@@ -22,7 +21,7 @@ SCRIPT = textwrap.dedent(
     """
     import json, sys
     import jax
-    from cmc_jax import config as C, runner
+    from cmc_jax import runner
     assert jax.local_device_count() == 2, jax.devices()
     cfg = runner.config_from_dict(json.loads(sys.argv[2]))
     runner.run(cfg, sys.argv[1], progress=False, plot=False, devices=2)
@@ -34,20 +33,13 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def _rows(out):
-    with open(os.path.join(out, "metrics.csv"), newline="") as f:
-        return list(csv.DictReader(f))
-
-
 @pytest.mark.xdist_group("ci_pixels")
 def test_seeds_on_two_devices_match_one_device(tmp_path):
     one_dir, two_dir = str(tmp_path / "d1"), str(tmp_path / "d2")
     flags = f"--xla_force_host_platform_device_count=2 {os.environ.get('XLA_FLAGS', '')}"
     env = {**os.environ, "XLA_FLAGS": flags}
-    with open(tmp_path / "cfg.json", "w") as f:
-        json.dump(runner.config_to_dict(CFG), f)
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, two_dir, (tmp_path / "cfg.json").read_text()],
+        [sys.executable, "-c", SCRIPT, two_dir, json.dumps(runner.config_to_dict(CFG))],
         env=env,
         capture_output=True,
         text=True,
@@ -57,7 +49,7 @@ def test_seeds_on_two_devices_match_one_device(tmp_path):
     assert "local device" in proc.stdout.split("ERROR", 1)[1]
     assert jax.local_device_count() == 1
     runner.run(CFG, one_dir, progress=False, plot=False)
-    one, two = _rows(one_dir), _rows(two_dir)
+    one, two = plotting.read_rows(one_dir), plotting.read_rows(two_dir)
     # One seed a device: device 1's rows must be seed 1's, computed from seed 1's keys.
     assert len(one) == len(two) == CFG.train.seeds == 2
     exact = ("episode", "seed", "env_steps", "success", "planner_fraction", "return_ext")

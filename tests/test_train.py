@@ -189,8 +189,9 @@ def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     """Algorithm 1 lines 25-26: U actor-critic updates, then theta' <- tau theta + (1-tau) theta'
     once, whatever U is. Both readings' phases learn from the same state (the update count and
     the target rule shape the phase only, not the state it starts from)."""
-    cfg = C.replace(C.ci(), env={"obs": "state"}, agent={"updates_per_step": 3})
-    _, state = _state_after_one_episode(C.replace(cfg, agent={"updates_per_step": 2}))
+    base = C.replace(C.ci(), env={"obs": "state"})
+    cfg = C.replace(base, agent={"updates_per_step": 3})
+    _, state = _state_after_one_episode(base)
     prog = train.make_program(cfg)
     new, _ = jax.jit(prog._learn)(state, jax.random.PRNGKey(7))
     tau = cfg.agent.tau
