@@ -265,6 +265,58 @@ def orderings(budget: str, root: str) -> str:
     return "\n".join(lines) if len(lines) > 2 else ""
 
 
+def horizon_runs(budget: str, root: str) -> dict[int, dict]:
+    """Figure 10's runs that exist, each cut to the episodes all of them have (H = 3 is figure
+    8's CACLA+CMC run, which may have run longer): horizons compare at one length."""
+    runs = {}
+    for h in HORIZONS:
+        d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
+        if _has_run(d):
+            runs[h] = plotting.load_run(d)
+    if len(runs) < 2:
+        return {}
+    n = min(len(r["episodes"]) for r in runs.values())
+    return {
+        h: {**r, "episodes": r["episodes"][:n], "data": {k: v[:n] for k, v in r["data"].items()}}
+        for h, r in runs.items()
+    }
+
+
+def horizons(budget: str, root: str) -> str:
+    """Markdown table of figure 10: each horizon's reward and success over the last 10% of the
+    episodes all horizons have, the planner's share and shift, and the paper's claim "H = 3 is
+    best" tested against each other horizon (one-sided exact permutation over seeds)."""
+    runs = horizon_runs(budget, root)
+    if not runs:
+        return ""
+    lines = [
+        "| H | reward, mean ± std over seeds | reward per seed | success | planner share "
+        "| plan_shift | H = 3 - H [95% bootstrap CI] | p (H = 3 > H) | episodes |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    best = tail_per_seed(runs[3], "return_ext") if 3 in runs else None
+
+    def mean_of(r, m, fmt):
+        return fmt.format(tail_per_seed(r, m).mean()) if m in r["data"] else "-"
+
+    for h, r in runs.items():
+        rew = tail_per_seed(r, "return_ext")
+        vs = "-", "-"
+        if best is not None and h != 3:
+            lo, hi = stats.bootstrap_ci(best, rew)
+            vs = (
+                f"{best.mean() - rew.mean():+.2f} [{lo:+.2f}, {hi:+.2f}]",
+                stats.format_p(stats.permutation_p(best, rew)),
+            )
+        lines.append(
+            f"| {h} | {rew.mean():.2f} ± {rew.std():.2f} | {' '.join(f'{x:.2f}' for x in rew)} "
+            f"| {mean_of(r, 'success', '{:.2f}')} | {mean_of(r, 'planner_fraction', '{:.2f}')} "
+            f"| {mean_of(r, 'plan_shift', '{:.3f}')} | {vs[0]} | {vs[1]} "
+            f"| {len(r['episodes'])} |"
+        )
+    return "\n".join(lines)
+
+
 DIAGNOSTICS = ("planner_fraction", "plan_shift", "plan_gain", "lp", "r_int_abs", "model_error")
 """What the CMC parts did, as metrics.csv logs them (train.EPISODE_METRICS): the planner's share
 of the steps, how far and how much (in predicted reward) planning moved the actor's action,
@@ -302,12 +354,8 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
     import matplotlib.pyplot as plt
 
     if figure == "10":
-        dirs = [run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h) for h in HORIZONS]
         fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
-        for h, d in zip(HORIZONS, dirs, strict=True):
-            if not _has_run(d):
-                continue
-            r = plotting.load_run(d)
+        for h, r in horizon_runs(budget, root).items():
             plotting._band(
                 ax,
                 r["episodes"],
@@ -384,16 +432,9 @@ def table(budget: str, root: str) -> str:
             f"({seeds} seeds) | {' '.join(f'{x:.2f}' for x in f['success'])} "
             f"| {f['episodes']} ({f['warmup']}) | {f['wall_s']:.0f} | {_device_of(d)} |"
         )
-    for h in HORIZONS:
-        d = run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h)
-        if h != 3 and _has_run(d):
-            f = final_reward(d)
-            lines.append(
-                f"| 10 | grasp | sparse | cacla+cmc H={h} | H=3 best, 4-5 close "
-                f"| {f['mean']:.2f} ± {f['std']:.2f} "
-                f"| {' '.join(f'{x:.2f}' for x in f['success'])} | {f['episodes']} ({f['warmup']}) "
-                f"| {f['wall_s']:.0f} | {_device_of(d)} |"
-            )
+    hz = horizons(budget, root)
+    if hz:
+        lines += ["", "Figure 10, the planning horizon (CACLA+CMC, sparse grasp):", "", hz]
     order = orderings(budget, root)
     if order:
         lines += ["", "CMC against the same actor rule without it, over seeds:", "", order]
@@ -408,6 +449,13 @@ def table(budget: str, root: str) -> str:
     return "\n".join(lines)
 
 
+def _int_list(flag: str, text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(v) for v in text.split(","))
+    except ValueError:
+        raise SystemExit(f"{flag}: comma-separated integers, got {text!r}") from None
+
+
 def selected_jobs(a: argparse.Namespace) -> list[tuple[C.Config, str]]:
     """The figure's (config, run directory) pairs that --only, --algos and --episodes leave."""
     settings = a.only.split(",") if a.only else None
@@ -417,8 +465,15 @@ def selected_jobs(a: argparse.Namespace) -> list[tuple[C.Config, str]]:
             C.algo_fields(name)  # the config's own check of a shortcut name
         except C.ConfigError as e:
             raise SystemExit(f"--algos: {e}") from None
+    horizons = _int_list("--horizons", a.horizons) if a.horizons else None
+    if horizons and a.figure != "10":
+        raise SystemExit("--horizons: only figure 10 varies the horizon")
+    if horizons and not set(horizons) <= set(HORIZONS):
+        raise SystemExit(f"--horizons: figure 10's horizons are {HORIZONS}, got {horizons}")
     todo = []
     for cfg, out in jobs(a.figure, a.budget, a.root):
+        if horizons and cfg.cmc.horizon not in horizons:
+            continue
         if settings and f"{cfg.env.task}_{cfg.env.reward}" not in settings:
             continue
         if algos and C.algo_name(cfg) not in algos:
@@ -445,6 +500,12 @@ def main(argv=None):
         default=None,
         help="comma-separated algos to run (default: all four; e.g. cacla,cacla+cmc, the pair a "
         "claim is about, when time allows only two)",
+    )
+    p.add_argument(
+        "--horizons",
+        default=None,
+        help="figure 10 only: comma-separated horizons to run (default: 1,2,3,4,5; e.g. 1,2,4,5 "
+        "when H = 3 is figure 8's CACLA+CMC run, already there)",
     )
     p.add_argument("--no-run", action="store_true", help="only plot and tabulate existing runs")
     p.add_argument("--episodes", type=int, default=None, help="override the budget's episodes")

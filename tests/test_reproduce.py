@@ -188,7 +188,7 @@ def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
 def test_only_algos_and_episodes_select_the_figures_runs(tmp_path):
     def args(**kw):
         base = {"figure": "8", "budget": "state", "root": str(tmp_path), "only": None}
-        return argparse.Namespace(**{**base, "algos": None, "episodes": None, **kw})
+        return argparse.Namespace(**{**base, "algos": None, "episodes": None, "horizons": None, **kw})
 
     assert len(reproduce.selected_jobs(args())) == 8
     todo = reproduce.selected_jobs(args(only="grasp_dense", algos="cacla,cacla+cmc", episodes=7))
@@ -203,6 +203,33 @@ def test_only_algos_and_episodes_select_the_figures_runs(tmp_path):
     ]
     with pytest.raises(SystemExit, match="unknown algo 'sac'"):
         reproduce.selected_jobs(args(algos="cacla,sac"))
+    # Figure 10 without H = 3, which is figure 8's CACLA+CMC run.
+    ten = reproduce.selected_jobs(args(figure="10", horizons="1,2,4,5"))
+    assert [c.cmc.horizon for c, _ in ten] == [1, 2, 4, 5]
+    for bad, why in (("3,7", "horizons are"), ("1,x", "integers")):
+        with pytest.raises(SystemExit, match=why):
+            reproduce.selected_jobs(args(figure="10", horizons=bad))
+    with pytest.raises(SystemExit, match="only figure 10"):
+        reproduce.selected_jobs(args(horizons="1"))
+
+
+def test_horizons_compare_at_the_length_all_of_them_have(tmp_path):
+    root = str(tmp_path)
+    d = lambda h: reproduce.run_dir(root, "state", "grasp", "sparse", "cacla+cmc", h)  # noqa: E731
+    assert reproduce.horizons("state", root) == ""  # no runs
+    _fake_run(d(3), "cacla+cmc", 200, seeds=3)  # figure 8's run, longer
+    assert reproduce.horizons("state", root) == ""  # one horizon compares with nothing
+    _fake_run(d(1), "cacla+cmc", 100, seeds=3)
+    runs = reproduce.horizon_runs("state", root)
+    assert sorted(runs) == [1, 3] and all(len(r["episodes"]) == 100 for r in runs.values())
+    # Both cut to episodes 1..100: the last 10 are 91..100, reward 95.5 x (seed + 1) in each, so
+    # the two horizons are equal. Of the 20 splits of the 6 seeds, 8 tie (one seed of each value
+    # on each side) and half of the other 12 favour H = 3: p = (8 + 6) / 20.
+    rows = reproduce.horizons("state", root).splitlines()[2:]
+    assert [r.split(" | ")[0] for r in rows] == ["| 1", "| 3"]
+    assert "191.00 ± 77.98" in rows[0] and "+0.00 [" in rows[0] and "| 0.700 | 100 |" in rows[0]
+    assert rows[1].endswith("| - | - | 100 |")  # H = 3 against itself: nothing
+    assert "Figure 10, the planning horizon" in reproduce.table("state", root)
 
 
 def test_a_settings_four_algos_run_as_one_program_into_the_run_dirs(tmp_path, monkeypatch):
