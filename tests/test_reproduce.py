@@ -188,7 +188,9 @@ def test_budgets_configs_and_the_runs_each_figure_needs(tmp_path):
 def test_only_algos_and_episodes_select_the_figures_runs(tmp_path):
     def args(**kw):
         base = {"figure": "8", "budget": "state", "root": str(tmp_path), "only": None}
-        return argparse.Namespace(**{**base, "algos": None, "episodes": None, "horizons": None, **kw})
+        return argparse.Namespace(
+            **{**base, "algos": None, "episodes": None, "horizons": None, **kw}
+        )
 
     assert len(reproduce.selected_jobs(args())) == 8
     todo = reproduce.selected_jobs(args(only="grasp_dense", algos="cacla,cacla+cmc", episodes=7))
