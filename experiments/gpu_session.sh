@@ -39,7 +39,8 @@
 #     acting only (warm-up never ends: under map its cond skips the updates; under vmap a cond
 #     becomes a select, so acting only is timed under map alone) -> ab19.json
 #   experiments/gpu_session.sh d2s OUT [SECONDS]   the decoder's depth-to-space conv against
-#     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256) -> d2s.json;
+#     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256), then the authors'
+#     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
@@ -130,7 +131,7 @@ for r in rows:
 d2s() {  # $1: seconds; the depth-to-space decoder against upsampling first, fast, fp32 and bf16
   nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
   timeout "$1" python -c "import json, sys; from experiments import bench
-rows = bench.bench_breakdown(('fast',), ('float32', 'bfloat16'), (bench.MATERIALIZED, 'repeat'))
+rows = bench.bench_breakdown(('fast', 'authors'), ('float32', 'bfloat16'), (bench.MATERIALIZED, 'repeat'))
 json.dump(rows, open(sys.argv[1], 'w'), indent=1)
 for r in rows:
     print(r['compute_dtype'], r['decoder_upsample'], *(round(r[k + '_ms'], 3) for k in
