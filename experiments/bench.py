@@ -43,9 +43,13 @@ from cmc_jax import config as C
 from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
 from cmc_jax.cmc import planner
+from experiments import floors
 
 RESULT: dict = {}
 OUT_PATH: str | None = None
+LIMITS: dict | None = None
+"""The device's measured matmul rates, bandwidth and launch latency (floors.machine_limits), set
+by main(): each row then carries its floor (floors.row_floor) and its time as a multiple of it."""
 TRAIN_ROWS: dict[tuple, list[dict]] = {}
 """bench_train's recorded rows by (preset, task, agent overrides, T): a 1-seed row and the
 multi-seed rows of the same run give cost_vs_1_seed whichever call measured them first."""
@@ -154,7 +158,7 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
                     return s.reward, checksums
 
                 keys = jax.random.split(jax.random.PRNGKey(0), b)
-                c, t, _ = timed(rollout, keys, repeats=3)
+                c, t, compiled = timed(rollout, keys, repeats=3)
                 row = {
                     "task": task,
                     "pixels": pixels,
@@ -162,6 +166,8 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
                     "steps_per_s": b * steps / t,
                     "ms_per_step": 1e3 * t / steps,
                     "compile_s": c,
+                    # for `steps` steps; pixels: the host's rendering is not in the floor
+                    **floors.row_floor(compiled, rollout, (keys,), t, LIMITS),
                 }
                 same = (r for r in out if r["task"] == task and r["batch"] == b and not r["pixels"])
                 base = next(same, None)
@@ -225,7 +231,10 @@ def bench_updates(
             c, t, compiled = timed(ac, state, batch)
             # The same n updates from the same start: how far bf16 moves the losses.
             losses[dtype] = np.asarray(compiled(state, batch)[1])
-            flops = flops_of(ac, state, batch) / n
+            # One update's FLOPs: XLA's cost analysis (flops_of) counts a scan's body once, so
+            # flops_of(ac) / n was n times too few (fixed 2026-12-18; BENCHMARKS.md's MFU
+            # figures came from bench_breakdown's loop-free count and are not affected).
+            flops = flops_of(agent.update, state, batch, jax.random.PRNGKey(0))
             row = {
                 "preset": name,
                 "what": "actor-critic update",
@@ -238,6 +247,8 @@ def bench_updates(
                 "mfu_vs_measured_matmul": flops * n / t / peak if peak else None,
                 "peak_is": dtype_name,
                 "compile_s": c,
+                # the floor of the timed call: the scan of n updates
+                **floors.row_floor(compiled, ac, (state, batch), t, LIMITS, dtype),
             }
             if dtype != "float32" and "float32" in losses:
                 ref = losses["float32"]
@@ -372,6 +383,8 @@ def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) ->
                     c, t, compiled = timed(fn, *args, repeats=10)
                     row[f"{part}_ms"] = 1e3 * t
                     row[f"{part}_gflop"] = flops_of(fn, *args) / 1e9
+                    fl = floors.row_floor(compiled, fn, args, t, LIMITS, dtype)
+                    row.update({f"{part}_{k}": v for k, v in fl.items()})
                     if hlo_dir and part == "whole_update":
                         os.makedirs(hlo_dir, exist_ok=True)
                         path = os.path.join(hlo_dir, f"update_{name}_{dtype}_{up}.hlo.txt")
@@ -452,8 +465,9 @@ def bench_planner(batches) -> list[dict]:
     out = []
     for b in batches:
         phi = jax.random.normal(jax.random.PRNGKey(2), (b, 32))
-        c, t, _ = timed(jax.vmap(one), phi, repeats=20)
+        c, t, compiled = timed(jax.vmap(one), phi, repeats=20)
         row = {"batch": b, "H": 3, "K": 10, "ms_per_call": 1e3 * t, "compile_s": c}
+        row.update(floors.row_floor(compiled, jax.vmap(one), (phi,), t, LIMITS))
         out.append(record("planner", row))
     return out
 
@@ -508,6 +522,8 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 "replay_bytes_per_transition": _replay_bytes(state)
                 / seeds
                 / cfg.agent.replay_capacity,
+                # pixels: the host's rendering is not in the floor
+                **floors.row_floor(fn_c, fn, (state,), t, LIMITS, agent_over["compute_dtype"]),
             }
             same_run = TRAIN_ROWS.setdefault(key, [])
             one = [r["s_per_episode"] for r in same_run + [row] if r["seeds"] == 1]
@@ -525,6 +541,25 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
 
 def _replay_bytes(state) -> int:
     return sum(x.nbytes for x in jax.tree.leaves(state.replay))
+
+
+def set_limits() -> tuple[float, str]:
+    """Measure this device's matmul rates, bandwidth and launch latency into LIMITS (and the
+    JSON), so that every row after carries its floor; returns the matmul rate MFU is reported
+    against, and its name."""
+    global LIMITS
+    if jax.devices()[0].platform == "gpu":
+        peak, peak_name = matmul_rate(8192, jnp.bfloat16), "bf16 8192^3 matmul"
+        rates = {"bfloat16": peak, "float32": matmul_rate(8192, jnp.float32)}
+        RESULT["matmul_tflops_measured"] = {"bf16": peak / 1e12, "fp32": rates["float32"] / 1e12}
+        LIMITS = floors.machine_limits(rates, 256)
+    else:
+        peak, peak_name = matmul_rate(1024, jnp.float32), "fp32 1024^3 matmul"
+        RESULT["matmul_tflops_measured"] = {"fp32": peak / 1e12}
+        LIMITS = floors.machine_limits({"float32": peak}, 64)
+    RESULT["limits"] = LIMITS
+    log("limits", LIMITS)
+    return peak, peak_name
 
 
 def main(argv=None):
@@ -546,15 +581,7 @@ def main(argv=None):
     sections = a.sections.split(",")
     RESULT.update({"suite": a.suite, "quick": a.quick, "machine": device_info()})
     log(RESULT["machine"])
-    if gpu:
-        peak, peak_name = matmul_rate(8192, jnp.bfloat16), "bf16 8192^3 matmul"
-        RESULT["matmul_tflops_measured"] = {
-            "bf16": peak / 1e12,
-            "fp32": matmul_rate(8192, jnp.float32) / 1e12,
-        }
-    else:
-        peak, peak_name = matmul_rate(1024, jnp.float32), "fp32 1024^3 matmul"
-        RESULT["matmul_tflops_measured"] = {"fp32": peak / 1e12}
+    peak, peak_name = set_limits()
     save()
     for section in sections:
         t_section = time.perf_counter()

@@ -28,6 +28,12 @@ def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
     # The quick GPU suite measures the 5-seed rows before the 1-seed ones, in separate calls.
     monkeypatch.setattr(bench, "TRAIN_ROWS", {})
     monkeypatch.setattr(bench, "RESULT", {})
+    limits = {
+        "matmul_flops_per_s": {"float32": 1e11},
+        "bandwidth_bytes_per_s": 1e10,
+        "launch_latency_s": 1e-6,
+    }
+    monkeypatch.setattr(bench, "LIMITS", limits)
     # State (the ratio's bookkeeping needs no convs), and ci's own warm-up: the program of the
     # other tests' ci state runs, whose compiled episode (in memory or on disk) serves here.
     row = ("ci", "reach", {"warmup_steps": C.ci().agent.warmup_steps}, 10, "state")
@@ -36,3 +42,10 @@ def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
     (one,) = bench.bench_train([row], (1,), 1)
     assert two["cost_vs_1_seed"] == two["s_per_episode"] / one["s_per_episode"]
     assert bench.RESULT["train"] == [two, one]
+    # Each row carries its floor: the episode program's loops counted (the 10 steps' scan and
+    # the learning phase's), the bound that decides it, and the row's time against it.
+    assert "floor_error" not in one and one["trip_counts_known"]
+    assert one["floor_s"] == max(one[f"floor_{b}_s"] for b in ("compute", "bandwidth", "latency"))
+    assert one["floor_latency_s"] == one["kernels"] * 1e-6 and one["kernels"] > 10 * 5
+    assert one["x_floor"] == one["s_per_episode"] / one["floor_s"]
+    assert two["floor_gflop"] > one["floor_gflop"] > 0  # two runs: more arithmetic

@@ -1,0 +1,401 @@
+"""The floor of a benchmark row: the least time its program could take on this device.
+
+A program cannot run faster than its arithmetic at the device's matmul rate, than the bytes it
+moves at the device's memory bandwidth, or than its kernel launches one after another at the
+device's launch latency. The floor is the largest of the three, and the bound it names says what
+a faster program would have to cut (issue 21):
+
+    floor = max(FLOPs / peak rate, bytes / bandwidth, kernels x launch latency)
+
+XLA's cost analysis counts a loop's body once, whatever its trip count (HloCostAnalysis::
+HandleWhile), and our programs are loops (an episode's scan, the learning phase's scans), so the
+counts here walk the loops themselves:
+- FLOPs (`flops`): the jaxpr's matmuls and convolutions, 2 x output size x contraction size each,
+  times the trip count of every scan or loop around them; elementwise arithmetic is not counted
+  (a few FLOPs per byte it moves: the bandwidth bound covers it).
+- bytes (`kernels`): what each kernel of the optimised HLO reads and writes, times its loop's
+  trip count; a kernel that updates a buffer in place (dynamic-update-slice: the replay's write)
+  counts the slice it writes, and one that takes a slice of a buffer (dynamic-slice, gather,
+  slice: the replay's sample) counts the slice it reads, not the whole buffer.
+- kernels (`kernels`): each instruction of the optimised HLO that launches work, times its trip
+  count.
+The rate, the bandwidth and the latency are measured in the same process as the rows
+(`machine_limits`), so a row and its floor always come from one machine.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+FREE = frozenset(
+    {
+        "parameter",
+        "constant",
+        "get-tuple-element",
+        "tuple",
+        "bitcast",
+        "after-all",
+        "opt-barrier",
+        "partition-id",
+        "replica-id",
+        "add-dependency",
+    }
+)
+"""Opcodes that launch nothing: they name, bundle or reinterpret buffers."""
+
+_HEADER = re.compile(r"^(?:ENTRY\s+)?%?([\w.\-]+)\s.*\{\s*$")
+_NAME = re.compile(r"^\s*(?:ROOT\s+)?%?([\w.\-]+)\s*=\s*(.*)$")
+_ARRAY = re.compile(r"\b([a-z]+[0-9]*(?:e[0-9]m[0-9](?:fn|fnuz)?)?)\[([0-9,]*)\]")
+_CALLED = {
+    "body": re.compile(r"\bbody=%?([\w.\-]+)"),
+    "condition": re.compile(r"\bcondition=%?([\w.\-]+)"),
+    "to_apply": re.compile(r"\bto_apply=%?([\w.\-]+)"),
+    "calls": re.compile(r"\bcalls=%?([\w.\-]+)"),
+    "true": re.compile(r"\btrue_computation=%?([\w.\-]+)"),
+    "false": re.compile(r"\bfalse_computation=%?([\w.\-]+)"),
+    "branches": re.compile(r"\bbranch_computations=\{([^}]*)\}"),
+}
+_TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"')
+_BITS = {"pred": 8, "token": 0}
+SLICES = frozenset({"dynamic-slice", "gather", "slice"})
+"""Opcodes that read a slice of their first operand: they move the slice, not the buffer."""
+
+
+def _type_bytes(type_str: str) -> float:
+    """Bytes of an HLO result type: an array (f32[2,3]{1,0}) or a tuple of them."""
+    total = 0.0
+    for dtype, dims in _ARRAY.findall(type_str):
+        bits = _BITS.get(dtype)
+        if bits is None:
+            digits = re.search(r"(\d+)", dtype)
+            bits = int(digits.group(1)) if digits else 32
+        n = 1
+        for d in filter(None, dims.split(",")):
+            n *= int(d)
+        total += n * bits / 8
+    return total
+
+
+@dataclasses.dataclass(frozen=True)
+class Instruction:
+    name: str
+    type: str  # the result's type, as printed
+    opcode: str
+    operands: tuple[str, ...]
+    line: str  # the whole line: attributes (called computations, trip counts) are read from it
+
+    @property
+    def bytes(self) -> float:
+        return _type_bytes(self.type)
+
+
+def _split_instruction(line: str) -> Instruction:
+    name, rhs = _NAME.match(line).groups()
+    rhs = rhs.lstrip()
+    if rhs.startswith("("):  # a tuple type: up to its closing parenthesis
+        depth = 0
+        for i, ch in enumerate(rhs):
+            depth += {"(": 1, ")": -1}.get(ch, 0)
+            if depth == 0:
+                type_str, rest = rhs[: i + 1], rhs[i + 1 :]
+                break
+    else:
+        type_str, _, rest = rhs.partition(" ")
+    opcode, _, args = rest.lstrip().partition("(")
+    depth, current, operands = 0, "", []
+    for ch in args:  # the operands: up to the parenthesis that closes them
+        if ch in "({[":
+            depth += 1
+        elif ch in ")}]":
+            if depth == 0:
+                break
+            depth -= 1
+        if ch == "," and depth == 0:
+            operands.append(current)
+            current = ""
+        else:
+            current += ch
+    operands.append(current)
+    names = tuple(o.strip().split()[-1].lstrip("%") for o in operands if o.strip())
+    return Instruction(name, type_str, opcode.strip(), names, line)
+
+
+def parse(text: str) -> tuple[dict[str, list[Instruction]], str]:
+    """({computation: its instructions}, the entry computation's name) of an HLO module."""
+    comps: dict[str, list[Instruction]] = {}
+    entry, current = None, None
+    for line in text.splitlines():
+        if current is None:
+            m = _HEADER.match(line)
+            if m and not line.startswith("HloModule"):
+                current = m.group(1)
+                comps[current] = []
+                if line.startswith("ENTRY"):
+                    entry = current
+        elif line.strip() == "}":
+            current = None
+        elif _NAME.match(line) and not line.lstrip().startswith("//"):
+            comps[current].append(_split_instruction(line))
+    if entry is None:
+        raise ValueError("no ENTRY computation in this HLO text")
+    return comps, entry
+
+
+def _called(ins: Instruction, key: str) -> list[str]:
+    m = _CALLED[key].search(ins.line)
+    if not m:
+        return []
+    if key == "branches":
+        return [n.strip().lstrip("%") for n in m.group(1).split(",") if n.strip()]
+    return [m.group(1)]
+
+
+def _fusion_bytes(ins: Instruction, defs: dict[str, Instruction], fused: list[Instruction]):
+    """Bytes a fusion kernel moves: each operand read whole, unless the fused computation only
+    slices it (then the slices), and its result written whole, unless the fused root updates a
+    parameter in place (then the update)."""
+    by_name = {i.name: i for i in fused}
+    params = {}  # parameter(k) -> the fused instruction's name
+    for i in fused:
+        if i.opcode == "parameter":
+            params[int(i.operands[0])] = i.name
+    users: dict[str, list[Instruction]] = {}
+    for i in fused:
+        for o in i.operands:
+            users.setdefault(o, []).append(i)
+    root = next((i for i in fused if i.line.lstrip().startswith("ROOT")), fused[-1])
+    roots = (
+        [by_name[o] for o in root.operands if o in by_name] if root.opcode == "tuple" else [root]
+    )
+    in_place = {r.operands[0] for r in roots if r.opcode == "dynamic-update-slice"}
+    total = 0.0
+    for k, operand in enumerate(ins.operands):
+        p = params.get(k)
+        uses = users.get(p, [])
+        if p in in_place:
+            continue  # the buffer updated in place: only the update moves (below)
+        if uses and all(u.opcode in SLICES and u.operands[0] == p for u in uses):
+            total += sum(u.bytes for u in uses)
+        else:
+            total += defs[operand].bytes if operand in defs else 0.0
+    for r in roots:
+        if r.opcode == "dynamic-update-slice":
+            total += by_name[r.operands[1]].bytes if r.operands[1] in by_name else 0.0
+        else:
+            total += r.bytes
+    return total
+
+
+def kernels(text: str) -> dict:
+    """What one call of the optimised HLO module `text` launches and moves: `launches` (kernel
+    launches), `bytes` (what they read and write) and `trip_counts_known` (whether every loop's
+    trip count was known). Each instruction of a computation that runs on its own (the entry,
+    loop bodies and conditions, branches, calls) is one launch, except FREE ones; a fusion or a
+    custom call is one launch whatever it computes. A while loop counts its body and condition
+    trip-count times, plus the final condition; a loop of unknown trip count counts once. A
+    conditional counts its dearest branch."""
+    comps, entry = parse(text)
+    known = True
+    memo: dict[str, tuple[int, float]] = {}
+
+    def count(name: str) -> tuple[int, float]:
+        nonlocal known
+        if name in memo:
+            return memo[name]
+        launches, moved = 0, 0.0
+        defs = {i.name: i for i in comps[name]}
+        for ins in comps[name]:
+            op = ins.opcode
+            if op in FREE:
+                continue
+            if op == "while":
+                m = _TRIP.search(ins.line)
+                if m is None:
+                    known = False
+                trip = int(m.group(1)) if m else 1
+                (body,), (cond,) = _called(ins, "body"), _called(ins, "condition")
+                (lb, bb), (lc, bc) = count(body), count(cond)
+                launches += trip * (lb + lc) + lc
+                moved += trip * (bb + bc) + bc
+            elif op == "conditional":
+                names = _called(ins, "branches") or _called(ins, "true") + _called(ins, "false")
+                dearest = max((count(b) for b in names), key=lambda c: (c[1], c[0]))
+                launches, moved = launches + dearest[0], moved + dearest[1]
+            elif op == "call":
+                for c in _called(ins, "to_apply"):
+                    lc, bc = count(c)
+                    launches, moved = launches + lc, moved + bc
+            else:
+                launches += 1
+                fused = _called(ins, "calls")
+                if op == "fusion" and fused and fused[0] in comps:
+                    moved += _fusion_bytes(ins, defs, comps[fused[0]])
+                elif op == "dynamic-update-slice":
+                    moved += 2 * defs[ins.operands[1]].bytes if ins.operands[1] in defs else 0.0
+                elif op in SLICES:
+                    moved += 2 * ins.bytes
+                else:
+                    moved += ins.bytes + sum(defs[o].bytes for o in ins.operands if o in defs)
+        memo[name] = (launches, moved)
+        return memo[name]
+
+    launches, moved = count(entry)
+    return {"launches": launches, "bytes": moved, "trip_counts_known": known}
+
+
+def flops(fn: Callable, *args) -> float:
+    """FLOPs of one call of fn on args: its matmuls and convolutions, 2 x output elements x
+    contraction size each (an input-dilated convolution's taps on its holes left out), times the trip count of every scan and fori_loop around them (a
+    while loop of unknown trip count once; a cond its dearest branch)."""
+    closed = jax.make_jaxpr(fn)(*args)
+
+    def of(jaxpr) -> float:
+        total = 0.0
+        for eqn in jaxpr.eqns:
+            prim, params = eqn.primitive.name, eqn.params
+            if prim == "dot_general":
+                (lc, _), _ = params["dimension_numbers"]
+                lhs = eqn.invars[0].aval.shape
+                k = 1
+                for d in lc:
+                    k *= lhs[d]
+                total += 2.0 * k * _size(eqn.outvars[0].aval.shape)
+            elif prim == "conv_general_dilated":
+                rhs = eqn.invars[1].aval.shape
+                spec = params["dimension_numbers"].rhs_spec  # (out, in, spatial...)
+                window = 1
+                for d in spec[2:]:
+                    window *= rhs[d]
+                cin = rhs[spec[1]]
+                # An input-dilated convolution (the gradient of a strided one) multiplies the
+                # holes by zero: of each window, 1 / prod(dilation) of the taps land on input.
+                holes = 1
+                for d in params["lhs_dilation"]:
+                    holes *= d
+                total += 2.0 * window * cin * _size(eqn.outvars[0].aval.shape) / holes
+            elif prim == "scan":
+                total += params["length"] * of(params["jaxpr"].jaxpr)
+            elif prim == "while":
+                total += of(params["body_jaxpr"].jaxpr) + of(params["cond_jaxpr"].jaxpr)
+            elif prim == "cond":
+                total += max(of(b.jaxpr) for b in params["branches"])
+            else:
+                for sub in _subjaxprs(params):
+                    total += of(sub)
+        return total
+
+    return of(closed.jaxpr)
+
+
+def _subjaxprs(params: dict) -> list:
+    """The jaxprs inside an equation's params (pjit, remat, custom_jvp/vjp, shard_map, ...)."""
+    out = []
+    for v in params.values():
+        for x in v if isinstance(v, (tuple, list)) else (v,):
+            if hasattr(x, "eqns"):
+                out.append(x)
+            elif hasattr(x, "jaxpr") and hasattr(x.jaxpr, "eqns"):
+                out.append(x.jaxpr)
+    return out
+
+
+def _size(shape) -> int:
+    n = 1
+    for d in shape:
+        n *= d
+    return n
+
+
+def _median_time(fn, *args, repeats: int) -> float:
+    jax.block_until_ready(fn(*args))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def machine_limits(matmul_flops: dict[str, float], bandwidth_mib: int = 256) -> dict:
+    """The three rates a floor divides by, measured here: `matmul_flops` (FLOP/s by compute
+    dtype name, as bench measured them), memory bandwidth (an elementwise pass over
+    `bandwidth_mib` of float32: it reads and writes each byte once) and the latency of one
+    kernel launch (a 2000-step loop of a one-element update, divided by its kernels as
+    `kernels` counts them: loop overhead included, as in our programs' scans)."""
+    n = bandwidth_mib * 2**20 // 4
+    x = jnp.ones((n,), jnp.float32)
+    stream = jax.jit(lambda v: v * 0.5 + 1.0).lower(x).compile()
+    bandwidth = 2 * 4 * n / _median_time(stream, x, repeats=10)
+
+    steps = 2000
+
+    def chain(v):
+        return jax.lax.fori_loop(0, steps, lambda i, u: u * 0.999 + 1.0, v)
+
+    one = jnp.ones((1,), jnp.float32)
+    loop = jax.jit(chain).lower(one).compile()
+    launches = kernels(loop.as_text())["launches"]
+    latency = _median_time(loop, one, repeats=5) / max(launches, 1)
+    return {
+        "matmul_flops_per_s": dict(matmul_flops),
+        "bandwidth_bytes_per_s": bandwidth,
+        "launch_latency_s": latency,
+        "launches_in_latency_probe": launches,
+    }
+
+
+def floor(flops: float, nbytes: float, launches: int, limits: dict, dtype: str) -> dict:
+    """The floor of a program of `flops`, `nbytes` and `launches` under `limits`
+    (machine_limits), with the matmul rate of `dtype` (float32 where that dtype was not
+    measured): each bound's seconds, the floor, and which bound it is."""
+    rates = limits["matmul_flops_per_s"]
+    rate = rates.get(dtype, rates.get("float32"))
+    bounds = {
+        "compute": flops / rate,
+        "bandwidth": nbytes / limits["bandwidth_bytes_per_s"],
+        "latency": launches * limits["launch_latency_s"],
+    }
+    known = {k: v for k, v in bounds.items() if v == v}  # NaN: that count was not available
+    bound = max(known, key=known.get)
+    return {
+        **{f"floor_{k}_s": v for k, v in bounds.items()},
+        "floor_s": known[bound],
+        "bound": bound,
+    }
+
+
+def row_floor(
+    compiled: Any,
+    fn: Callable,
+    args: tuple,
+    seconds: float,
+    limits: dict | None,
+    dtype: str = "float32",
+) -> dict:
+    """What a bench row adds for its floor: FLOPs of fn on args, bytes and kernel launches of
+    one call of `compiled` (fn compiled on args), the floor, and the row's time (`seconds` a
+    call) as a multiple of it. Nothing without `limits` (a suite that did not measure them)."""
+    if limits is None:
+        return {}
+    try:
+        k = kernels(compiled.as_text())
+        n = flops(fn, *args)
+        f = floor(n, k["bytes"], k["launches"], limits, dtype)
+    except Exception as e:  # a floor we cannot read must not cost the row (or the GPU run)
+        return {"floor_error": f"{type(e).__name__}: {e}"}
+    return {
+        "floor_gflop": n / 1e9,
+        "floor_gbytes": k["bytes"] / 1e9,
+        "kernels": k["launches"],
+        "trip_counts_known": k["trip_counts_known"],
+        **f,
+        "x_floor": seconds / f["floor_s"],
+    }
