@@ -253,8 +253,9 @@ def kernels(text: str) -> dict:
 
 def flops(fn: Callable, *args) -> float:
     """FLOPs of one call of fn on args: its matmuls and convolutions, 2 x output elements x
-    contraction size each (an input-dilated convolution's taps on its holes left out), times the trip count of every scan and fori_loop around them (a
-    while loop of unknown trip count once; a cond its dearest branch)."""
+    contraction size each (padding taps counted, an input-dilated convolution's taps on its
+    holes not), times the trip count of every scan and fori_loop around them (a while loop of
+    unknown trip count once; a cond its dearest branch)."""
     closed = jax.make_jaxpr(fn)(*args)
 
     def of(jaxpr) -> float:
