@@ -15,7 +15,7 @@ counts here walk the loops themselves:
   (a few FLOPs per byte it moves: the bandwidth bound covers it).
 - bytes (`kernels`): what each kernel of the optimised HLO reads and writes, times its loop's
   trip count; a kernel that updates a buffer in place (dynamic-update-slice: the replay's write)
-  counts the slice it writes, and one that takes a slice of a buffer (dynamic-slice, gather,
+  counts the slice it writes (dynamic-update-slice, scatter), and one that takes a slice of a buffer (dynamic-slice, gather,
   slice: the replay's sample) counts the slice it reads, not the whole buffer.
 - kernels (`kernels`): each instruction of the optimised HLO that launches work, times its trip
   count.
@@ -67,6 +67,10 @@ _TRIP = re.compile(r'"known_trip_count":\{"n":"(\d+)"')
 _BITS = {"pred": 8, "token": 0}
 SLICES = frozenset({"dynamic-slice", "gather", "slice"})
 """Opcodes that read a slice of their first operand: they move the slice, not the buffer."""
+IN_PLACE = {"dynamic-update-slice": 1, "scatter": 2}
+"""Opcodes that update their first operand in place (a replay's write; vmap makes a
+dynamic-update-slice a scatter), by the position of the operand that holds the update: they
+move the update, not the buffer."""
 
 
 def _type_bytes(type_str: str) -> float:
@@ -175,7 +179,7 @@ def _fusion_bytes(ins: Instruction, defs: dict[str, Instruction], fused: list[In
     roots = (
         [by_name[o] for o in root.operands if o in by_name] if root.opcode == "tuple" else [root]
     )
-    in_place = {r.operands[0] for r in roots if r.opcode == "dynamic-update-slice"}
+    in_place = {r.operands[0] for r in roots if r.opcode in IN_PLACE}
     total = 0.0
     for k, operand in enumerate(ins.operands):
         p = params.get(k)
@@ -187,11 +191,26 @@ def _fusion_bytes(ins: Instruction, defs: dict[str, Instruction], fused: list[In
         else:
             total += defs[operand].bytes if operand in defs else 0.0
     for r in roots:
-        if r.opcode == "dynamic-update-slice":
-            total += by_name[r.operands[1]].bytes if r.operands[1] in by_name else 0.0
+        if r.opcode in IN_PLACE:
+            update = r.operands[IN_PLACE[r.opcode]]
+            total += by_name[update].bytes if update in by_name else 0.0
         else:
             total += r.bytes
     return total
+
+
+def kernel_bytes(ins: Instruction, defs: dict[str, Instruction], comps: dict) -> float:
+    """Bytes one kernel `ins` reads and writes (`defs`: its computation's instructions by name,
+    `comps`: the module's computations)."""
+    fused = _called(ins, "calls")
+    if ins.opcode == "fusion" and fused and fused[0] in comps:
+        return _fusion_bytes(ins, defs, comps[fused[0]])
+    if ins.opcode in IN_PLACE:
+        update = ins.operands[IN_PLACE[ins.opcode]]
+        return 2 * defs[update].bytes if update in defs else 0.0
+    if ins.opcode in SLICES:
+        return 2 * ins.bytes
+    return ins.bytes + sum(defs[o].bytes for o in ins.operands if o in defs)
 
 
 def kernels(text: str) -> dict:
@@ -235,15 +254,7 @@ def kernels(text: str) -> dict:
                     launches, moved = launches + lc, moved + bc
             else:
                 launches += 1
-                fused = _called(ins, "calls")
-                if op == "fusion" and fused and fused[0] in comps:
-                    moved += _fusion_bytes(ins, defs, comps[fused[0]])
-                elif op == "dynamic-update-slice":
-                    moved += 2 * defs[ins.operands[1]].bytes if ins.operands[1] in defs else 0.0
-                elif op in SLICES:
-                    moved += 2 * ins.bytes
-                else:
-                    moved += ins.bytes + sum(defs[o].bytes for o in ins.operands if o in defs)
+                moved += kernel_bytes(ins, defs, comps)
         memo[name] = (launches, moved)
         return memo[name]
 

@@ -64,9 +64,12 @@ HLO = f"""HloModule m, entry_computation_layout={{(f32[4,8]{{1,0}})->f32[4,8]{{1
   ROOT %lt = pred[] compare(%i.1, %k), direction=LT
 }}
 
-ENTRY %main (a: f32[4,8], b: f32[1000,8]) -> f32[4,8] {{
+ENTRY %main (a: f32[4,8], b: f32[1000,8], c: f32[2,8]) -> f32[4,8] {{
   %a = f32[4,8]{{1,0}} parameter(0)
   %b = f32[1000,8]{{1,0}} parameter(1)
+  %c.1 = f32[2,8]{{1,0}} parameter(2)
+  %idx = s32[2,1]{{1,0}} constant({{ {{3}}, {{7}} }})
+  %sc = f32[1000,8]{{1,0}} scatter(%b, %idx, %c.1), update_window_dims={{1}}, to_apply=%fused_add
   %z.2 = s32[] constant(0)
   %t.2 = {T} tuple(%z.2, %a, %b)
   %w = {T} while(%t.2), condition=%cond, body=%body, backend_config={TRIP}
@@ -84,11 +87,13 @@ def test_kernels_and_bytes_of_a_hand_written_module():
     # exponentials of 128 B in and out (2 launches, 512 B): 5 launches, 1028 B. Condition: one
     # compare, 4 + 4 B in and 1 out. Loop: 10 x (5 + 1) + 1 = 61 launches, 10 x 1037 + 9 B.
     # Entry: the slice fusion reads 128 B of the buffer, the index (4) and writes 128 (260); the
-    # custom call reads and writes 128 (256).
+    # custom call reads and writes 128 (256); the scatter (a vmapped replay write) updates the
+    # 32-KB buffer in place: it moves its 64-B update twice (128).
     k = floors.kernels(HLO)
-    assert k == {"launches": 63, "bytes": 10 * 1037 + 9 + 260 + 256, "trip_counts_known": True}
+    want = {"launches": 64, "bytes": 10 * 1037 + 9 + 260 + 256 + 128, "trip_counts_known": True}
+    assert k == want
     unknown = floors.kernels(HLO.replace("backend_config=" + TRIP, ""))
-    assert unknown["launches"] == 6 + 1 + 2 and not unknown["trip_counts_known"]
+    assert unknown["launches"] == 6 + 1 + 3 and not unknown["trip_counts_known"]
     with pytest.raises(ValueError, match="no ENTRY"):
         floors.kernels("HloModule empty\n")
 
