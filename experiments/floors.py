@@ -14,9 +14,10 @@ counts here walk the loops themselves:
   times the trip count of every scan or loop around them; elementwise arithmetic is not counted
   (a few FLOPs per byte it moves: the bandwidth bound covers it).
 - bytes (`kernels`): what each kernel of the optimised HLO reads and writes, times its loop's
-  trip count; a kernel that updates a buffer in place (dynamic-update-slice: the replay's write)
-  counts the slice it writes (dynamic-update-slice, scatter), and one that takes a slice of a buffer (dynamic-slice, gather,
-  slice: the replay's sample) counts the slice it reads, not the whole buffer.
+  trip count; a kernel that updates a buffer in place (dynamic-update-slice, scatter: the
+  replay's write) counts the update it writes, and one that takes a slice of a buffer
+  (dynamic-slice, gather, slice: the replay's sample) counts the slice it reads, not the whole
+  buffer.
 - kernels (`kernels`): each instruction of the optimised HLO that launches work, times its trip
   count.
 The rate, the bandwidth and the latency are measured in the same process as the rows
