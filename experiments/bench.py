@@ -495,7 +495,8 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
             fn = runs.episode_fn(program, 1, axis)
             state = runs.init_seeds(program, 0, seeds)
             t0 = time.perf_counter()
-            fn_c = fn.lower(state).compile()
+            traced = fn.trace(state)
+            fn_c = traced.lower().compile()
             compile_s = time.perf_counter() - t0
             state, m = fn_c(state)
             jax.block_until_ready(m)
@@ -523,7 +524,7 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 / seeds
                 / cfg.agent.replay_capacity,
                 # pixels: the host's rendering is not in the floor
-                **floors.row_floor(fn_c, fn, (state,), t, LIMITS, agent_over["compute_dtype"]),
+                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, agent_over["compute_dtype"]),
             }
             same_run = TRAIN_ROWS.setdefault(key, [])
             one = [r["s_per_episode"] for r in same_run + [row] if r["seeds"] == 1]

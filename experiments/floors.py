@@ -34,6 +34,7 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
+import jax.extend
 import jax.numpy as jnp
 
 FREE = frozenset(
@@ -268,7 +269,8 @@ def flops(fn: Callable, *args) -> float:
     contraction size each (padding taps counted, an input-dilated convolution's taps on its
     holes not), times the trip count of every scan and fori_loop around them (a while loop of
     unknown trip count once; a cond its dearest branch)."""
-    closed = jax.make_jaxpr(fn)(*args)
+    # A jaxpr already traced (bench_train's episode program: tracing it again costs seconds).
+    closed = fn if isinstance(fn, jax.extend.core.ClosedJaxpr) else jax.make_jaxpr(fn)(*args)
 
     def of(jaxpr) -> float:
         total = 0.0
