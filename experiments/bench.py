@@ -80,13 +80,7 @@ def timed(fn: Callable, *args, repeats: int = 5) -> tuple[float, float, Any]:
     t0 = time.perf_counter()
     compiled = jax.jit(fn).lower(*args).compile()
     compile_s = time.perf_counter() - t0
-    jax.block_until_ready(compiled(*args))
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(compiled(*args))
-        times.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(times), compiled
+    return compile_s, floors.median_time(compiled, *args, repeats=repeats), compiled
 
 
 def flops_of(fn: Callable, *args) -> float:

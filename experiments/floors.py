@@ -329,7 +329,9 @@ def _size(shape) -> int:
     return n
 
 
-def _median_time(fn, *args, repeats: int) -> float:
+def median_time(fn, *args, repeats: int) -> float:
+    """Median seconds of `repeats` calls of fn on args (compiled: no tracing in the timings),
+    after one warm-up call, each waited for with block_until_ready."""
     jax.block_until_ready(fn(*args))
     times = []
     for _ in range(repeats):
@@ -348,7 +350,7 @@ def machine_limits(matmul_flops: dict[str, float], bandwidth_mib: int = 256) -> 
     n = bandwidth_mib * 2**20 // 4
     x = jnp.ones((n,), jnp.float32)
     stream = jax.jit(lambda v: v * 0.5 + 1.0).lower(x).compile()
-    bandwidth = 2 * 4 * n / _median_time(stream, x, repeats=10)
+    bandwidth = 2 * 4 * n / median_time(stream, x, repeats=10)
 
     steps = 2000
 
@@ -358,7 +360,7 @@ def machine_limits(matmul_flops: dict[str, float], bandwidth_mib: int = 256) -> 
     one = jnp.ones((1,), jnp.float32)
     loop = jax.jit(chain).lower(one).compile()
     launches = kernels(loop.as_text())["launches"]
-    latency = _median_time(loop, one, repeats=5) / max(launches, 1)
+    latency = median_time(loop, one, repeats=5) / max(launches, 1)
     return {
         "matmul_flops_per_s": dict(matmul_flops),
         "bandwidth_bytes_per_s": bandwidth,
