@@ -355,7 +355,9 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
 
     if figure == "10":
         fig, ax = plt.subplots(figsize=(5.5, 3.8), constrained_layout=True)
-        for h, r in horizon_runs(budget, root).items():
+        runs = horizon_runs(budget, root)
+        seeds = {r["data"]["return_ext"].shape[1] for r in runs.values()}
+        for h, r in runs.items():
             plotting._band(
                 ax,
                 r["episodes"],
@@ -366,7 +368,8 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
         ax.set(
             xlabel="episode",
             ylabel="episode extrinsic reward",
-            title="CACLA+CMC, grasp, sparse: planning horizon",
+            title="CACLA+CMC, sparse grasp: planning horizon\n"
+            f"({budget} budget, {max(seeds, default=0)} seeds, mean ± std over seeds)",
         )
         ax.legend()
         ax.grid(alpha=0.3)
