@@ -120,11 +120,12 @@ ab19() {  # $1: seconds for the rows
   nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
   timeout "$1" python -c "import json, sys; from experiments import bench
 bench.set_limits()
-rows, small = [], {'replay_capacity': 20000}
+rows = [{'machine': bench.device_info(), 'limits': bench.LIMITS}]  # then the rows
+small = {'replay_capacity': 20000}
 for over, axes in (({**small, 'warmup_steps': 10**9}, ('map',)), (small, ('map', 'vmap'))):
     rows += bench.bench_train([('authors', 'reach', over, 50, 'pixels')], (1, 20), 3, axes, axes[0])
     json.dump(rows, open(sys.argv[1], 'w'), indent=1)
-for r in rows:
+for r in rows[1:]:
     print(r['seeds'], r['seed_axis'], r['warmup_steps'], round(r['s_per_episode'], 3),
           round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('peak_device_gib'),
           r.get('bound'), round(r.get('x_floor', float('nan')), 1))
@@ -132,10 +133,12 @@ for r in rows:
 }
 d2s() {  # $1: seconds; the depth-to-space decoder against upsampling first, fast, fp32 and bf16
   nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
-  timeout "$1" python -c "import json, sys; from experiments import bench
+  # each row is written to d2s.json as it is measured (bench.record), so a cut command keeps them
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT['machine'] = bench.device_info()
 bench.set_limits()
 rows = bench.bench_breakdown(('fast', 'authors'), ('float32', 'bfloat16'), (bench.MATERIALIZED, 'repeat'))
-json.dump(rows, open(sys.argv[1], 'w'), indent=1)
 for r in rows:
     print(r['compute_dtype'], r['decoder_upsample'], *(round(r[k + '_ms'], 3) for k in
           ('encoder_forward', 'encoder_fwd_bwd', 'decoder_fwd_bwd', 'whole_update')),
