@@ -27,6 +27,7 @@ The rate, the bandwidth and the latency are measured in the same process as the 
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import statistics
 import time
@@ -83,10 +84,7 @@ def _type_bytes(type_str: str) -> float:
         if bits is None:
             digits = re.search(r"(\d+)", dtype)
             bits = int(digits.group(1)) if digits else 32
-        n = 1
-        for d in filter(None, dims.split(",")):
-            n *= int(d)
-        total += n * bits / 8
+        total += math.prod(int(d) for d in dims.split(",") if d) * bits / 8
     return total
 
 
@@ -279,23 +277,17 @@ def flops(fn: Callable, *args) -> float:
             if prim == "dot_general":
                 (lc, _), _ = params["dimension_numbers"]
                 lhs = eqn.invars[0].aval.shape
-                k = 1
-                for d in lc:
-                    k *= lhs[d]
-                total += 2.0 * k * _size(eqn.outvars[0].aval.shape)
+                k = math.prod(lhs[d] for d in lc)
+                total += 2.0 * k * math.prod(eqn.outvars[0].aval.shape)
             elif prim == "conv_general_dilated":
                 rhs = eqn.invars[1].aval.shape
                 spec = params["dimension_numbers"].rhs_spec  # (out, in, spatial...)
-                window = 1
-                for d in spec[2:]:
-                    window *= rhs[d]
+                window = math.prod(rhs[d] for d in spec[2:])
                 cin = rhs[spec[1]]
                 # An input-dilated convolution (the gradient of a strided one) multiplies the
                 # holes by zero: of each window, 1 / prod(dilation) of the taps land on input.
-                holes = 1
-                for d in params["lhs_dilation"]:
-                    holes *= d
-                total += 2.0 * window * cin * _size(eqn.outvars[0].aval.shape) / holes
+                holes = math.prod(params["lhs_dilation"])
+                total += 2.0 * window * cin * math.prod(eqn.outvars[0].aval.shape) / holes
             elif prim == "scan":
                 total += params["length"] * of(params["jaxpr"].jaxpr)
             elif prim == "while":
@@ -320,13 +312,6 @@ def _subjaxprs(params: dict) -> list:
             elif hasattr(x, "jaxpr") and hasattr(x.jaxpr, "eqns"):
                 out.append(x.jaxpr)
     return out
-
-
-def _size(shape) -> int:
-    n = 1
-    for d in shape:
-        n *= d
-    return n
 
 
 def median_time(fn, *args, repeats: int) -> float:
