@@ -2,6 +2,8 @@
 
 Every figure is the median of repeated runs after a warm-up call, with `block_until_ready`; the
 compile time of each program is reported separately. The JSON names the machine and the device.
+Each row also carries its floor, max(FLOPs / matmul rate, bytes / bandwidth, launches x launch
+latency), with the rates measured first in the same process (set_limits, experiments/floors.py).
 Sections (see BENCHMARKS.md for the latest table):
   env       env steps/s with and without rendering at several batch sizes; ms per rendered frame
   updates   actor-critic and model updates/s (paper, fast) at batch 256; FLOPs (XLA cost analysis)
