@@ -17,8 +17,9 @@ class Checkpointer:
     """A thin wrapper of `ocp.CheckpointManager` keyed by the number of episodes done."""
 
     def __init__(self, directory: str, keep: int = 2):
+        self.directory = os.path.abspath(directory)
         self._mgr = ocp.CheckpointManager(
-            os.path.abspath(directory),
+            self.directory,
             options=ocp.CheckpointManagerOptions(max_to_keep=keep, create=True),
         )
 

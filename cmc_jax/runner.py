@@ -234,6 +234,22 @@ def _check_finite(
             )
 
 
+def _check_outputs_exist(loggers: Sequence[_Loggers], ckpt_dir: str | None, episode: int) -> None:
+    """RunError naming the files and folders that went away while the run was going (its
+    directory moved or deleted by hand, say), before a write would recreate half of it or orbax
+    would fail with a message that names neither. ckpt_dir: the checkpoints folder once written."""
+    gone = [lg.path for lg in loggers if not os.path.exists(lg.path)]
+    if ckpt_dir is not None and not os.path.isdir(ckpt_dir):
+        gone.append(ckpt_dir)
+    if gone:
+        raise RunError(
+            f"at episode {episode}: {', '.join(gone)} {'is' if len(gone) == 1 else 'are'} gone: "
+            "the run's output was moved or deleted while it ran. Nothing more was written; put "
+            "the directory back and --resume (from its last checkpoint), or start again in a "
+            "new --out"
+        )
+
+
 def num_devices(seeds: int, requested: int | None) -> int:
     """How many local devices a run of `seeds` seeds is split over."""
     available = jax.local_device_count()
@@ -466,6 +482,8 @@ def run(
             chunk = jax.device_get(chunk)
             metrics = {k: np.stack([c[k] for c in chunk]) for k in metric_names}
             _check_finite(metrics, losses, done, checkpoint, [name for name, _ in variants])
+            written = ckpt is not None and last_ckpt > 0  # orbax makes its folder at a save
+            _check_outputs_exist(loggers, ckpt.directory if written else None, done + n)
             wall = wall0 + time.perf_counter() - t_start
             for v, lg in enumerate(loggers):
                 lg.write(
@@ -495,6 +513,8 @@ def run(
             )
             due = done - last_ckpt >= tc.checkpoint_every or done == tc.episodes or out_of_time
             if checkpoint and due:
+                # here too: orbax would make the folder afresh where the run's directory was
+                _check_outputs_exist(loggers, ckpt.directory if last_ckpt > 0 else None, done)
                 ckpt.save(done, state)
                 last_ckpt = done
             if out_of_time:

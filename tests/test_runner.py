@@ -69,6 +69,31 @@ def test_nan_guard_names_loss_episode_seed_and_keeps_last_good_checkpoint(
     assert Checkpointer(os.path.join(out, "checkpoints")).latest() == 1
 
 
+def test_a_run_whose_directory_is_moved_away_stops_naming_what_is_gone(tmp_path, monkeypatch):
+    from cmc_jax.checkpoint import Checkpointer
+
+    out, moved = str(tmp_path / "run"), str(tmp_path / "elsewhere")
+    original, writes = runner._Loggers.write, []
+
+    def write_then_move(self, rows):
+        original(self, rows)
+        writes.append(1)
+        if len(writes) == 2:  # after the second chunk's rows, as `mv results aside` did
+            os.rename(out, moved)
+
+    monkeypatch.setattr(runner._Loggers, "write", write_then_move)
+    cfg = C.replace(
+        _cfg(episodes=3, obs="state"), train={"episodes_per_chunk": 1, "checkpoint_every": 1}
+    )
+    with pytest.raises(
+        runner.RunError, match=r"at episode 2: .*run/metrics.csv, .*run/checkpoints are gone"
+    ):
+        runner.run(cfg, out, progress=False, plot=False)
+    assert not os.path.exists(out)  # nothing half-recreated where the run was
+    assert [int(r["episode"]) for r in _rows(moved)] == [1, 1, 2, 2]
+    assert Checkpointer(os.path.join(moved, "checkpoints")).latest() == 1
+
+
 def test_nan_guard_without_checkpoints_does_not_promise_one():
     losses = ("critic_loss", "model_loss")
     metrics = {k: np.zeros((2, 3)) for k in losses}
