@@ -251,6 +251,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
         ]
     md = "\n".join(lines) + "\n"
     base = os.path.join(results, f"sensitivity_{preset}_{task}{suffix}")
+    os.makedirs(results, exist_ok=True)  # a --results folder of its own, as on the GPU
     with open(base + ".md", "w") as f:
         f.write(md)
 
