@@ -83,6 +83,9 @@ class EnvConfig:
     """Maximum step: the actor's tanh output in [-1, 1] is multiplied by this many degrees."""
     render_quality: Literal["fast", "high"] = "fast"
     """'fast' (no shadows: ~10x cheaper under Mesa's CPU rasterizer) or 'high' (shadow map)."""
+    impl: Literal["jax", "warp"] = "jax"
+    """MJX's physics backend for grasp: 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through
+    XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra)."""
 
     def __post_init__(self) -> None:
         # Playground names are checked against its registry when the env is built: importing it
@@ -101,6 +104,11 @@ class EnvConfig:
             self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}"
         )
         _check(self.max_step_deg > 0, f"max_step_deg must be > 0, got {self.max_step_deg}")
+        _check(
+            self.impl == "jax" or self.task == "grasp",
+            f"impl {self.impl!r} is grasp's only (reach has no contacts to speed up); "
+            "drop --config.env.impl",
+        )
 
 
 @dataclasses.dataclass(frozen=True)

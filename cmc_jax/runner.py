@@ -422,9 +422,9 @@ def run(
     # A sweep whose choices take one value each compiles that value's program: the base cfg may
     # hold another (a `--sweep agent.algo=ddpg` on a cacla+cmc base must run DDPG).
     mixed = is_mixed(sweep)
-    program = train.make_program(cfg if mixed else variants[0][1], mixed=mixed)
     tc = cfg.train
     seeds, num_runs = tc.seeds, tc.seeds * len(variants)
+    program = train.make_program(cfg if mixed else variants[0][1], mixed=mixed, worlds=num_runs)
     n_dev = num_devices(num_runs, devices)
     episode_fn = runs.episode_fn(program, n_dev, tc.seed_axis)
     hp = None

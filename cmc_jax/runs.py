@@ -69,7 +69,21 @@ def over_seeds(program: Program, seed_axis: str) -> EpisodeFn:
     see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
     seed_axis = resolve_seed_axis(seed_axis, program.cfg.env.obs, program.cfg.agent.learn_every)
     if seed_axis == "vmap":
-        return jax.vmap(program.run_episode)
+        episode = jax.vmap(program.run_episode)
+        worlds = getattr(program.env, "worlds", None)
+        if worlds is None:
+            return episode
+
+        def checked(state):  # at trace time: runs beyond the shared contact buffer's worlds
+            runs = jax.tree.leaves(state)[0].shape[0]
+            if runs > worlds:
+                raise ValueError(
+                    f"{runs} runs under vmap, but the env's Warp contact buffer holds {worlds} "
+                    f"worlds: build the program with train.make_program(cfg, worlds={runs})"
+                )
+            return episode(state)
+
+        return checked
     return lambda state: jax.lax.map(program.run_episode, state)
 
 

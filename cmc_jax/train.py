@@ -158,7 +158,15 @@ def _select(pred: jax.Array, new: Any, old: Any) -> Any:
     return jax.tree.map(lambda n, o: jnp.where(pred, n, o), new, old)
 
 
-def finite_or_stop(prev: envs.State, nxt: envs.State) -> envs.State:
+def select_env(env: envs.Env, pred: jax.Array, new: envs.State, old: envs.State) -> envs.State:
+    """_select for an env state: its data through env.select_data (MuJoCo Warp's contact buffer
+    is shared by all worlds, so a per-leaf where would batch it)."""
+    return _select(pred, new.replace(data=None), old.replace(data=None)).replace(
+        data=env.select_data(pred, new.data, old.data)
+    )
+
+
+def finite_or_stop(prev: envs.State, nxt: envs.State, env: envs.Env | None = None) -> envs.State:
     """A world whose step is not finite (the physics blew up: NaN or inf in qpos, qvel, the
     observation or the reward) ends its episode there as a failure, keeping its last finite
     state, so that one world's NaN never reaches the replay, the networks or the other runs of
@@ -181,8 +189,13 @@ def finite_or_stop(prev: envs.State, nxt: envs.State) -> envs.State:
     metrics = {
         k: jnp.where(ok, v, prev.metrics.get(k, jnp.zeros_like(v))) for k, v in nxt.metrics.items()
     }
+    data = (
+        _select(ok, nxt.data, prev.data)
+        if env is None
+        else env.select_data(ok, nxt.data, prev.data)
+    )
     return nxt.replace(
-        data=_select(ok, nxt.data, prev.data),
+        data=data,
         obs=_select(ok, nxt.obs, prev.obs),
         reward=jnp.where(ok, nxt.reward, prev.reward),
         done=jnp.where(ok, nxt.done, jnp.ones_like(nxt.done)),
@@ -190,10 +203,11 @@ def finite_or_stop(prev: envs.State, nxt: envs.State) -> envs.State:
     )
 
 
-def make_env(cfg: Config, pixels: bool | None = None) -> envs.Env:
+def make_env(cfg: Config, pixels: bool | None = None, worlds: int = 1) -> envs.Env:
     """The task of cfg.env, given those of cfg.env's values that its constructor declares (a task
     with no renderer need not take a render quality); renders only when pixels are observed (or
-    asked for, e.g. a video)."""
+    asked for, e.g. a video). `worlds`: how many runs step it together (Warp sizes its contact
+    buffer by it)."""
     e = cfg.env
     values = {
         "reward": e.reward,
@@ -202,6 +216,8 @@ def make_env(cfg: Config, pixels: bool | None = None) -> envs.Env:
         "max_step_deg": e.max_step_deg,
         "render_quality": e.render_quality,
     }
+    if e.impl != "jax":  # so that a jax env's cache key (and its traces) stay those of before
+        values.update(impl=e.impl, worlds=worlds)
     takes = envs.declared(e.task)
     return _make_env(e.task, tuple((k, v) for k, v in values.items() if k in takes))
 
@@ -435,7 +451,7 @@ class Program:
             obs = env_state.obs[self.obs_key]
             phi = self._encode1(state.agent.params, obs)
             action, use_plan, plan_diag = self._choose_action(state, phi, k_act)
-            next_env = finite_or_stop(env_state, env_step(env_state, action))
+            next_env = finite_or_stop(env_state, env_step(env_state, action), self.env)
             next_obs = next_env.obs[self.obs_key]
             r_ext = next_env.reward
             if self.mixed and "reward/sparse" in next_env.metrics:
@@ -484,7 +500,7 @@ class Program:
                 new_state, losses = self._learn_if(ready, stored, k_learn)
             else:  # the episode's one phase follows the scan
                 ready, new_state, losses = jnp.zeros((), bool), stored, {}
-            new_env = _select(alive, next_env, env_state)
+            new_env = select_env(self.env, alive, next_env, env_state)
             out = {
                 "alive": alive,
                 "learned": ready,
@@ -551,17 +567,18 @@ def _episode_metrics(s: dict[str, jax.Array]) -> dict[str, jax.Array]:
     return out
 
 
-def make_program(cfg: Config, mixed: bool = False) -> Program:
+def make_program(cfg: Config, mixed: bool = False, worlds: int = 1) -> Program:
     """The program of cfg. Only env, agent and cmc settings shape it, so runs that differ in their
     train settings (episodes, seeds, ...) share one Program and its compiled episode. `mixed`:
-    runs may differ in actor rule, CMC and reward too (Program.mixed)."""
-    return _make_program(cfg.env, cfg.agent, cfg.cmc, mixed)
+    runs may differ in actor rule, CMC and reward too (Program.mixed). `worlds`: the most runs
+    one vmap steps together (with env.impl 'warp' only; see make_env)."""
+    return _make_program(cfg.env, cfg.agent, cfg.cmc, mixed, worlds if cfg.env.impl != "jax" else 1)
 
 
 @functools.lru_cache(maxsize=8)
-def _make_program(env_cfg, agent_cfg, cmc_cfg, mixed=False) -> Program:
+def _make_program(env_cfg, agent_cfg, cmc_cfg, mixed=False, worlds=1) -> Program:
     cfg = Config(env=env_cfg, agent=agent_cfg, cmc=cmc_cfg)
-    env = make_env(cfg)
+    env = make_env(cfg, worlds=worlds)
     obs_key = PIXELS if cfg.env.obs == "pixels" else "state"
     # Through the jitted reset: the episodes' reset reuses this trace.
     obs_spec = jax.eval_shape(env_fns(env)[0], jax.random.PRNGKey(0)).obs[obs_key]

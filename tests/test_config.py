@@ -43,6 +43,8 @@ def test_fast_and_ci_keep_the_method():
         ("cmc", "r_int_forget", 1.5, "r_int_forget"),
         ("env", "task", "push", "unknown task"),
         ("env", "reward", "shaped", "unknown reward"),
+        ("env", "impl", "warp", "grasp's only"),  # paper() is reach
+        ("env", "impl", "cuda", "unknown impl"),
         ("agent", "actor", "sac", "unknown actor"),
         ("agent", "compute_dtype", "float16", "unknown compute_dtype"),
         ("agent", "replay_capacity", 10, "must hold one batch"),
@@ -209,8 +211,9 @@ def test_every_choice_field_checks_the_values_of_its_annotation(section, name, o
     """The annotation is the one list of a field's choices: each of its values is accepted, any
     other is refused with a message that names them all."""
     assert C.choices(SECTIONS[section], name) == options
+    base = C.replace(C.paper(), env={"task": "grasp"}) if name == "impl" else C.paper()
     for value in options:
-        c = C.replace(C.paper(), **{section: {name: value}})
+        c = C.replace(base, **{section: {name: value}})
         assert getattr(getattr(c, section), name) == value
     with pytest.raises(C.ConfigError) as e:
         C.replace(C.paper(), **{section: {name: "no-such-choice"}})

@@ -245,3 +245,38 @@ def test_no_retracing(dense):
     avals = lambda s: jax.tree.map(lambda x: (x.shape, x.dtype, jax.typeof(x).weak_type), s)
     assert avals(state) == avals(after)
     assert len(dense.traces) == 1
+
+
+# -- MuJoCo Warp (impl="warp": its kernels through XLA's FFI, here on the CPU) -----------------
+
+B_WARP = 8
+
+
+def _warp_or_skip():
+    pytest.importorskip("warp", reason="impl='warp' needs warp-lang (the ecosystem extra)")
+
+
+@pytest.mark.xdist_group("warp")  # one worker compiles Warp's kernels (~40 s cold)
+def test_warp_physics_grasps_with_one_contact_buffer_for_all_worlds():
+    _warp_or_skip()
+    env = grasp.GraspEnv(reward="sparse", pixels=False, impl="warp", worlds=B_WARP)
+    c = SimpleNamespace(env=env, step=jax.jit(env.vmap_step))
+    state = jax.jit(env.vmap_reset)(_keys(B_WARP, seed=1))
+    out, last = rollout(c, state, lambda s: scripted(env, s), steps=8)
+    # The scripted grasp solves every reset on Warp as on JAX (the module docstring's table).
+    np.testing.assert_array_equal(out["success"], 1.0)
+    np.testing.assert_array_equal(out["toppled"], 0.0)
+    # The contact buffer stays one for all worlds (a batched copy would be one per world), and
+    # holds the worlds' contacts: it is sized by `worlds`.
+    contacts = last.data._impl.contact__dist
+    assert contacts.shape == (env._data0._impl.naconmax,)
+    assert env._data0._impl.naconmax == B_WARP * mjx_warp_per_world()
+    assert int(last.data._impl.nacon[0]) > B_WARP  # every world's hand holds its glass
+    with pytest.raises(ValueError, match="unknown impl"):
+        grasp.GraspEnv(pixels=False, impl="cuda")
+
+
+def mjx_warp_per_world() -> int:
+    from mujoco import mjx
+
+    return int(mjx.make_data(grasp.GraspEnv(pixels=False).mj_model, impl="warp")._impl.naconmax)

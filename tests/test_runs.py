@@ -51,6 +51,32 @@ def test_episode_program_is_traced_once(monkeypatch, fresh_programs):
     assert int(state.episode[0]) == 5
 
 
+@pytest.mark.xdist_group("warp")  # one worker compiles Warp's kernels (~40 s cold)
+def test_warp_grasp_runs_under_vmap_give_the_rows_of_lax_map(tmp_path):
+    """impl='warp': the runs of one vmap share MuJoCo Warp's contact buffer (sized by the runner
+    for all of them); had it been too small or mixed up between worlds, the runs would not
+    match the same runs one by one under lax.map, where each run has a buffer of its own."""
+    pytest.importorskip("warp", reason="impl='warp' needs warp-lang (the ecosystem extra)")
+    rows = {}
+    for axis in ("vmap", "map"):
+        cfg = C.replace(
+            _cfg(episodes=1, task="grasp", obs="state", impl="warp"), train={"seed_axis": axis}
+        )
+        runner.run(cfg, str(tmp_path / axis), progress=False, plot=False, checkpoint=False)
+        rows[axis] = _rows(str(tmp_path / axis))
+    assert len(rows["vmap"]) == 2 and float(rows["map"][-1]["critic_loss"]) > 0
+    for a, b in zip(rows["vmap"], rows["map"], strict=True):
+        for k in ("episode", "seed", "env_steps", "success", "return_ext", "planner_fraction"):
+            assert a[k] == b[k], (k, a, b)
+        for k in ("critic_loss", "actor_loss", "model_loss", "model_error"):
+            x, y = float(a[k]), float(b[k])
+            assert abs(x - y) <= 1e-4 * max(1.0, abs(x)), (k, x, y)
+    # More runs under one vmap than the buffer's worlds: refused at trace time, with the fix.
+    program = train.make_program(cfg, worlds=2)
+    with pytest.raises(ValueError, match="3 runs under vmap.*worlds=3"):
+        runs.episode_fn(program, 1, "vmap")(runs.init_seeds(program, 0, 3))
+
+
 @pytest.mark.xdist_group("ci_pixels")  # its map run is test_train's CACLA+CMC pixel program
 def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
     """lax.map over seeds (the CPU default) and vmap compute the same per-seed episodes; only the

@@ -45,7 +45,15 @@ def test_every_task_checks_the_shared_arguments_alike(name, kw, match):
 
 def test_each_task_declares_the_keywords_of_its_constructor():
     assert envs.declared("reach") == (*SHARED, "home_pose", "image_height", "image_width")
-    assert envs.declared("grasp") == (*SHARED, "substeps", "solver_iterations", "ls_iterations")
+    assert envs.declared("grasp") == (
+        *SHARED,
+        "substeps",
+        "solver_iterations",
+        "ls_iterations",
+        "impl",
+        "worlds",
+        "timestep",
+    )
 
 
 def test_an_undeclared_override_is_refused_naming_the_task_and_its_overrides():

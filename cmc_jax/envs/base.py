@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import mujoco
 from flax import struct
 
@@ -65,6 +66,46 @@ class Env(abc.ABC):
     _episode_length: int
     _max_step: float
     _renderer: Renderer | None = None
+
+    # -- many worlds: jax.vmap of reset and step, and a per-world select ------------------------
+    def shared_data_leaf(self, path: jax.tree_util.KeyPath) -> bool:
+        """Whether the leaf of `data` at `path` is one buffer shared by all worlds, hence not
+        vmapped (MuJoCo Warp's contacts); none is here."""
+        return False
+
+    def _leaf_axes(self, state: State) -> list[int | None]:
+        """vmap axis of each leaf of a State: None for the shared buffers of its data."""
+
+        def axis(path):
+            inside = path[0] == jax.tree_util.GetAttrKey("data")
+            return None if inside and self.shared_data_leaf(path[1:]) else 0
+
+        return [axis(p) for p, _ in jax.tree_util.tree_flatten_with_path(state)[0]]
+
+    def vmap_reset(self, rngs: jax.Array) -> State:
+        """reset of one world per key: jax.vmap(reset), the shared buffers left unbatched.
+        (Over flat leaves: vmap's axis trees cannot hold Warp's Data classes.)"""
+        like = jax.eval_shape(self.reset, rngs[0])
+        leaves = jax.vmap(lambda k: jax.tree.leaves(self.reset(k)), out_axes=self._leaf_axes(like))(
+            rngs
+        )
+        return jax.tree.unflatten(jax.tree.structure(like), leaves)
+
+    def vmap_step(self, state: State, action: jax.Array) -> State:
+        """step of every world of a `vmap_reset` state."""
+        flat, tree = jax.tree.flatten(state)
+        axes = self._leaf_axes(state)
+
+        def one(leaves, a):
+            return jax.tree.leaves(self.step(jax.tree.unflatten(tree, leaves), a))
+
+        return jax.tree.unflatten(
+            tree, jax.vmap(one, in_axes=(axes, 0), out_axes=axes)(flat, action)
+        )
+
+    def select_data(self, pred: jax.Array, a: Any, b: Any) -> Any:
+        """a's data where pred (one world's bool, or one per world under vmap), else b's."""
+        return jax.tree.map(lambda x, y: jnp.where(pred, x, y), a, b)
 
     def _init_common(self, reward: str, episode_length: int, max_step_deg: float) -> None:
         """Check and keep the arguments every task's constructor takes, so that a bad one fails

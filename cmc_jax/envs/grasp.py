@@ -53,6 +53,26 @@ jit(vmap(scan)), pixels off; ms per world-step, 3 phases each under vmap):
       2           2           20     |  0.66    0.34   |   1.48
       4           4           20     |  1.00    0.00   |   2.16
 The solver stops early once converged, so iterations is a cap and cost grows less than linearly.
+Shorter phases and longer physics steps (2026-12-18, same machine busier; 32 scripted resets,
+then 64 worlds of uniform random actions for 50 steps: `python -m experiments.grasp_physics`):
+
+  timestep substeps it/ls | scripted success toppled | random success toppled NaN worlds
+   10 ms      10     4/2  |      32/32        0      |     0.125   0.484    0   <- default
+   10 ms      10     4/1  |      32/32        0      |     0.156   0.438    0
+   10 ms       8     4/2  |      32/32        0      |     0.109   0.531    0
+   10 ms       7     4/2  |      32/32        0      |     0.109   0.531    1
+   10 ms       8     4/1  |      30/32        2      |     0.125   0.516    0
+   10 ms      10     3/1  |      32/32        0      |     0.109   0.516    5
+   10 ms       5     4/2  |      28/32        4      |     0.109   0.531    0
+   20 ms       5     4/2  |       0/32       32      |     0.188   0.453    6
+   25 ms       4     4/2  |       0/32       32      |     0.062   0.578   15
+   33 ms       3     4/2  |       0/32       32      |     0.078   0.562   18
+   50 ms       2     4/2  |       0/32       31      |     0.109   0.516   23
+  impl="warp" (defaults)  |      32/32        0      |     0.156   0.453    0
+Steps of 20 ms or more lose the grasp (the closing fingers knock the glass over) and blow up
+(NaN); 5 substeps of 10 ms do not reach the glass in time for 4 resets. So the cheaper settings
+that keep 32/32 are 8 substeps (a fifth less physics) and ls_iterations 1; what each buys on a
+GPU, where a step's cost is its serial loops, is `bench --suite gpu --sections physics`.
 With the defaults a grasp stopped off the exact angle still succeeds from -4 to +4 degrees (16
 resets each; 75% at -6, 62% at +6); 8 degrees short, the closing fingertips knock the glass over.
 Uniform random actions: 6% success, 50% toppled within 50 steps.
@@ -104,7 +124,21 @@ TOPPLE_TILT_DEG = 45.0
 STATE_SIZE = 13
 
 FINGERS = ("r_index1", "r_index2", "r_thumb")
+IMPLS = ("jax", "warp")
 _STEP, _LAST_DIR = 0, 1  # userdata slots
+
+
+def _put_warp(m: mujoco.MjModel) -> mjx.Model:
+    """The model on MuJoCo Warp, quieter: Warp prints a line per module it loads, and the solver
+    a line per loop that reaches its cap, and the caps are this env's settings (the table above).
+    Every other overflow (a contact buffer too small for the worlds, say) still prints."""
+    import warp
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    warp.config.quiet = True
+    mx = mjx.put_model(m, impl="warp")
+    warn = OverflowType.ALL & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    return mx.tree_replace({"opt._impl.warn_overflow": int(warn)})
 
 
 class GraspEnv(base.Env):
@@ -120,6 +154,9 @@ class GraspEnv(base.Env):
         substeps: int = 10,
         solver_iterations: int = 4,
         ls_iterations: int = 2,
+        impl: str = "jax",
+        worlds: int = 1,
+        timestep: float | None = None,
     ) -> None:
         """
         Args:
@@ -130,17 +167,34 @@ class GraspEnv(base.Env):
           render_quality: "fast" (no shadows) or "high" (shadow map).
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
+          impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,
+            on a CUDA GPU or, slowly, on the CPU; needs warp-lang). Warp keeps the contacts of
+            all worlds in one buffer that is not batched: vmap worlds with `vmap_reset` and
+            `vmap_step`, and select between states with `where`.
+          worlds: with impl="warp", how many worlds step together (sizes that buffer).
+          timestep: physics step in seconds (None: the MJCF's 10 ms); with substeps, what one
+            phase simulates.
         """
         self._init_common(reward, episode_length, max_step_deg)
         if min(substeps, solver_iterations, ls_iterations) < 1:
             raise ValueError("substeps, solver_iterations and ls_iterations must be >= 1")
+        if impl not in IMPLS:
+            raise ValueError(f"unknown impl {impl!r}; choose one of {IMPLS}")
+        if worlds < 1:
+            raise ValueError(f"worlds must be >= 1, got {worlds}")
 
         m = mujoco.MjModel.from_xml_path(str(XML_PATH))
+        if timestep is not None:
+            if not 0 < timestep <= 0.05:
+                raise ValueError(f"timestep must be in (0, 0.05] s, got {timestep}")
+            m.opt.timestep = timestep
         m.opt.iterations = solver_iterations
         m.opt.ls_iterations = ls_iterations
         self._mj_model = m
-        self._mjx_model = mjx.put_model(m, impl="jax")
+        self._mjx_model = _put_warp(m) if impl == "warp" else mjx.put_model(m, impl="jax")
         self._substeps = int(substeps)
+        self._impl = impl
+        self._worlds = int(worlds)
 
         self._shoulder = int(m.joint("r_shoulder").qposadr[0])
         self._fingers = np.array([m.joint(n).qposadr[0] for n in FINGERS])
@@ -161,7 +215,11 @@ class GraspEnv(base.Env):
         self._table_lo = np.array(table.pos[:2] - table.size[:2])
         self._table_hi = np.array(table.pos[:2] + table.size[:2])
         self._glass_z = float(table.pos[2] + m.geom("glass").size[1])
-        self._data0 = mjx.make_data(self._mjx_model)
+        if impl == "warp":
+            per_world = mjx.make_data(m, impl="warp")._impl.naconmax  # Warp's own size for one
+            self._data0 = mjx.make_data(m, impl="warp", naconmax=per_world * int(worlds))
+        else:
+            self._data0 = mjx.make_data(self._mjx_model)
 
         self._init_renderer(pixels, IMAGE_HEIGHT, IMAGE_WIDTH, CAMERA, render_quality)
 
@@ -174,6 +232,26 @@ class GraspEnv(base.Env):
     def dt(self) -> float:
         """Seconds of simulated time of one phase (act, check or release) of a step."""
         return float(self._mj_model.opt.timestep) * self._substeps
+
+    @property
+    def worlds(self) -> int | None:
+        """The most worlds one vmap may step (Warp's contact buffer); None: any number."""
+        return self._worlds if self._impl == "warp" else None
+
+    def shared_data_leaf(self, path: jax.tree_util.KeyPath) -> bool:
+        if self._impl != "warp":
+            return False
+        # Data.where reads the same table: mjx's list of Warp's per-world fields.
+        from mujoco.mjx._src.types import tree_path_to_attr_str
+        from mujoco.mjx.warp import types as warp_types
+
+        return not warp_types._BATCH_DIM["Data"].get(tree_path_to_attr_str(path), True)
+
+    def select_data(self, pred: jax.Array, a: mjx.Data, b: mjx.Data) -> mjx.Data:
+        """a where pred, else b; Warp's shared contact buffer is b's (the newer's) either way."""
+        if self._impl == "warp":
+            return b.where(pred, a)
+        return super().select_data(pred, a, b)
 
     def reset(self, rng: jax.Array) -> base.State:
         lo, hi = np.radians(GOAL_RANGE_DEG)
@@ -216,9 +294,14 @@ class GraspEnv(base.Env):
             shoulder = jnp.stack([target, back, target])[k]
             hand = jnp.stack([close, yes, ~yes])[k]
             active = jnp.stack([yes, close, close & ~success])[k]
-            data = jax.lax.cond(
-                active, lambda d: self._simulate(d, shoulder, hand), lambda d: d, data
-            )
+            if self._impl == "warp":
+                # Warp's FFI call sits in a custom_vmap, whose batching rule cannot take a
+                # cond's batched branches; under vmap a cond is this select anyway.
+                data = self.select_data(~active, data, self._simulate(data, shoulder, hand))
+            else:
+                data = jax.lax.cond(
+                    active, lambda d: self._simulate(d, shoulder, hand), lambda d: d, data
+                )
             distance, toppled = self._measure(data)
             checked = close & (distance < SUCCESS_DISTANCE) & ~toppled
             return (data, jnp.where(k == 1, checked, success)), distance
