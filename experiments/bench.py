@@ -45,6 +45,7 @@ from cmc_jax import config as C
 from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
 from cmc_jax.cmc import planner
+from cmc_jax.envs import grasp
 from experiments import floors
 
 RESULT: dict = {}
@@ -171,6 +172,50 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
                     # Rendering cost per frame: the difference to the same batch without pixels.
                     row["ms_per_frame"] = (row["ms_per_step"] - base["ms_per_step"]) / b
                 out.append(record("env", row))
+    return out
+
+
+def bench_physics(impls, batches, steps, settings=({},)) -> list[dict]:
+    """grasp's physics step (state only, uniform random actions) under each MJX backend and
+    solver setting: MuJoCo Warp against the JAX one (issue 21). The worlds step through
+    vmap_reset / vmap_step, the path Warp's shared contact buffer needs. No floor here: XLA
+    counts a Warp FFI call as one opaque kernel."""
+    out = []
+    for impl in impls:
+        for over in settings:
+            for b in batches:
+                try:
+                    env = grasp.GraspEnv(
+                        pixels=False, episode_length=10**6, impl=impl, worlds=b, **over
+                    )
+                except ImportError as e:  # warp-lang absent (the GPU image lacks it)
+                    out.append(
+                        record("physics", {"impl": impl, "batch": b, **over, "skipped": str(e)})
+                    )
+                    continue
+
+                def rollout(keys, env=env):
+                    s = env.vmap_reset(keys)
+
+                    def body(s, k):
+                        a = jax.random.uniform(k, (keys.shape[0], 2), minval=-1)
+                        s = env.vmap_step(s, a)
+                        return s, jnp.sum(s.obs["state"])
+
+                    s, checksums = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
+                    return s.reward, checksums
+
+                keys = jax.random.split(jax.random.PRNGKey(0), b)
+                c, t, _ = timed(rollout, keys, repeats=3)
+                row = {
+                    "impl": impl,
+                    "batch": b,
+                    **over,
+                    "ms_per_step": 1e3 * t / steps,
+                    "steps_per_s": b * steps / t,
+                    "compile_s": c,
+                }
+                out.append(record("physics", row))
     return out
 
 
@@ -568,7 +613,7 @@ def main(argv=None):
     p.add_argument(
         "--sections",
         default="updates,planner,train,env",
-        help="comma-separated, of: updates planner train env breakdown readings loops",
+        help="comma-separated, of: updates planner train env physics breakdown readings loops",
     )
     a = p.parse_args(argv)
     OUT_PATH = a.out
@@ -610,6 +655,11 @@ def main(argv=None):
                 bench_env(sizes, sizes, steps=10 if a.quick else 20)
             else:
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1,) if a.quick else (1, 16), 10)
+        elif section == "physics":
+            # grasp's physics, JAX against MuJoCo Warp, and solver settings that keep the
+            # scripted grasp's 32/32 (cmc_jax/envs/grasp.py's table)
+            batches = (1, 20, 80) if gpu else (1, 20)
+            bench_physics(("jax", "warp"), batches, 10)
         elif section == "readings":
             # What each reading of the method costs an episode, and a sweep of N runs against
             # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20

@@ -42,6 +42,13 @@
 #     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256), then the authors'
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
+#   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
+#     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
+#     (git-ignored; `split -b 50M`), then send one part a command with carry [".warp_parts/X"]
+#     (no .whl), back to back on one warm machine; each lands in runs/warp_parts/ (git-ignored,
+#     kept by the warm machine between commands)
+#   experiments/gpu_session.sh physics OUT [SECONDS]   then, with carry [".whl", ".gl"]: join and
+#     install the wheel, and time grasp's physics, JAX against Warp (bench --sections physics)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -145,6 +152,16 @@ for r in rows:
           r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
 " "$out/d2s.json" 2>&1 | quiet | tail -8
 }
+physics() {  # $1: seconds for the rows
+  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  if ls runs/warp_parts/part_* >/dev/null 2>&1; then
+    whl=/tmp/warp_lang-1.20.1-py3-none-manylinux_2_28_x86_64.whl
+    cat runs/warp_parts/part_* >"$whl" && ls -la "$whl"
+    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site "$whl"
+  fi
+  timeout "$1" python -m experiments.bench --suite gpu --quick --sections physics \
+    --out "$out/physics.json" 2>&1 | grep -v -E '^Module|^[[:space:]]*$' | tail -30
+}
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
@@ -157,5 +174,7 @@ pixwatch) pixwatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
+warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
+physics) physics "${3:-400}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac

@@ -1,0 +1,91 @@
+"""grasp's physics settings against the scripted-grasp table (cmc_jax/envs/grasp.py's docstring):
+for each setting, 32 scripted resets (seed 1, 8 steps: turn onto the glass, then close) and 64
+worlds of uniform random actions over 50 steps, stepped with vmap_reset / vmap_step.
+
+    python -m experiments.grasp_physics '{}' '{"substeps": 8}' '{"impl": "warp"}'
+
+Each argument is a JSON dict of GraspEnv keywords (substeps, timestep, solver_iterations,
+ls_iterations, impl); one JSON line per setting, also appended to --out if given. A setting that
+costs less must keep 32/32 scripted successes and no NaN worlds to be worth timing on a GPU
+(`bench --suite gpu --sections physics`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cmc_jax.envs import grasp
+
+SCRIPTED, RANDOM, RANDOM_STEPS = 32, 64, 50
+
+
+def _scripted(env: grasp.GraspEnv, state) -> jax.Array:
+    """Turn the shoulder target onto the glass's grasp angle, then close the hand."""
+    obs = state.obs["state"]
+    err = env.grasp_angle(obs[:, 9:11]) - obs[:, 1]
+    close = jnp.where(jnp.abs(err) < 1e-4, 1.0, -1.0)
+    return jnp.stack([jnp.clip(err / math.radians(20.0), -1.0, 1.0), close], axis=-1)
+
+
+def _rollout(step, state, actions) -> dict[str, np.ndarray]:
+    """Each world's outcome at its first done: success, toppled; and whether qpos went NaN."""
+    n = state.done.shape[0]
+    ended, out = np.zeros(n, bool), {k: np.zeros(n, bool) for k in ("success", "toppled", "nan")}
+    for action in actions:
+        state = step(state, action(state))
+        for k in ("success", "toppled"):
+            out[k] |= (np.asarray(state.metrics[k]) > 0) & ~ended
+        out["nan"] |= ~np.isfinite(np.asarray(state.data.qpos)).all(-1)
+        ended |= np.asarray(state.done) > 0
+    return out
+
+
+def table_row(settings: dict) -> dict:
+    t0 = time.perf_counter()
+    env = grasp.GraspEnv(reward="sparse", pixels=False, worlds=RANDOM, **settings)
+    reset, step = jax.jit(env.vmap_reset), jax.jit(env.vmap_step)
+    s = _rollout(
+        step,
+        reset(jax.random.split(jax.random.PRNGKey(1), SCRIPTED)),
+        [lambda st: _scripted(env, st)] * 8,
+    )
+    acts = jax.random.uniform(jax.random.PRNGKey(3), (RANDOM_STEPS, RANDOM, 2), minval=-1)
+    r = _rollout(
+        step,
+        reset(jax.random.split(jax.random.PRNGKey(2), RANDOM)),
+        [lambda st, a=a: a for a in acts],
+    )
+    return {
+        "settings": settings,
+        "scripted_success": int(s["success"].sum()),
+        "scripted_toppled": int(s["toppled"].sum()),
+        "random_success": round(float(r["success"].mean()), 3),
+        "random_toppled": round(float(r["toppled"].mean()), 3),
+        "random_nan_worlds": int(r["nan"].sum()),
+        "seconds": round(time.perf_counter() - t0, 1),
+        "device": jax.devices()[0].device_kind,
+    }
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("settings", nargs="*", default=["{}"], help="JSON dicts of GraspEnv keywords")
+    p.add_argument("--out", help="a JSON-lines file the rows are appended to")
+    a = p.parse_args(argv)
+    for text in a.settings:
+        row = table_row(json.loads(text))
+        print(json.dumps(row), flush=True)
+        if a.out:
+            with open(a.out, "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+
+if __name__ == "__main__":
+    main()
