@@ -659,7 +659,9 @@ def main(argv=None):
             # grasp's physics, JAX against MuJoCo Warp, and solver settings that keep the
             # scripted grasp's 32/32 (cmc_jax/envs/grasp.py's table)
             batches = (1, 20, 80) if gpu else (1, 20)
-            bench_physics(("jax", "warp"), batches, 10)
+            cheaper = ({}, {"substeps": 8}, {"ls_iterations": 1}) if gpu else ({},)
+            bench_physics(("jax",), batches, 10, cheaper)
+            bench_physics(("warp",), batches, 10)
         elif section == "readings":
             # What each reading of the method costs an episode, and a sweep of N runs against
             # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20
