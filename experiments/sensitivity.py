@@ -31,7 +31,7 @@ import numpy as np
 
 from cmc_jax import config as C
 from cmc_jax import plotting, runner, tasks
-from experiments.stats import format_p, permutation_p, tail_length
+from experiments.stats import bootstrap_ci, format_p, permutation_p, tail_length
 
 VALUES = {
     # Two decades and more either side of each preset's starting value, in the planner's units:
@@ -249,6 +249,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             f"({' '.join(f'{x:.2f}' for x in b['success'])}); one-sided exact permutation test "
             f"of CMC > no CMC over seeds: p = {format_p(p)}.",
         ]
+    lines += second_block_lines(out, tune)
     md = "\n".join(lines) + "\n"
     base = os.path.join(results, f"sensitivity_{preset}_{task}{suffix}")
     os.makedirs(results, exist_ok=True)  # a --results folder of its own, as on the GPU
@@ -276,6 +277,63 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     fig.savefig(base + ".png", dpi=110)
     plt.close(fig)
     return md
+
+
+SECOND_TUNE, SECOND_FRESH = "tune_b", "fresh_b_{algo}"
+"""A second block of seeds where 5 could not choose: 5 more tuning seeds (base seed
+SECOND_TUNING_SEED) of the leading values, and 5 more fresh seeds (base SECOND_FRESH_SEED)."""
+SECOND_TUNING_SEED, SECOND_FRESH_SEED = 5, 105
+
+
+def second_block_lines(out: str, tune: str) -> list[str]:
+    """The report's lines for a study's second block (none without one): each leading value's
+    success over all 10 tuning seeds and the pick they make, then the pick's 10 fresh seeds
+    against CACLA's, each block alone and pooled."""
+    more = os.path.join(out, SECOND_TUNE)
+    if not os.path.exists(os.path.join(more, "sweep.json")):
+        return []
+    first = dict(variant_dirs(tune))
+    lines = [
+        "",
+        f"**Second block.** Where 5 tuning seeds could not choose between the leading values, 5 "
+        f"more tuning seeds (base seed {SECOND_TUNING_SEED}) of them ran, then 5 more fresh seeds "
+        f"(base seed {SECOND_FRESH_SEED}) of the 10-seed pick and of CACLA. Both were decided "
+        "after the first block's fresh seeds had been seen, so every block is reported alone "
+        "and pooled.",
+        "",
+        "| alpha_plan | success, 10 tuning seeds | per seed, second block | plan_shift |",
+        "|---|---|---|---|",
+    ]
+    scored = []
+    for v, d in variant_dirs(more):
+        b, a = tail_stats(d), tail_stats(first[v])
+        both = np.concatenate([a["success"], b["success"]])
+        scored.append((float(both.mean()), -v, v))
+        lines.append(
+            f"| {v:g} | {both.mean():.3f} +- {both.std():.3f} | "
+            f"{' '.join(f'{x:.2f}' for x in b['success'])} | {b['plan_shift'].mean():.4f} |"
+        )
+    picked = max(scored)[2]
+    lines += ["", f"Pick over the 10 tuning seeds: **{picked:g}**."]
+    blocks = [fresh_dirs(out, picked)]
+    blocks.append({k: os.path.join(out, SECOND_FRESH.format(algo=k)) for k in ALGOS})
+    if len(blocks[0]) < 2 or any(plotting.metrics_path(d) is None for d in blocks[1].values()):
+        return lines
+    stats = [{k: tail_stats(b[k])["success"] for k in ALGOS} for b in blocks]
+    pooled = {k: np.concatenate([s[k] for s in stats]) for k in ALGOS}
+    for name, s in (
+        (f"first block (base seed {FRESH_SEED})", stats[0]),
+        (f"second block (base seed {SECOND_FRESH_SEED})", stats[1]),
+        ("both, 10 fresh seeds", pooled),
+    ):
+        a, b = s["cacla+cmc"], s["cacla"]
+        lo, hi = bootstrap_ci(a, b)
+        lines.append(
+            f"- Fresh seeds, {name}: CACLA+CMC {a.mean():.3f} +- {a.std():.3f} vs CACLA "
+            f"{b.mean():.3f} +- {b.std():.3f}; difference {a.mean() - b.mean():+.3f} "
+            f"[{lo:+.3f}, {hi:+.3f}], p = {format_p(permutation_p(a, b))}."
+        )
+    return lines
 
 
 def _episodes_of(run_dir: str) -> int:

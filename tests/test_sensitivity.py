@@ -76,3 +76,47 @@ def test_study_tunes_picks_runs_fresh_seeds_and_reports_and_the_same_runs_ahead(
     assert [x for x in md_ahead.splitlines() if x.startswith("Fresh seeds")] == fresh_line
     with pytest.raises(SystemExit, match="ran ahead for"):
         S.main([*argv, "--ahead", "0.5"])
+
+
+def _run(d, success_per_seed, episodes=10):
+    """A run directory whose every episode has these per-seed successes (other metrics 0)."""
+    os.makedirs(d, exist_ok=True)
+    cols = ["episode", "seed", *S.REPORT_METRICS, "wall_s"]
+    with open(os.path.join(d, "metrics.csv"), "w") as f:
+        f.write(",".join(cols) + "\n")
+        for e in range(1, episodes + 1):
+            for s, x in enumerate(success_per_seed):
+                row = {"episode": e, "seed": s, "success": x}
+                f.write(",".join(str(row.get(c, 0.0)) for c in cols) + "\n")
+
+
+def _sweep(d, runs):
+    os.makedirs(d, exist_ok=True)
+    names = [f"plan_lr={v:g}" for v in runs]
+    with open(os.path.join(d, "sweep.json"), "w") as f:
+        json.dump({"sweep": {"cmc.plan_lr": list(runs)}, "variants": names}, f)
+    for name, success in zip(names, runs.values(), strict=True):
+        _run(os.path.join(d, name), success)
+
+
+def test_a_second_block_pools_the_tuning_seeds_for_the_pick_and_reports_each_fresh_block(
+    tmp_path,
+):
+    out = str(tmp_path)
+    # The first block alone picks 2 (0.5 vs 0.3); all four tuning seeds pick 1 (0.45 vs 0.3).
+    _sweep(os.path.join(out, "tune"), {1.0: [0.2, 0.4], 2.0: [0.5, 0.5]})
+    assert S.second_block_lines(out, os.path.join(out, "tune")) == []  # no second block yet
+    _sweep(os.path.join(out, S.SECOND_TUNE), {1.0: [0.6, 0.6], 2.0: [0.1, 0.1]})
+    _run(os.path.join(out, "fresh_cacla+cmc"), [0.3, 0.5])
+    _run(os.path.join(out, "fresh_cacla"), [0.1, 0.3])
+    _run(os.path.join(out, S.SECOND_FRESH.format(algo="cacla+cmc")), [0.4, 0.4])
+    _run(os.path.join(out, S.SECOND_FRESH.format(algo="cacla")), [0.2, 0.2])
+    lines = S.second_block_lines(out, os.path.join(out, "tune"))
+    assert "| 1 | 0.450 +- 0.166 | 0.60 0.60 | 0.0000 |" in lines  # std of .2 .4 .6 .6
+    assert "| 2 | 0.300 +- 0.200 | 0.10 0.10 | 0.0000 |" in lines
+    assert "Pick over the 10 tuning seeds: **1**." in lines
+    first, second, both = (x for x in lines if x.startswith("- Fresh seeds"))
+    assert "CACLA+CMC 0.400 +- 0.100 vs CACLA 0.200 +- 0.100; difference +0.200" in first
+    assert "CACLA+CMC 0.400 +- 0.000 vs CACLA 0.200 +- 0.000; difference +0.200" in second
+    # Pooled, 4 seeds a side: 2 of the 70 splits are as extreme (the two 0.3s swap places).
+    assert both.endswith(f"p = {S.format_p(2 / 70)}.") and "difference +0.200" in both
