@@ -290,34 +290,47 @@ def second_block_lines(out: str, tune: str) -> list[str]:
     success over all 10 tuning seeds and the pick they make, then the pick's 10 fresh seeds
     against CACLA's, each block alone and pooled."""
     more = os.path.join(out, SECOND_TUNE)
+    second = {k: os.path.join(out, SECOND_FRESH.format(algo=k)) for k in ALGOS}
+    has_fresh = all(plotting.metrics_path(d) is not None for d in second.values())
     if not os.path.exists(os.path.join(more, "sweep.json")):
-        return []
-    first = dict(variant_dirs(tune))
-    lines = [
-        "",
-        f"**Second block.** Where 5 tuning seeds could not choose between the leading values, 5 "
-        f"more tuning seeds (base seed {SECOND_TUNING_SEED}) of them ran, then 5 more fresh seeds "
-        f"(base seed {SECOND_FRESH_SEED}) of the 10-seed pick and of CACLA. Both were decided "
-        "after the first block's fresh seeds had been seen, so every block is reported alone "
-        "and pooled.",
-        "",
-        "| alpha_plan | success, 10 tuning seeds | per seed, second block | plan_shift |",
-        "|---|---|---|---|",
-    ]
-    scored = []
-    for v, d in variant_dirs(more):
-        b, a = tail_stats(d), tail_stats(first[v])
-        both = np.concatenate([a["success"], b["success"]])
-        scored.append((float(both.mean()), -v, v))
-        lines.append(
-            f"| {v:g} | {both.mean():.3f} +- {both.std():.3f} | "
-            f"{' '.join(f'{x:.2f}' for x in b['success'])} | {b['plan_shift'].mean():.4f} |"
+        if not has_fresh:
+            return []
+        # Fresh seeds alone: the pick of the 5 tuning seeds stands.
+        picked, lines = (
+            pick(tune),
+            [
+                "",
+                f"**Second block.** 5 more fresh seeds (base seed {SECOND_FRESH_SEED}) of the pick "
+                "and of CACLA, decided after the first block's fresh seeds had been seen, so every "
+                "block is reported alone and pooled.",
+            ],
         )
-    picked = max(scored)[2]
-    lines += ["", f"Pick over the 10 tuning seeds: **{picked:g}**."]
-    blocks = [fresh_dirs(out, picked)]
-    blocks.append({k: os.path.join(out, SECOND_FRESH.format(algo=k)) for k in ALGOS})
-    if len(blocks[0]) < 2 or any(plotting.metrics_path(d) is None for d in blocks[1].values()):
+    else:
+        first = dict(variant_dirs(tune))
+        lines = [
+            "",
+            "**Second block.** Where 5 tuning seeds could not choose between the leading values, "
+            f"5 more tuning seeds (base seed {SECOND_TUNING_SEED}) of them ran, then 5 more fresh "
+            f"seeds (base seed {SECOND_FRESH_SEED}) of the 10-seed pick and of CACLA. Both were "
+            "decided after the first block's fresh seeds had been seen, so every block is "
+            "reported alone and pooled.",
+            "",
+            "| alpha_plan | success, 10 tuning seeds | per seed, second block | plan_shift |",
+            "|---|---|---|---|",
+        ]
+        scored = []
+        for v, d in variant_dirs(more):
+            b, a = tail_stats(d), tail_stats(first[v])
+            both = np.concatenate([a["success"], b["success"]])
+            scored.append((float(both.mean()), -v, v))
+            lines.append(
+                f"| {v:g} | {both.mean():.3f} +- {both.std():.3f} | "
+                f"{' '.join(f'{x:.2f}' for x in b['success'])} | {b['plan_shift'].mean():.4f} |"
+            )
+        picked = max(scored)[2]
+        lines += ["", f"Pick over the 10 tuning seeds: **{picked:g}**."]
+    blocks = [fresh_dirs(out, picked), second]
+    if len(blocks[0]) < 2 or not has_fresh:
         return lines
     stats = [{k: tail_stats(b[k])["success"] for k in ALGOS} for b in blocks]
     pooled = {k: np.concatenate([s[k] for s in stats]) for k in ALGOS}

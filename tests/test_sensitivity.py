@@ -120,3 +120,12 @@ def test_a_second_block_pools_the_tuning_seeds_for_the_pick_and_reports_each_fre
     assert "CACLA+CMC 0.400 +- 0.000 vs CACLA 0.200 +- 0.000; difference +0.200" in second
     # Pooled, 4 seeds a side: 2 of the 70 splits are as extreme (the two 0.3s swap places).
     assert both.endswith(f"p = {S.format_p(2 / 70)}.") and "difference +0.200" in both
+    # Fresh seeds alone (no second tuning block): the first block's pick, 2, stands.
+    shutil.rmtree(os.path.join(out, S.SECOND_TUNE))
+    os.rename(os.path.join(out, "fresh_cacla+cmc"), os.path.join(out, "kept"))
+    _run(os.path.join(out, "fresh", "cacla+cmc", "plan_lr=2"), [0.3, 0.5])  # stage 3's layout
+    _run(os.path.join(out, "fresh", "cacla", "plan_lr=2"), [0.1, 0.3])
+    os.remove(os.path.join(out, "fresh_cacla", "metrics.csv"))
+    lines = S.second_block_lines(out, os.path.join(out, "tune"))
+    assert not any(x.startswith("| ") for x in lines) and "Pick over" not in "".join(lines)
+    assert len([x for x in lines if x.startswith("- Fresh seeds")]) == 3
