@@ -135,25 +135,33 @@ def matmul_rate(n: int, dtype) -> float:
 
 
 # -- 1. env throughput ------------------------------------------------------------------------
+def random_rollout(env, steps: int) -> Callable:
+    """keys [B] -> (last rewards, per-step checksums): `steps` uniform random actions in every
+    world, through env.vmap_reset / vmap_step (jax.vmap's, and the path Warp's shared contact
+    buffer needs)."""
+
+    def rollout(keys):
+        s = env.vmap_reset(keys)
+
+        def body(s, k):
+            a = jax.random.uniform(k, (keys.shape[0], env.action_size), minval=-1)
+            s = env.vmap_step(s, a)
+            # Use every frame: XLA removes a pure callback whose result is unused.
+            return s, sum(jnp.sum(v) for v in s.obs.values())
+
+        s, checksums = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
+        return s.reward, checksums
+
+    return rollout
+
+
 def bench_env(batches, pixel_batches, steps) -> list[dict]:
     out = []
     for task in tasks.names():
         for pixels in (False, True):
             env = envs.make(task, pixels=pixels, episode_length=10**6)
             for b in pixel_batches if pixels else batches:
-
-                def rollout(keys, env=env):
-                    s = jax.vmap(env.reset)(keys)
-
-                    def body(s, k):
-                        a = jax.random.uniform(k, (keys.shape[0], env.action_size), minval=-1)
-                        s = jax.vmap(env.step)(s, a)
-                        # Use every frame: XLA removes a pure callback whose result is unused.
-                        return s, sum(jnp.sum(v) for v in s.obs.values())
-
-                    s, checksums = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
-                    return s.reward, checksums
-
+                rollout = random_rollout(env, steps)
                 keys = jax.random.split(jax.random.PRNGKey(0), b)
                 c, t, compiled = timed(rollout, keys, repeats=3)
                 row = {
@@ -177,9 +185,8 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
 
 def bench_physics(impls, batches, steps, settings=({},)) -> list[dict]:
     """grasp's physics step (state only, uniform random actions) under each MJX backend and
-    solver setting: MuJoCo Warp against the JAX one (issue 21). The worlds step through
-    vmap_reset / vmap_step, the path Warp's shared contact buffer needs. No floor here: XLA
-    counts a Warp FFI call as one opaque kernel."""
+    solver setting: MuJoCo Warp against the JAX one (issue 21). No floor here: XLA counts a Warp
+    FFI call as one opaque kernel."""
     out = []
     for impl in impls:
         for over in settings:
@@ -194,19 +201,8 @@ def bench_physics(impls, batches, steps, settings=({},)) -> list[dict]:
                     )
                     continue
 
-                def rollout(keys, env=env):
-                    s = env.vmap_reset(keys)
-
-                    def body(s, k):
-                        a = jax.random.uniform(k, (keys.shape[0], 2), minval=-1)
-                        s = env.vmap_step(s, a)
-                        return s, jnp.sum(s.obs["state"])
-
-                    s, checksums = jax.lax.scan(body, s, jax.random.split(keys[0], steps))
-                    return s.reward, checksums
-
                 keys = jax.random.split(jax.random.PRNGKey(0), b)
-                c, t, _ = timed(rollout, keys, repeats=3)
+                c, t, _ = timed(random_rollout(env, steps), keys, repeats=3)
                 row = {
                     "impl": impl,
                     "batch": b,
