@@ -171,7 +171,8 @@ def finite_or_stop(prev: envs.State, nxt: envs.State, env: envs.Env | None = Non
     observation or the reward) ends its episode there as a failure, keeping its last finite
     state, so that one world's NaN never reaches the replay, the networks or the other runs of
     a sweep (one program: a NaN anywhere stopped all 20 runs of a setting). Playground ends such
-    episodes the same way (done on NaN)."""
+    episodes the same way (done on NaN). `env`: whose select_data keeps the data (None: a
+    per-leaf where, as for any env without buffers shared by its worlds)."""
     leaves = [nxt.obs, nxt.reward] + [
         getattr(nxt.data, f) for f in ("qpos", "qvel") if hasattr(nxt.data, f)
     ]
@@ -189,13 +190,9 @@ def finite_or_stop(prev: envs.State, nxt: envs.State, env: envs.Env | None = Non
     metrics = {
         k: jnp.where(ok, v, prev.metrics.get(k, jnp.zeros_like(v))) for k, v in nxt.metrics.items()
     }
-    data = (
-        _select(ok, nxt.data, prev.data)
-        if env is None
-        else env.select_data(ok, nxt.data, prev.data)
-    )
+    select_data = _select if env is None else env.select_data
     return nxt.replace(
-        data=data,
+        data=select_data(ok, nxt.data, prev.data),
         obs=_select(ok, nxt.obs, prev.obs),
         reward=jnp.where(ok, nxt.reward, prev.reward),
         done=jnp.where(ok, nxt.done, jnp.ones_like(nxt.done)),

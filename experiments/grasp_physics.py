@@ -14,24 +14,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from cmc_jax.envs import grasp
 
 SCRIPTED, RANDOM, RANDOM_STEPS = 32, 64, 50
-
-
-def _scripted(env: grasp.GraspEnv, state) -> jax.Array:
-    """Turn the shoulder target onto the glass's grasp angle, then close the hand."""
-    obs = state.obs["state"]
-    err = env.grasp_angle(obs[:, 9:11]) - obs[:, 1]
-    close = jnp.where(jnp.abs(err) < 1e-4, 1.0, -1.0)
-    return jnp.stack([jnp.clip(err / math.radians(20.0), -1.0, 1.0), close], axis=-1)
 
 
 def _rollout(step, state, actions) -> dict[str, np.ndarray]:
@@ -54,7 +44,7 @@ def table_row(settings: dict) -> dict:
     s = _rollout(
         step,
         reset(jax.random.split(jax.random.PRNGKey(1), SCRIPTED)),
-        [lambda st: _scripted(env, st)] * 8,
+        [lambda st: env.scripted_action(st.obs["state"])] * 8,
     )
     acts = jax.random.uniform(jax.random.PRNGKey(3), (RANDOM_STEPS, RANDOM, 2), minval=-1)
     r = _rollout(

@@ -51,14 +51,6 @@ def _keys(n, seed=0):
     return jax.random.split(jax.random.PRNGKey(seed), n)
 
 
-def scripted(env, state, close_at=1e-4):
-    """Move the shoulder target onto the glass's grasp angle, then close the hand."""
-    obs = state.obs["state"]
-    err = env.grasp_angle(obs[:, 9:11]) - obs[:, 1]
-    close = jnp.where(jnp.abs(err) < close_at, 1.0, -1.0)
-    return jnp.stack([jnp.clip(err / MAX_STEP, -1.0, 1.0), close], axis=-1)
-
-
 def rollout(c, state, policy, steps):
     """Steps every world; returns each world's fields at its first done (or at the last step)."""
     first = None
@@ -131,7 +123,7 @@ def test_pixels_under_jit_vmap(dense):
 
 def test_scripted_grasp_succeeds(dense):
     state = dense.reset(_keys(B, seed=1))
-    out, _ = rollout(dense, state, lambda s: scripted(dense.env, s), steps=8)
+    out, _ = rollout(dense, state, lambda s: dense.env.scripted_action(s.obs["state"]), steps=8)
     success = out["success"] > 0
     assert success.mean() >= 0.7, f"scripted grasp succeeded in {success.mean():.0%} of resets"
     np.testing.assert_array_equal(out["reward"][success], 1.0)
@@ -262,7 +254,7 @@ def test_warp_physics_grasps_with_one_contact_buffer_for_all_worlds():
     env = grasp.GraspEnv(reward="sparse", pixels=False, impl="warp", worlds=B_WARP)
     c = SimpleNamespace(env=env, step=jax.jit(env.vmap_step))
     state = jax.jit(env.vmap_reset)(_keys(B_WARP, seed=1))
-    out, last = rollout(c, state, lambda s: scripted(env, s), steps=8)
+    out, last = rollout(c, state, lambda s: env.scripted_action(s.obs["state"]), steps=8)
     # The scripted grasp solves every reset on Warp as on JAX (the module docstring's table).
     np.testing.assert_array_equal(out["success"], 1.0)
     np.testing.assert_array_equal(out["toppled"], 0.0)

@@ -75,7 +75,8 @@ that keep 32/32 are 8 substeps (a fifth less physics) and ls_iterations 1; what 
 GPU, where a step's cost is its serial loops, is `bench --suite gpu --sections physics`.
 With the defaults a grasp stopped off the exact angle still succeeds from -4 to +4 degrees (16
 resets each; 75% at -6, 62% at +6); 8 degrees short, the closing fingertips knock the glass over.
-Uniform random actions: 6% success, 50% toppled within 50 steps.
+Uniform random actions: 6% success, 50% toppled within 50 steps (an earlier count; the table
+above, 64 worlds of other random actions: 12.5% and 48%).
 
 Speed (defaults, uniform random actions, 40-step jit(scan), median of 9 after warm-up):
   one world, no vmap:  open-hand steps 0.60 ms, closed 1.8 ms, random 1.1 ms (~900 steps/s);
@@ -170,7 +171,7 @@ class GraspEnv(base.Env):
           impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,
             on a CUDA GPU or, slowly, on the CPU; needs warp-lang). Warp keeps the contacts of
             all worlds in one buffer that is not batched: vmap worlds with `vmap_reset` and
-            `vmap_step`, and select between states with `where`.
+            `vmap_step`, and select between their data with `select_data`.
           worlds: with impl="warp", how many worlds step together (sizes that buffer).
           timestep: physics step in seconds (None: the MJCF's 10 ms); with substeps, what one
             phase simulates.
@@ -339,6 +340,13 @@ class GraspEnv(base.Env):
         rel = glass_xy - jnp.asarray(self._shoulder_pos[:2], jnp.float32)
         px, py, _ = self._hand_offset
         return jnp.arctan2(rel[..., 1], rel[..., 0]) - math.atan2(py, px)
+
+    def scripted_action(self, obs_state: jax.Array, close_at: float = 1e-4) -> jax.Array:
+        """The scripted grasp of the tables above, from obs["state"] [..., 13]: move the shoulder
+        target onto the glass's `grasp_angle` (at most the max step a step), then close."""
+        err = self.grasp_angle(obs_state[..., 9:11]) - obs_state[..., 1]
+        close = jnp.where(jnp.abs(err) < close_at, 1.0, -1.0)
+        return jnp.stack([jnp.clip(err / self._max_step, -1.0, 1.0), close], axis=-1)
 
     # -- pieces ----------------------------------------------------------------------------------
     def _ctrl(self, shoulder_target: jax.Array, close: jax.Array) -> jax.Array:
