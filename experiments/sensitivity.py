@@ -240,14 +240,17 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     if len(fresh) == 2:
         a, b = (tail_stats(fresh[k]) for k in ALGOS)
         p = permutation_p(a["success"], b["success"])
+        lo, hi = bootstrap_ci(a["success"], b["success"])
         lines += [
             "",
             f"Fresh seeds (base seed {FRESH_SEED}), {a['episodes']} / {b['episodes']} episodes: "
             f"CACLA+CMC {a['success'].mean():.3f} +- {a['success'].std():.3f} "
             f"({' '.join(f'{x:.2f}' for x in a['success'])}) vs CACLA "
             f"{b['success'].mean():.3f} +- {b['success'].std():.3f} "
-            f"({' '.join(f'{x:.2f}' for x in b['success'])}); one-sided exact permutation test "
-            f"of CMC > no CMC over seeds: p = {format_p(p)}.",
+            f"({' '.join(f'{x:.2f}' for x in b['success'])}); difference "
+            f"{a['success'].mean() - b['success'].mean():+.3f}, bootstrap 95% [{lo:+.3f}, "
+            f"{hi:+.3f}]; one-sided exact permutation test of CMC > no CMC over seeds: "
+            f"p = {format_p(p)}.",
         ]
     lines += second_block_lines(out, tune)
     md = "\n".join(lines) + "\n"
