@@ -326,16 +326,41 @@ def median_time(fn, *args, repeats: int) -> float:
     return statistics.median(times)
 
 
-def machine_limits(matmul_flops: dict[str, float], bandwidth_mib: int = 256) -> dict:
-    """The three rates a floor divides by, measured here: `matmul_flops` (FLOP/s by compute
-    dtype name, as bench measured them), memory bandwidth (an elementwise pass over
-    `bandwidth_mib` of float32: it reads and writes each byte once) and the latency of one
-    kernel launch (a 2000-step loop of a one-element update, divided by its kernels as
-    `kernels` counts them: loop overhead included, as in our programs' scans)."""
-    n = bandwidth_mib * 2**20 // 4
+def stream_probe(mib: int, passes: int):
+    """The bandwidth probe: `passes` elementwise passes (x * 0.5 + 1) over `mib` MiB of float32,
+    one a loop iteration (one pass: no loop). Returns (compiled, its argument, the bytes it
+    moves as `kernels` counts them: each pass reads and writes every byte once, and the loop
+    adds one copy of the argument into its buffer), so that the bandwidth the floors divide by
+    and the bytes they count are counted one way."""
+    n = mib * 2**20 // 4
     x = jnp.ones((n,), jnp.float32)
-    stream = jax.jit(lambda v: v * 0.5 + 1.0).lower(x).compile()
-    bandwidth = 2 * 4 * n / median_time(stream, x, repeats=10)
+
+    def sweep(v):
+        if passes == 1:
+            return v * 0.5 + 1.0
+        return jax.lax.fori_loop(0, passes, lambda i, u: u * 0.5 + 1.0, v)
+
+    fn = jax.jit(sweep).lower(x).compile()
+    return fn, x, kernels(fn.as_text())["bytes"]
+
+
+def machine_limits(
+    matmul_flops: dict[str, float], bandwidth_mib: int = 256, passes: int = 16
+) -> dict:
+    """The three rates a floor divides by, measured here: `matmul_flops` (FLOP/s by compute
+    dtype name, as bench measured them), memory bandwidth (`passes` elementwise passes over
+    `bandwidth_mib` of float32 in one loop: each reads and writes every byte once) and the
+    latency of one kernel launch (a 2000-step loop of a one-element update, divided by its
+    kernels as `kernels` counts them: loop overhead included, as in our programs' scans).
+
+    The passes run in one call so that the call's own costs (dispatch, the wait, a fresh
+    output buffer) are paid once: one pass a call measured 1.1-1.2 TB/s on an H200 (2026-12-21),
+    a quarter of its 4.8 TB/s, which made every bandwidth floor 3-4x too lenient. That
+    one-call figure is kept as `bandwidth_one_call_bytes_per_s` for comparison."""
+    looped, x, nbytes = stream_probe(bandwidth_mib, passes)
+    one, _, one_bytes = stream_probe(bandwidth_mib, 1)
+    bandwidth = nbytes / median_time(looped, x, repeats=5)
+    one_call = one_bytes / median_time(one, x, repeats=10)
 
     steps = 2000
 
@@ -349,6 +374,7 @@ def machine_limits(matmul_flops: dict[str, float], bandwidth_mib: int = 256) -> 
     return {
         "matmul_flops_per_s": dict(matmul_flops),
         "bandwidth_bytes_per_s": bandwidth,
+        "bandwidth_one_call_bytes_per_s": one_call,
         "launch_latency_s": latency,
         "launches_in_latency_probe": launches,
     }

@@ -1,6 +1,7 @@
 """experiments/floors.py: the kernels, bytes and FLOPs a row's floor divides, against a
 hand-written HLO module and closed forms, and the floor's arithmetic."""
 
+import functools
 import jax
 import jax.numpy as jnp
 import pytest
@@ -144,3 +145,18 @@ def test_the_floor_is_the_largest_bound_and_names_it():
     assert (f["floor_s"], f["bound"]) == (pytest.approx(1e-3), "bandwidth")
     f = floors.floor(float("nan"), 1e8, 5000, limits, "float16")  # float32's rate; 5 ms
     assert (f["floor_s"], f["bound"]) == (pytest.approx(5e-3), "latency")
+
+
+def test_the_bandwidth_probe_moves_the_bytes_it_divides_by():
+    # The probe's passes stay a loop (XLA fusing them would move one pass's bytes and report
+    # `passes` times the bandwidth), and the bytes it divides by are each pass's read and write
+    # of 1 MiB, plus at most one copy of the argument into the loop's buffer.
+    one_pass = 2 * 2**20
+    for passes in (1, 6):
+        fn, x, nbytes = floors.stream_probe(1, passes)
+        assert ("while" in fn.as_text()) == (passes > 1)
+        copies = 1 if passes > 1 else 0
+        assert passes * one_pass <= nbytes <= (passes + copies) * one_pass + 1024
+        assert float(fn(x)[0]) == pytest.approx(
+            functools.reduce(lambda u, _: u * 0.5 + 1.0, range(passes), 1.0)
+        )
