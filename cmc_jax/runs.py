@@ -26,9 +26,10 @@ def resolve_seed_axis(seed_axis: str, obs: str = "pixels", learn_every: str = "s
     step: 'map', on a CPU and on an H100: vmap turns the per-seed convs into grouped convs, which
     neither backend runs well, and the updates are the cost. Pixels learning once per episode
     (the authors' schedule) on a GPU: 'vmap', since there the 50 acting steps are most of a
-    run's episode and batch under vmap (one render callback for all worlds): 20 runs 0.113 s a
-    run and episode on an H200 against 0.253 under map (5 runs, another day), and map's stacked
-    outputs copy the replays (20 of 100K frames did not fit). Others pass unchanged."""
+    run's episode and batch under vmap (one render callback for all worlds): 20 `authors` reach
+    runs (20K-frame replays) took 2.43 s an episode under vmap against 5.58 under map, on one
+    H200 in one process (2026-12-21), and map's stacked outputs copy the replays (20 of 100K
+    frames did not fit). Others pass unchanged."""
     if seed_axis != "auto":
         return seed_axis
     if obs == "state":
