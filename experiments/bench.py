@@ -510,9 +510,36 @@ def bench_planner(batches) -> list[dict]:
 
 
 # -- 4-6. whole training, memory, compile --------------------------------------------------------
+def train_row_config(
+    name: str,
+    task: str,
+    over: dict,
+    episode_length: int | None = None,
+    obs: str | None = None,
+    *,
+    seeds: int = 1,
+) -> C.Config:
+    """The config of one bench_train row: preset `name` on `task`, with `over`'s agent fields
+    (bare names) and env / cmc fields ("env.impl", "cmc.model_updates_per_step")."""
+    sections = {"agent": {}, "env": {"task": task}, "cmc": {}}
+    for k, v in over.items():
+        section, field = k.split(".", 1) if "." in k else ("agent", k)
+        if section not in sections:
+            raise ValueError(f"override {k!r}: env.FIELD or cmc.FIELD, or a bare agent field")
+        sections[section][field] = v
+    if episode_length is not None:
+        sections["env"]["episode_length"] = episode_length
+    if obs is not None:
+        sections["env"]["obs"] = obs
+    return C.replace(C.preset(name), **sections, train={"seeds": seeds})
+
+
 def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap") -> list[dict]:
-    """programs: (preset, task[, agent overrides[, episode length[, obs]]]); a shorter episode times
-    the same per-step cost where a whole one would take minutes (the paper preset). An axis of
+    """programs: (preset, task[, overrides[, episode length[, obs]]]); a shorter episode times
+    the same per-step cost where a whole one would take minutes (the paper preset). Overrides
+    are agent fields, or "cmc.FIELD" / "env.FIELD" for the other sections (e.g. acting alone:
+    {"updates_per_step": 0, "actor_updates": 0, "cmc.model_updates_per_step": 0}; grasp on
+    Warp: {"env.impl": "warp"}, whose contact buffer is sized for the row's runs). An axis of
     'auto' times what the runner would pick (runs.resolve_seed_axis). One-run rows use
     `one_axis`: vmap by default (one run batches nothing), map for rows whose warm-up never ends
     (acting only), since under vmap the warm-up's cond becomes a select that runs the updates.
@@ -522,13 +549,10 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
     (fast: 10 episodes) they would time the env alone."""
     out = []
     for name, task, *rest in programs:
-        agent_over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
-        env_over = {"task": task, **({"episode_length": rest[1]} if len(rest) > 1 else {})}
-        if len(rest) > 2:
-            env_over["obs"] = rest[2]
+        over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else (one_axis,))]:
-            cfg = C.replace(C.preset(name), env=env_over, agent=agent_over, train={"seeds": seeds})
-            program = train.make_program(cfg)
+            cfg = train_row_config(name, task, over, *rest[1:], seeds=seeds)
+            program = train.make_program(cfg, worlds=seeds)
             fn = runs.episode_fn(program, 1, axis)
             state = runs.init_seeds(program, 0, seeds)
             t0 = time.perf_counter()
@@ -545,12 +569,12 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 times.append(time.perf_counter() - t0)
             t = statistics.median(times)
             T = cfg.env.episode_length
-            key = (name, task, tuple(sorted(agent_over.items())), T, cfg.env.obs)
+            key = (name, task, tuple(sorted(over.items())), T, cfg.env.obs)
             row = {
                 "preset": name,
                 "task": task,
                 "obs": cfg.env.obs,
-                **agent_over,
+                **over,
                 "seeds": seeds,
                 "seed_axis": axis,
                 "episode_length": T,
@@ -561,7 +585,7 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 / seeds
                 / cfg.agent.replay_capacity,
                 # pixels: the host's rendering is not in the floor
-                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, agent_over["compute_dtype"]),
+                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, cfg.agent.compute_dtype),
             }
             same_run = TRAIN_ROWS.setdefault(key, [])
             one = [r["s_per_episode"] for r in same_run + [row] if r["seeds"] == 1]

@@ -49,6 +49,9 @@
 #     kept by the warm machine between commands)
 #   experiments/gpu_session.sh physics OUT [SECONDS]   then, with carry [".whl", ".gl"]: join and
 #     install the wheel, and time grasp's physics, JAX against Warp (bench --sections physics)
+#   experiments/gpu_session.sh step20 OUT [SECONDS]   issue 21's per-step path: acting alone (the
+#     updates set to 0) of 1 and 20 authors pixel runs under vmap, reach and grasp, grasp on Warp
+#     too once `physics` has installed it -> step20.json; `physics_step20 OUT P_S S_S` runs both
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -152,6 +155,30 @@ for r in rows:
           r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
 " "$out/d2s.json" 2>&1 | quiet | tail -8
 }
+step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
+  # under vmap, authors pixels, reach and grasp (grasp on Warp too where warp-lang is installed:
+  # after `physics` on the same warm machine) -> step20.json, a row at a time
+  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  timeout "$1" python -c "import json, sys; from experiments import bench
+bench.set_limits()
+rows = [{'machine': bench.device_info(), 'limits': bench.LIMITS}]
+act = {'updates_per_step': 0, 'actor_updates': 0, 'cmc.model_updates_per_step': 0,
+       'replay_capacity': 20000}
+progs = [('authors', 'reach', act, 50, 'pixels'), ('authors', 'grasp', act, 50, 'pixels')]
+try:
+    import warp  # noqa: F401
+    progs.append(('authors', 'grasp', {**act, 'env.impl': 'warp'}, 50, 'pixels'))
+except ImportError:
+    print('no warp-lang: grasp on MJX JAX only')
+for prog in progs:
+    rows += bench.bench_train([prog], (1, 20), 3, ('vmap',), 'vmap')
+    json.dump(rows, open(sys.argv[1], 'w'), indent=1)
+for r in rows[1:]:
+    print(r['task'], 'MJW' if r.get('env.impl') else 'JAX', r['seeds'],  # quiet() drops 'warp' lines round(r['s_per_episode'], 3),
+          round(1e3 * r['s_per_episode'] / r['episode_length'], 2), 'ms a step',
+          round(r.get('cost_vs_1_seed', 1.0), 2), r.get('bound'), round(r.get('x_floor', float('nan')), 1))
+" "$out/step20.json" 2>&1 | quiet | tail -12
+}
 physics() {  # $1: seconds for the rows
   nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
   if ls runs/warp_parts/part_* >/dev/null 2>&1; then
@@ -176,5 +203,7 @@ d2s) d2s "${3:-200}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
+step20) step20 "${3:-400}" ;;
+physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac

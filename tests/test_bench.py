@@ -2,6 +2,7 @@
 
 import jax
 import jax.numpy as jnp
+import pytest
 
 from cmc_jax import config as C
 from experiments import bench
@@ -49,3 +50,21 @@ def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
     assert one["floor_latency_s"] == one["kernels"] * 1e-6 and one["kernels"] > 10 * 5
     assert one["x_floor"] == one["s_per_episode"] / one["floor_s"]
     assert two["floor_gflop"] > one["floor_gflop"] > 0  # two runs: more arithmetic
+
+
+def test_a_train_row_overrides_each_section_and_refuses_an_unknown_one():
+    act = {"updates_per_step": 0, "actor_updates": 0, "cmc.model_updates_per_step": 0}
+    cfg = bench.train_row_config(
+        "authors", "grasp", {**act, "env.impl": "warp"}, 10, "state", seeds=3
+    )
+    assert (cfg.agent.updates_per_step, cfg.agent.actor_updates) == (0, 0)
+    assert cfg.cmc.model_updates_per_step == 0 and cfg.cmc.plan_lr == C.authors().cmc.plan_lr
+    assert (cfg.env.task, cfg.env.impl, cfg.env.episode_length, cfg.env.obs) == (
+        "grasp",
+        "warp",
+        10,
+        "state",
+    )
+    assert cfg.train.seeds == 3 and cfg.agent.lr_critic == C.authors().agent.lr_critic
+    with pytest.raises(ValueError, match="train.seeds"):
+        bench.train_row_config("ci", "reach", {"train.seeds": 2})

@@ -2,6 +2,7 @@
 hand-written HLO module and closed forms, and the floor's arithmetic."""
 
 import functools
+
 import jax
 import jax.numpy as jnp
 import pytest
