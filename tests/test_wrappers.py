@@ -4,6 +4,7 @@ wrappers, on a counter env whose every value can be computed by hand."""
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from flax import struct
 
 from cmc_jax.envs import base, wrappers
@@ -71,3 +72,12 @@ def test_vmap_and_auto_reset_wrappers():
     np.testing.assert_array_equal(state.info["truncation"], [1, 1, 1, 0])
     np.testing.assert_array_equal(state.info["steps"], [3, 3, 3, 2])
     np.testing.assert_allclose(state.data.x, np.where([1, 1, 1, 0], x0, x0 + 2))
+
+
+def test_the_vmap_wrapper_refuses_an_env_whose_worlds_share_a_buffer():
+    class _SharedBuffer(_CounterEnv):  # as GraspEnv(impl="warp") says of itself
+        worlds = 4
+
+    with pytest.raises(ValueError, match="impl='jax'"):
+        wrappers.wrap(_SharedBuffer(), episode_length=3, batch_size=4)
+    assert wrappers.wrap(_CounterEnv(), episode_length=3, batch_size=4)  # worlds None: any batch

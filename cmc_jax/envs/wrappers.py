@@ -122,6 +122,13 @@ class VmapWrapper(Wrapper):
 
     def __init__(self, env: Env, batch_size: int | None = None) -> None:
         super().__init__(env)
+        if getattr(env.unwrapped, "worlds", None) is not None:
+            raise ValueError(
+                f"{type(env.unwrapped).__name__} steps on MuJoCo Warp, which keeps all worlds' "
+                "contacts in one buffer that is not batched; this wrapper (and Brax's trainers) "
+                "vmap every leaf of the state, which that buffer does not allow. Build the env "
+                "with impl='jax' here; cmc_jax's own runner batches Warp worlds (Env.vmap_step)."
+            )
         self.batch_size = batch_size
 
     def reset(self, rng: jax.Array) -> State:
