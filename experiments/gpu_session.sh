@@ -22,7 +22,9 @@
 #     studies (experiments/sensitivity.py) side by side, each bounded by SECONDS; they checkpoint
 #     under runs/sens (git-ignored, kept by the warm machine), so the same command resumes them.
 #     AHEAD="V ..." also runs each study's fresh seeds for those candidate alphas beside its
-#     tuning (sensitivity --ahead), for a session that has one command for the whole study
+#     tuning (sensitivity --ahead), for a session that has one command for the whole study;
+#     IMPL=warp steps grasp on MuJoCo Warp (after the three `warppart` commands and one
+#     `physics`, which installs it, on the same warm machine)
 #   experiments/gpu_session.sh readings OUT [SECONDS]   bench's `readings` rows: what an episode
 #     of each preset costs, pixels and state, 1 to 40 runs in one program
 #   experiments/gpu_session.sh pixstart OUT SECONDS [RUN FLAGS ...]   one long pixel run that
@@ -91,10 +93,11 @@ sens() {  # $1: seconds for each study; then PRESET:TASK ...
   for pt in "$@"; do
     timeout -k 10 $(($limit + 60)) python -m experiments.sensitivity --preset "${pt%%:*}" \
       --task "${pt#*:}" --root runs/sens --results runs/sens_results --time-limit "$limit" \
-      --no-progress >"runs/sens_${pt%%:*}_${pt#*:}.log" 2>&1 &
+      --no-progress ${IMPL:+--impl $IMPL} >"runs/sens_${pt%%:*}_${pt#*:}.log" 2>&1 &
     [ -z "${AHEAD:-}" ] || timeout -k 10 $(($limit + 60)) python -m experiments.sensitivity \
       --preset "${pt%%:*}" --task "${pt#*:}" --root runs/sens --results runs/sens_results \
-      --time-limit "$limit" --no-progress --ahead $AHEAD >"runs/sens_${pt%%:*}_${pt#*:}_ahead.log" 2>&1 &
+      --time-limit "$limit" --no-progress ${IMPL:+--impl $IMPL} --ahead $AHEAD \
+      >"runs/sens_${pt%%:*}_${pt#*:}_ahead.log" 2>&1 &
   done
   sleep 60; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
   wait

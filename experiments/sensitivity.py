@@ -52,10 +52,14 @@ def study_dir(root: str, preset: str, task: str, suffix: str = "") -> str:
     return os.path.join(root, f"{preset}_{task}_sparse_state{suffix}")
 
 
-def base_config(preset: str, task: str, episodes: int, algo: str = "cacla+cmc") -> C.Config:
+def base_config(
+    preset: str, task: str, episodes: int, algo: str = "cacla+cmc", impl: str = "jax"
+) -> C.Config:
+    """A study's runs: `impl` "warp" steps grasp's physics on MuJoCo Warp (2.3x faster on a
+    GPU, BENCHMARKS.md); a study resumes only with the impl it started with."""
     cfg = C.replace(
         C.preset(preset),
-        env={"task": task, "reward": "sparse", "obs": "state"},
+        env={"task": task, "reward": "sparse", "obs": "state", "impl": impl},
         train={
             "episodes": episodes,
             "seeds": SEEDS,
@@ -132,7 +136,10 @@ def run_fresh(args, d: str, values, time_limit_s: float | None) -> None:
     """CACLA+CMC and CACLA at each alpha of `values` on the fresh seeds: ONE program (a mixed
     sweep), resumed where `d` holds it."""
     values = sweep_values(d) if _has_sweep(d) else list(values)
-    cfg = C.replace(base_config(args.preset, args.task, args.episodes), train={"seed": FRESH_SEED})
+    cfg = C.replace(
+        base_config(args.preset, args.task, args.episodes, impl=args.impl),
+        train={"seed": FRESH_SEED},
+    )
     runner.run(
         cfg,
         d,
@@ -159,7 +166,7 @@ def run_study(args) -> None:
 
     tune = os.path.join(out, "tune")
     if not _done(tune, args.episodes):
-        cfg = base_config(args.preset, args.task, args.episodes)
+        cfg = base_config(args.preset, args.task, args.episodes, impl=args.impl)
         # A study resumes with the grid it started with (VALUES may have grown since).
         values = sweep_values(tune) if _has_sweep(tune) else VALUES[args.preset]
         runner.run(
@@ -188,6 +195,15 @@ def run_study(args) -> None:
     run_fresh(args, os.path.join(out, FRESH), (alpha,), left())
 
 
+def _impl_of(run_dir: str) -> str:
+    """The physics a study ran on (its config.json; studies before env.impl: jax)."""
+    path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(path):
+        return "jax"
+    with open(path) as f:
+        return json.load(f).get("env", {}).get("impl", "jax")
+
+
 def report(root: str, preset: str, task: str, results: str, suffix: str = "") -> str | None:
     """Write results/sensitivity_<preset>_<task><suffix>.md and .png; the markdown (None: no
     runs). `suffix` names an earlier study kept beside the current one (e.g. "_grid1")."""
@@ -208,8 +224,10 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
         return None
     units = "env units (the box step is alpha / 400)" if preset == "paper" else "the box [-1, 1]"
     eps = rows[0][1]["episodes"]
+    physics = ", physics on MuJoCo Warp" if _impl_of(tune) == "warp" else ""
     lines = [
-        f"### alpha_plan sensitivity: `{preset}` preset, sparse {task}, state observations",
+        f"### alpha_plan sensitivity: `{preset}` preset, sparse {task}, state observations"
+        + physics,
         "",
         f"CACLA+CMC, {SEEDS} tuning seeds (base seed {TUNING_SEED}), {eps} episodes each, alpha in "
         f"{units}; every value tried. Means over the last {rows[0][1]['tail']} episodes "
@@ -365,6 +383,12 @@ def main(argv=None) -> None:
     p.add_argument("--root", default="results/sensitivity")
     p.add_argument("--results", default="results")
     p.add_argument("--time-limit", type=float, default=None)
+    p.add_argument(
+        "--impl",
+        choices=("jax", "warp"),
+        default="jax",
+        help="grasp's physics: MJX's JAX (default) or MuJoCo Warp (faster on a GPU)",
+    )
     p.add_argument("--no-run", action="store_true", help="only write the report")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--suffix", default="", help="with --no-run: report an earlier study")
@@ -375,6 +399,8 @@ def main(argv=None) -> None:
         help="only run the fresh seeds, before the pick, for these candidate alphas",
     )
     args = p.parse_args(argv)
+    if args.impl != "jax" and args.task != "grasp":
+        raise SystemExit(f"--impl {args.impl} is grasp's (reach has no contacts to speed up)")
     if args.ahead:
         if args.no_run or args.suffix:
             raise SystemExit("--ahead runs the fresh seeds; it takes neither --no-run nor --suffix")

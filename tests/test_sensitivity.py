@@ -17,8 +17,8 @@ def test_study_tunes_picks_runs_fresh_seeds_and_reports_and_the_same_runs_ahead(
 ):
     real = S.base_config
 
-    def tiny(preset, task, episodes, algo="cacla+cmc"):
-        cfg = C.tiny(real(preset, task, episodes, algo))
+    def tiny(preset, task, episodes, algo="cacla+cmc", impl="jax"):
+        cfg = C.tiny(real(preset, task, episodes, algo, impl))
         return C.replace(cfg, train={"episodes": episodes, "seeds": 2, "episodes_per_chunk": 2})
 
     monkeypatch.setattr(S, "base_config", tiny)
@@ -129,3 +129,28 @@ def test_a_second_block_pools_the_tuning_seeds_for_the_pick_and_reports_each_fre
     lines = S.second_block_lines(out, os.path.join(out, "tune"))
     assert not any(x.startswith("| ") for x in lines) and "Pick over" not in "".join(lines)
     assert len([x for x in lines if x.startswith("- Fresh seeds")]) == 3
+
+
+def test_a_study_on_warp_runs_grasp_there_and_its_report_says_so(tmp_path):
+    cfg = S.base_config("paper", "grasp", 10, impl="warp")
+    assert (cfg.env.task, cfg.env.impl, cfg.env.reward, cfg.env.obs) == (
+        "grasp",
+        "warp",
+        "sparse",
+        "state",
+    )
+    assert S.base_config("paper", "grasp", 10).env.impl == "jax"
+    with pytest.raises(SystemExit, match="grasp's"):
+        S.main(["--preset", "paper", "--task", "reach", "--impl", "warp", "--no-run"])
+    # The report's header names the physics from the tuning runs' config.json.
+    root, results = tmp_path / "root", tmp_path / "results"
+    tune = os.path.join(S.study_dir(str(root), "paper", "grasp"), "tune")
+    _sweep(tune, {1.0: [0.2, 0.4], 2.0: [0.5, 0.5]})
+    for c in (S.base_config("paper", "grasp", 10), cfg):
+        with open(os.path.join(tune, "config.json"), "w") as f:
+            json.dump(runner.config_to_dict(c), f)
+        if c.env.impl == "jax":
+            assert "Warp" not in S.report(str(root), "paper", "grasp", str(results))
+    assert "state observations, physics on MuJoCo Warp" in S.report(
+        str(root), "paper", "grasp", str(results)
+    )
