@@ -54,6 +54,9 @@
 #   experiments/gpu_session.sh step20 OUT [SECONDS]   issue 21's per-step path: acting alone (the
 #     updates set to 0) of 1 and 20 authors pixel runs under vmap, reach and grasp, grasp on Warp
 #     too once `physics` has installed it -> step20.json; `physics_step20 OUT P_S S_S` runs both
+#   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
+#     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
+#     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -158,6 +161,23 @@ for r in rows:
           r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
 " "$out/d2s.json" 2>&1 | quiet | tail -8
 }
+bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
+  # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
+  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  mkdir -p runs/bf16
+  for dt in float32 bfloat16; do
+    timeout -k 10 $(($1 + 45)) python -m experiments.run --preset authors --task reach \
+      --obs pixels --reward dense --algo cacla+cmc --seeds 5 --episodes 2000 \
+      --config.agent.compute-dtype $dt --config.agent.replay-capacity 20000 \
+      --time-limit "$1" --no-checkpoint --no-progress --out runs/bf16/$dt --overwrite \
+      >runs/bf16/$dt.log 2>&1 &
+  done
+  sleep 90; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
+  wait
+  for dt in float32 bfloat16; do echo "== $dt"; quiet <runs/bf16/$dt.log | tail -n 3
+    tail -n 1 runs/bf16/$dt/metrics.csv | cut -c1-80; done
+  tar czf "$out/bf16.tgz" -C runs bf16
+}
 step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
   # under vmap, authors pixels, reach and grasp (grasp on Warp too where warp-lang is installed:
   # after `physics` on the same warm machine) -> step20.json, a row at a time
@@ -207,6 +227,7 @@ d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
 step20) step20 "${3:-400}" ;;
+bf16) bf16 "${3:-520}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
