@@ -54,6 +54,9 @@
 #   experiments/gpu_session.sh step20 OUT [SECONDS]   issue 21's per-step path: acting alone (the
 #     updates set to 0) of 1 and 20 authors pixel runs under vmap, reach and grasp, grasp on Warp
 #     too once `physics` has installed it -> step20.json; `physics_step20 OUT P_S S_S` runs both
+#   experiments/gpu_session.sh xlaflags OUT [SECONDS]   XLA's command buffers default / off / with
+#     loops and conds, a process each: one authors pixel episode and the fast bf16 update ->
+#     xlaflags_{1,2,3}.json (bench.RESULT, xla_flags named in each)
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -178,6 +181,25 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
     tail -n 1 runs/bf16/$dt/metrics.csv | cut -c1-80; done
   tar czf "$out/bf16.tgz" -C runs bf16
 }
+xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA reads them at start):
+  # default, command buffers off, and command buffers that also capture loops and conds; rows:
+  # one authors reach pixel run's episode (latency-bound acting) and the fast bf16 update
+  local i=0
+  for flags in "" "--xla_gpu_enable_command_buffer=" \
+      "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"; do
+    i=$((i + 1))
+    echo "== flags $i: ${flags:-(default)}"
+    XLA_FLAGS="$flags" timeout $(($1 / 3)) python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
+bench.set_limits()
+for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1,), 3, ('map',), 'map'):
+    print('episode', round(r['s_per_episode'], 4), 'kernels', r['kernels'], round(r['x_floor'], 2))
+for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
+    print('fast bf16 update ms', round(r['whole_update_ms'], 3))
+" "$out/xlaflags_$i.json" "$flags" 2>&1 | quiet | grep -E '^(episode|fast|Traceback|[A-Za-z]*Error)' | tail -4
+  done
+}
 step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
   # under vmap, authors pixels, reach and grasp (grasp on Warp too where warp-lang is installed:
   # after `physics` on the same warm machine) -> step20.json, a row at a time
@@ -228,6 +250,7 @@ warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts
 physics) physics "${3:-400}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
+xlaflags) xlaflags "${3:-450}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
