@@ -271,6 +271,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             f"p = {format_p(p)}.",
         ]
     lines += second_block_lines(out, tune)
+    lines += untrained_model_lines(out, picked)
     md = "\n".join(lines) + "\n"
     base = os.path.join(results, f"sensitivity_{preset}_{task}{suffix}")
     os.makedirs(results, exist_ok=True)  # a --results folder of its own, as on the GPU
@@ -368,6 +369,63 @@ def second_block_lines(out: str, tune: str) -> list[str]:
             f"[{lo:+.3f}, {hi:+.3f}], p = {format_p(permutation_p(a, b))}."
         )
     return lines
+
+
+UNTRAINED = "fresh_untrained_model"
+"""The pick on the first block's fresh seeds with a latent model that never learns (lr_model 0):
+the same steps and switch with a model that cannot predict, against the pick's own fresh runs."""
+
+
+def untrained_model_lines(out: str, picked: float | None) -> list[str]:
+    """The untrained-model ablation's lines, where its runs exist: is the gain the model's, or
+    the large step's? Its config must be the pick's with lr_model 0 on the fresh seeds."""
+    d = os.path.join(out, UNTRAINED)
+    fresh = fresh_dirs(out, picked) if picked is not None else {}
+    if plotting.metrics_path(d) is None or len(fresh) < 2:
+        return []
+    with open(os.path.join(d, "config.json")) as f:
+        cfg = json.load(f)
+    seed, lr, alpha = cfg["train"]["seed"], cfg["cmc"]["lr_model"], cfg["cmc"]["plan_lr"]
+    if (seed, lr, alpha) != (FRESH_SEED, 0.0, picked):
+        return [
+            "",
+            f"(`{UNTRAINED}/` is not the pick's ablation: seed {seed}, lr_model {lr}, "
+            f"alpha {alpha:g}; not reported.)",
+        ]
+    u = tail_stats(d)
+    lines = [
+        "",
+        f"**Untrained model** (the pick, {u['episodes']} episodes, fresh seeds base {FRESH_SEED}, "
+        f"lr_model 0): CACLA+CMC {u['success'].mean():.3f} +- {u['success'].std():.3f} "
+        f"({' '.join(f'{x:.2f}' for x in u['success'])}), plan_shift "
+        f"{u['plan_shift'].mean():.3f}, planner share {u['planner_fraction'].mean():.3f}.",
+    ]
+    where = {_device_of(d)} | {_device_of(x) for x in fresh.values()}
+    if len(where) > 1:
+        lines[-1] += (
+            f" It ran on the {_device_of(d)}, the pick's fresh runs on the "
+            f"{_device_of(fresh['cacla+cmc'])}: the same seeds, other float rounding."
+        )
+    ref = {k: tail_stats(fresh[k])["success"] for k in ALGOS}
+    for name, a, b in (
+        ("untrained model > CACLA", u["success"], ref["cacla"]),
+        ("learned model > untrained", ref["cacla+cmc"], u["success"]),
+    ):
+        lo, hi = bootstrap_ci(a, b)
+        lines.append(
+            f"- {name}: {a.mean() - b.mean():+.3f} [{lo:+.3f}, {hi:+.3f}], one-sided p = "
+            f"{format_p(permutation_p(a, b))}."
+        )
+    return lines
+
+
+def _device_of(run_dir: str) -> str:
+    """The device a run ran on (its run_info.json: 'CPU', 'NVIDIA H200', ...)."""
+    path = os.path.join(run_dir, "run_info.json")
+    if not os.path.exists(path):
+        return "unknown machine"
+    with open(path) as f:
+        return json.load(f).get("device", "unknown machine").upper()
 
 
 def _episodes_of(run_dir: str) -> int:

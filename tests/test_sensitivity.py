@@ -154,3 +154,28 @@ def test_a_study_on_warp_runs_grasp_there_and_its_report_says_so(tmp_path):
     assert "state observations, physics on MuJoCo Warp" in S.report(
         str(root), "paper", "grasp", str(results)
     )
+
+
+def test_the_untrained_model_ablation_is_reported_against_the_picks_fresh_runs(tmp_path):
+    out = str(tmp_path)
+    _run(os.path.join(out, "fresh_cacla+cmc"), [0.5, 0.7])
+    _run(os.path.join(out, "fresh_cacla"), [0.3, 0.4])
+    assert S.untrained_model_lines(out, 2.0) == []  # no ablation runs yet
+    d = os.path.join(out, S.UNTRAINED)
+    _run(d, [0.1, 0.2])
+    cfg = C.replace(
+        S.base_config("paper", "reach", 10),
+        cmc={"lr_model": 0.0, "plan_lr": 2.0},
+        train={"seed": S.FRESH_SEED},
+    )
+    with open(os.path.join(d, "config.json"), "w") as f:
+        json.dump(runner.config_to_dict(cfg), f)
+    lines = S.untrained_model_lines(out, 2.0)
+    assert "CACLA+CMC 0.150 +- 0.050 (0.10 0.20)" in lines[1]
+    below, above = lines[2:]
+    # 2 seeds a side: 1 of the 6 splits is as extreme as each (complete separation).
+    assert below.startswith("- untrained model > CACLA: -0.200") and below.endswith("p = 1.000.")
+    assert above.startswith("- learned model > untrained: +0.450")
+    assert above.endswith(f"p = {S.format_p(1 / 6)}.")
+    # A run that is not the pick's ablation is named, not compared.
+    assert "not the pick's ablation" in S.untrained_model_lines(out, 3.0)[1]
