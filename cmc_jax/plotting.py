@@ -27,6 +27,16 @@ def metrics_path(run_dir: str) -> str | None:
     return None
 
 
+def run_device(run_dir: str) -> str | None:
+    """The device a run trained on, as its run_info.json recorded it ("cpu", "NVIDIA H200");
+    None for a run without one."""
+    try:
+        with open(os.path.join(run_dir, "run_info.json")) as f:
+            return json.load(f)["device"]
+    except FileNotFoundError:
+        return None
+
+
 def compact_metrics(run_dir: str, digits: int = 4) -> str:
     """Rewrite a finished run's metrics.csv as metrics.csv.gz with `digits` significant digits
     (10K episodes x 5 seeds: 11.5 MB of text -> 1.5 MB), the form results/ commits long runs in;

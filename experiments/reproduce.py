@@ -406,15 +406,6 @@ def figure_png(figure: str, budget: str, root: str, out_png: str) -> str:
     return out_png
 
 
-def _device_of(run: str) -> str:
-    """The device a run trained on, as its run_info.json recorded it."""
-    try:
-        with open(os.path.join(run, "run_info.json")) as f:
-            return json.load(f)["device"]
-    except FileNotFoundError:
-        return "?"
-
-
 def table(budget: str, root: str) -> str:
     """Markdown table of every claim whose run exists under root/budget."""
     lines = [
@@ -430,10 +421,11 @@ def table(budget: str, root: str) -> str:
         f = final_reward(d)
         with open(os.path.join(d, "config.json")) as cfg:
             seeds = json.load(cfg)["train"]["seeds"]
+        device = plotting.run_device(d) or "?"
         lines.append(
             f"| {fig} | {task} | {reward} | {algo} | {paper} | {f['mean']:.2f} ± {f['std']:.2f} "
             f"({seeds} seeds) | {' '.join(f'{x:.2f}' for x in f['success'])} "
-            f"| {f['episodes']} ({f['warmup']}) | {f['wall_s']:.0f} | {_device_of(d)} |"
+            f"| {f['episodes']} ({f['warmup']}) | {f['wall_s']:.0f} | {device} |"
         )
     hz = horizons(budget, root)
     if hz:

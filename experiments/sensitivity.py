@@ -195,15 +195,6 @@ def run_study(args) -> None:
     run_fresh(args, os.path.join(out, FRESH), (alpha,), left())
 
 
-def _impl_of(run_dir: str) -> str:
-    """The physics a study ran on (its config.json; studies before env.impl: jax)."""
-    path = os.path.join(run_dir, "config.json")
-    if not os.path.exists(path):
-        return "jax"
-    with open(path) as f:
-        return json.load(f).get("env", {}).get("impl", "jax")
-
-
 def report(root: str, preset: str, task: str, results: str, suffix: str = "") -> str | None:
     """Write results/sensitivity_<preset>_<task><suffix>.md and .png; the markdown (None: no
     runs). `suffix` names an earlier study kept beside the current one (e.g. "_grid1")."""
@@ -224,7 +215,8 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
         return None
     units = "env units (the box step is alpha / 400)" if preset == "paper" else "the box [-1, 1]"
     eps = rows[0][1]["episodes"]
-    physics = ", physics on MuJoCo Warp" if _impl_of(tune) == "warp" else ""
+    impl = runner.load_config(os.path.join(tune, "config.json")).env.impl
+    physics = ", physics on MuJoCo Warp" if impl == "warp" else ""
     lines = [
         f"### alpha_plan sensitivity: `{preset}` preset, sparse {task}, state observations"
         + physics,
@@ -383,9 +375,8 @@ def untrained_model_lines(out: str, picked: float | None) -> list[str]:
     fresh = fresh_dirs(out, picked) if picked is not None else {}
     if plotting.metrics_path(d) is None or len(fresh) < 2:
         return []
-    with open(os.path.join(d, "config.json")) as f:
-        cfg = json.load(f)
-    seed, lr, alpha = cfg["train"]["seed"], cfg["cmc"]["lr_model"], cfg["cmc"]["plan_lr"]
+    cfg = runner.load_config(os.path.join(d, "config.json"))
+    seed, lr, alpha = cfg.train.seed, cfg.cmc.lr_model, cfg.cmc.plan_lr
     if (seed, lr, alpha) != (FRESH_SEED, 0.0, picked):
         return [
             "",
@@ -400,11 +391,11 @@ def untrained_model_lines(out: str, picked: float | None) -> list[str]:
         f"({' '.join(f'{x:.2f}' for x in u['success'])}), plan_shift "
         f"{u['plan_shift'].mean():.3f}, planner share {u['planner_fraction'].mean():.3f}.",
     ]
-    where = {_device_of(d)} | {_device_of(x) for x in fresh.values()}
-    if len(where) > 1:
+    here, there = (_device(x) for x in (d, fresh["cacla+cmc"]))
+    if len({here, there, _device(fresh["cacla"])}) > 1:
         lines[-1] += (
-            f" It ran on the {_device_of(d)}, the pick's fresh runs on the "
-            f"{_device_of(fresh['cacla+cmc'])}: the same seeds, other float rounding."
+            f" It ran on the {here}, the pick's fresh runs on the {there}: the same seeds, "
+            "other float rounding."
         )
     ref = {k: tail_stats(fresh[k])["success"] for k in ALGOS}
     for name, a, b in (
@@ -419,13 +410,9 @@ def untrained_model_lines(out: str, picked: float | None) -> list[str]:
     return lines
 
 
-def _device_of(run_dir: str) -> str:
-    """The device a run ran on (its run_info.json: 'CPU', 'NVIDIA H200', ...)."""
-    path = os.path.join(run_dir, "run_info.json")
-    if not os.path.exists(path):
-        return "unknown machine"
-    with open(path) as f:
-        return json.load(f).get("device", "unknown machine").upper()
+def _device(run_dir: str) -> str:
+    """The device a run ran on, as a sentence names it ("CPU", "NVIDIA H200")."""
+    return (plotting.run_device(run_dir) or "unknown machine").upper()
 
 
 def _episodes_of(run_dir: str) -> int:
