@@ -66,8 +66,10 @@ set -uo pipefail
 phase=$1 out=$2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 quiet() { grep -v -i -E 'warp|^[[:space:]]*$'; }
+card() { nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv; }
+in_use() { nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv; }
 bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to skip draw modes]
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   [ "${3:-}" = norender ] || timeout 60 python -m experiments.render_bench --batches 1 16 64 \
     --repeats 3 --out "$out/render.json" 2>&1 | quiet | tail -30
   timeout "$1" python -m experiments.bench --suite gpu --quick --sections "$2" \
@@ -87,7 +89,7 @@ repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of
         ${CKPT:---no-checkpoint} &
     done
   done
-  sleep 90; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
+  sleep 90; in_use
   wait
   for f in $root/short/*/*.log; do echo "== $f"; grep -v -i warp "$f" | tail -n 4; done
   tar czf "$out/runs.tgz" -C $root --exclude=checkpoints short
@@ -105,7 +107,7 @@ sens() {  # $1: seconds for each study; then PRESET:TASK ...
       --time-limit "$limit" --no-progress ${IMPL:+--impl $IMPL} --ahead $AHEAD \
       >"runs/sens_${pt%%:*}_${pt#*:}_ahead.log" 2>&1 &
   done
-  sleep 60; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
+  sleep 60; in_use
   wait
   for f in runs/sens_*.log; do echo "== $f"; quiet <"$f" | tail -n 25; done
   tar czf "$out/sens.tgz" -C runs --exclude=checkpoints sens sens_results $(cd runs && ls sens_*.log)
@@ -125,7 +127,7 @@ pixwatch() {  # $1: seconds to watch
 pixstart() {  # $1: seconds the run may take; then the run's flags
   limit=$1
   shift
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   # one cacla+cmc run of the authors' reach pixels (100K replay), 3 episodes after the compile
   [ -n "${SKIP_BENCH:-}" ] || timeout 240 python -c "import json, sys; from experiments import bench
 r = bench.bench_train([('authors', 'reach')], (1,), 3); print(r)
@@ -136,7 +138,7 @@ json.dump(r, open(sys.argv[1], 'w'), indent=1)" "$out/bench_pix1.json" 2>&1 | qu
   sleep 5
 }
 ab19() {  # $1: seconds for the rows
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   timeout "$1" python -c "import json, sys; from experiments import bench
 bench.set_limits()
 rows = [{'machine': bench.device_info(), 'limits': bench.LIMITS}]  # then the rows
@@ -151,7 +153,7 @@ for r in rows[1:]:
 " "$out/ab19.json" 2>&1 | quiet | tail -12
 }
 d2s() {  # $1: seconds; the depth-to-space decoder against upsampling first, fast, fp32 and bf16
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   # each row is written to d2s.json as it is measured (bench.record), so a cut command keeps them
   timeout "$1" python -c "import sys; from experiments import bench
 bench.OUT_PATH = sys.argv[1]
@@ -166,7 +168,7 @@ for r in rows:
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
   # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   mkdir -p runs/bf16
   for dt in float32 bfloat16; do
     timeout -k 10 $(($1 + 45)) python -m experiments.run --preset authors --task reach \
@@ -175,7 +177,7 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
       --time-limit "$1" --no-checkpoint --no-progress --out runs/bf16/$dt --overwrite \
       >runs/bf16/$dt.log 2>&1 &
   done
-  sleep 90; nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv
+  sleep 90; in_use
   wait
   for dt in float32 bfloat16; do echo "== $dt"; quiet <runs/bf16/$dt.log | tail -n 3
     tail -n 1 runs/bf16/$dt/metrics.csv | cut -c1-80; done
@@ -203,7 +205,7 @@ for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
 step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
   # under vmap, authors pixels, reach and grasp (grasp on Warp too where warp-lang is installed:
   # after `physics` on the same warm machine) -> step20.json, a row at a time
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   timeout "$1" python -c "import json, sys; from experiments import bench
 bench.set_limits()
 rows = [{'machine': bench.device_info(), 'limits': bench.LIMITS}]
@@ -225,7 +227,7 @@ for r in rows[1:]:
 " "$out/step20.json" 2>&1 | quiet | tail -12
 }
 physics() {  # $1: seconds for the rows
-  nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv
+  card
   if ls runs/warp_parts/part_* >/dev/null 2>&1; then
     whl=/tmp/warp_lang-1.20.1-py3-none-manylinux_2_28_x86_64.whl
     cat runs/warp_parts/part_* >"$whl" && ls -la "$whl"
