@@ -85,7 +85,9 @@ class EnvConfig:
     """'fast' (no shadows: ~10x cheaper under Mesa's CPU rasterizer) or 'high' (shadow map)."""
     impl: Literal["jax", "warp"] = "jax"
     """MJX's physics backend for grasp: 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through
-    XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra)."""
+    XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra).
+    On an H200 Warp's step is 2.3x faster at 20 worlds (BENCHMARKS.md); on the CPU 150x slower,
+    hence the default."""
 
     def __post_init__(self) -> None:
         # Playground names are checked against its registry when the env is built: importing it

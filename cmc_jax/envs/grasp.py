@@ -71,8 +71,10 @@ then 64 worlds of uniform random actions for 50 steps: `python -m experiments.gr
   impl="warp" (defaults)  |      32/32        0      |     0.156   0.453    0
 Steps of 20 ms or more lose the grasp (the closing fingers knock the glass over) and blow up
 (NaN); 5 substeps of 10 ms do not reach the glass in time for 4 resets. So the cheaper settings
-that keep 32/32 are 8 substeps (a fifth less physics) and ls_iterations 1; what each buys on a
-GPU, where a step's cost is its serial loops, is `bench --suite gpu --sections physics`.
+that keep 32/32 are 8 substeps (a fifth less physics) and ls_iterations 1; on an H200
+(`bench --suite gpu --sections physics`, 2026-12-21, ms a step at 1 / 20 / 80 worlds) the
+default is 16.9 / 23.6 / 26.7, 8 substeps 14.0 / 20.3 / 20.4, ls_iterations 1 20.8 / 22.9 / 24.0,
+and impl="warp" 8.8 / 10.1 / 11.5: neither JAX setting is taken, Warp is the GPU's choice.
 With the defaults a grasp stopped off the exact angle still succeeds from -4 to +4 degrees (16
 resets each; 75% at -6, 62% at +6); 8 degrees short, the closing fingertips knock the glass over.
 Uniform random actions: 6% success, 50% toppled within 50 steps (an earlier count; the table
