@@ -327,8 +327,10 @@ class TrainConfig:
     """Save a checkpoint every this many episodes (and at the end)."""
     keep_checkpoints: int = 2
     """Checkpoints kept on disk."""
-    seed_axis: Literal["auto", "vmap", "map"] = "auto"
-    """How one program runs its seeds: 'vmap' (all at once) or 'map' (one after another, lax.map).
+    seed_axis: Literal["auto", "vmap", "map", "split"] = "auto"
+    """How one program runs its seeds: 'vmap' (all at once), 'map' (one after another, lax.map)
+    or 'split' (the acting steps under vmap, the learning phase after them under lax.map,
+    runs.over_seeds: for learn_every='episode'; with learn_every='step' it is vmap).
     Under vmap each seed's conv kernels become one grouped convolution (feature_group_count =
     seeds), which XLA:CPU and cuDNN both run slower than the same convs seed by seed; state runs
     have no convs and batch well. 'auto' is what measured fastest (runs.resolve_seed_axis;

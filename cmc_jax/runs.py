@@ -2,9 +2,9 @@
 or several local devices.
 
 `train.Program` says what one run does (`init`, `run_episode`); this module says how many runs
-step together: their starting states on a leading axis (`init_seeds`), vmap or lax.map over that
-axis (`over_seeds`, `resolve_seed_axis`), the jitted, state-donating episode (`episode_fn`), and
-the axis split over devices (`place`, and shard_map inside `episode_fn`).
+step together: their starting states on a leading axis (`init_seeds`), vmap, lax.map or both
+over that axis (`over_seeds`, `resolve_seed_axis`), the jitted, state-donating episode
+(`episode_fn`), and the axis split over devices (`place`, and shard_map inside `episode_fn`).
 """
 
 from __future__ import annotations
@@ -66,26 +66,39 @@ def _init_fn(program: Program) -> Callable:
 
 
 def over_seeds(program: Program, seed_axis: str) -> EpisodeFn:
-    """run_episode over a leading runs axis: vmap (all at once) or lax.map (one after another);
-    see TrainConfig.seed_axis. 'auto' is resolved by `resolve_seed_axis`."""
+    """run_episode over a leading runs axis: vmap (all at once), lax.map (one after another) or
+    split (acting under vmap, learning under lax.map); see TrainConfig.seed_axis. 'auto' is
+    resolved by `resolve_seed_axis`."""
     seed_axis = resolve_seed_axis(seed_axis, program.cfg.env.obs, program.cfg.agent.learn_every)
+    if seed_axis == "map":
+        return lambda state: jax.lax.map(program.run_episode, state)
     if seed_axis == "vmap":
         episode = jax.vmap(program.run_episode)
-        worlds = getattr(program.env, "worlds", None)
-        if worlds is None:
-            return episode
+    else:
+        episode = functools.partial(_split_episode, program)
+    worlds = getattr(program.env, "worlds", None)
+    if worlds is None:
+        return episode
 
-        def checked(state):  # at trace time: runs beyond the shared contact buffer's worlds
-            runs = jax.tree.leaves(state)[0].shape[0]
-            if runs > worlds:
-                raise ValueError(
-                    f"{runs} runs under vmap, but the env's Warp contact buffer holds {worlds} "
-                    f"worlds: build the program with train.make_program(cfg, worlds={runs})"
-                )
-            return episode(state)
+    def checked(state):  # at trace time: runs beyond the shared contact buffer's worlds
+        runs = jax.tree.leaves(state)[0].shape[0]
+        if runs > worlds:
+            raise ValueError(
+                f"{runs} runs under vmap, but the env's Warp contact buffer holds {worlds} "
+                f"worlds: build the program with train.make_program(cfg, worlds={runs})"
+            )
+        return episode(state)
 
-        return checked
-    return lambda state: jax.lax.map(program.run_episode, state)
+    return checked
+
+
+def _split_episode(program: Program, state: TrainState) -> tuple[TrainState, dict]:
+    """seed_axis='split': the runs' acting steps under vmap (their worlds step and render as one
+    batch), then their learning phases one run after another (lax.map: each run's convs stay
+    plain convs, not the grouped convs vmap makes of them, and a warm-up's cond still skips)."""
+    state, steps, keys = jax.vmap(program.act_episode)(state)
+    agent, mdl, losses = jax.lax.map(lambda sk: program.learn_phase(*sk), (state, keys))
+    return jax.vmap(program.end_episode)(state.replace(agent=agent, model=mdl), steps, losses)
 
 
 def _mesh(num_devices: int) -> jax.sharding.Mesh:

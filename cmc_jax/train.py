@@ -430,7 +430,33 @@ class Program:
 
     # -- the episode ---------------------------------------------------------------------------
     def run_episode(self, state: TrainState) -> tuple[TrainState, dict[str, jax.Array]]:
-        """One episode of Algorithm 1 for one seed: reset, then a scan over T steps."""
+        """One episode of Algorithm 1 for one run: reset, a scan over T steps (learning in each
+        where learn_every='step'), then the episode's one learning phase where 'episode'."""
+        state, steps, k_phase = self.act_episode(state)
+        agent, mdl, losses = self.learn_phase(state, k_phase)
+        return self.end_episode(state.replace(agent=agent, model=mdl), steps, losses)
+
+    def learn_phase(self, state: TrainState, key: jax.Array) -> tuple[Any, Any, dict]:
+        """The learning phase after an episode's steps (learn_every='episode'; where 'step' it is
+        nothing): the new agent and model states and the phase's losses. The replay is read, not
+        written, so a lax.map of this over runs (seed_axis='split') stacks no replay copy."""
+        if self.cfg.agent.learn_every == "step":
+            return state.agent, state.model, {}
+        ready = replay.num_transitions(state.replay) >= self.cfg.agent.warmup_steps
+        learned, losses = self._learn_if(ready, state, key)
+        return learned.agent, learned.model, losses
+
+    def end_episode(
+        self, state: TrainState, steps: dict[str, jax.Array], losses: dict[str, jax.Array]
+    ) -> tuple[TrainState, dict[str, jax.Array]]:
+        """The episode's row from its steps' outputs (and the phase's losses), episode + 1."""
+        if self.cfg.agent.learn_every == "step":
+            losses = {k: _masked_mean(steps[k], steps["learned"]) for k in self.loss_names}
+        return state.replace(episode=state.episode + 1), {**_episode_metrics(steps), **losses}
+
+    def act_episode(self, state: TrainState) -> tuple[TrainState, dict[str, jax.Array], jax.Array]:
+        """An episode's reset and T steps (with their updates where learn_every='step'): the state
+        after them, the steps' outputs, and the key of the learning phase that follows."""
         cfg = self.cfg
         per_step = cfg.agent.learn_every == "step"
         rng, k_reset, k_steps, k_phase = jax.random.split(state.rng, 4)
@@ -517,13 +543,7 @@ class Program:
         (state, _, _), steps = jax.lax.scan(
             step, (state, env_state, jnp.ones((), bool)), (ts, keys)
         )
-        if per_step:
-            losses = {k: _masked_mean(steps[k], steps["learned"]) for k in self.loss_names}
-        else:
-            ready = replay.num_transitions(state.replay) >= cfg.agent.warmup_steps
-            state, losses = self._learn_if(ready, state, k_phase)
-        state = state.replace(episode=state.episode + 1)
-        return state, {**_episode_metrics(steps), **losses}
+        return state, steps, k_phase
 
 
 def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:

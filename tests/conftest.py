@@ -34,6 +34,7 @@ HEAVY_FIRST = (
     "tests/test_sharding.py",
     "tests/test_resume.py::test_resume_reproduces",
     "tests/test_runs.py::test_seed_axis_map",
+    "tests/test_runs.py::test_seed_axis_split",
     "tests/test_runs.py::test_warp_grasp",
     "tests/test_train.py::test_each_algo",
     "tests/test_sensitivity.py",

@@ -104,6 +104,56 @@ def test_seed_axis_map_gives_the_rows_of_vmap(tmp_path):
     assert runs.resolve_seed_axis("auto", "pixels", "episode") == "map"  # still the CPU
 
 
+def _stacked_bytes(fn, state) -> list[int]:
+    """Bytes of the stacked outputs (ys) of each top-level scan in fn's program: lax.map's
+    outputs, and the episode scan's per-step rows."""
+    eqns = jax.make_jaxpr(fn)(state).eqns
+    return [
+        sum(v.aval.size * v.aval.dtype.itemsize for v in e.outvars[e.params["num_carry"] :])
+        for e in eqns
+        if e.primitive.name == "scan"
+    ]
+
+
+@pytest.mark.xdist_group("ci_pixels")  # its map program is the test above's, learning per episode
+def test_seed_axis_split_gives_the_rows_of_map_and_stacks_no_replay():
+    """'split' (acting under vmap, the learning phase under lax.map) computes the runs' episodes
+    that lax.map does: counts and returns exactly, losses and parameters to float rounding (the
+    acting encoder's convs are grouped under vmap). Its lax.map returns agent and model states
+    only; a lax.map of whole episodes stacks a second copy of every replay."""
+    cfg = C.replace(_cfg(episodes=2), agent={"learn_every": "episode"})
+    program = train.make_program(cfg)
+    out = {}
+    for axis in ("split", "map"):
+        state = runs.init_seeds(program, 0, 2)
+        fn = runs.episode_fn(program, 1, axis)
+        rows = []
+        for _ in range(2):
+            state, m = fn(state)
+            rows.append(jax.device_get(m))
+        out[axis] = state, rows
+    (s_split, r_split), (s_map, r_map) = out["split"], out["map"]
+    assert float(r_map[0]["critic_loss"][1]) > 0 and float(r_map[1]["rec_loss"][0]) > 0
+    for a, b in zip(r_split, r_map, strict=True):
+        assert a.keys() == b.keys()
+        for k in ("success", "return_ext", "planner_fraction", "env_steps"):
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+        for k in ("critic_loss", "actor_loss", "rec_loss", "model_loss", "model_error"):
+            np.testing.assert_allclose(a[k], b[k], rtol=1e-4, atol=1e-6, err_msg=k)
+    _leaves_close(s_split.agent.params, s_map.agent.params, rtol=1e-4, atol=1e-6)
+    _leaves_close(s_split.model, s_map.model, rtol=1e-4, atol=1e-6)
+    np.testing.assert_array_equal(s_split.replay.frames, s_map.replay.frames)
+    np.testing.assert_array_equal(s_split.episode, [2, 2])
+
+    def nbytes(tree):
+        return sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(tree))
+
+    rest = nbytes(s_map) - nbytes(s_map.replay)  # the states but their replays
+    assert nbytes(s_map.replay) > 4 * rest
+    assert max(_stacked_bytes(runs.over_seeds(program, "split"), s_map)) < rest
+    assert max(_stacked_bytes(runs.over_seeds(program, "map"), s_map)) > nbytes(s_map.replay)
+
+
 def test_auto_seed_axis_vmaps_pixel_runs_that_learn_once_per_episode_on_a_gpu(monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert runs.resolve_seed_axis("auto", "pixels", "episode") == "vmap"
