@@ -23,8 +23,8 @@
 #     under runs/sens (git-ignored, kept by the warm machine), so the same command resumes them.
 #     AHEAD="V ..." also runs each study's fresh seeds for those candidate alphas beside its
 #     tuning (sensitivity --ahead), for a session that has one command for the whole study;
-#     IMPL=warp steps grasp on MuJoCo Warp (after the three `warppart` commands and one
-#     `physics`, which installs it, on the same warm machine)
+#     IMPL=warp steps grasp on MuJoCo Warp (after the three `warppart` commands on the same
+#     warm machine; the first such command installs it, as `physics` does)
 #   experiments/gpu_session.sh readings OUT [SECONDS]   bench's `readings` rows: what an episode
 #     of each preset costs, pixels and state, 1 to 40 runs in one program
 #   experiments/gpu_session.sh pixstart OUT SECONDS [RUN FLAGS ...]   one long pixel run that
@@ -40,6 +40,8 @@
 #     runs (reach, 20K replays): one run, 20 under map and 20 under vmap, each with learning and
 #     acting only (warm-up never ends: under map its cond skips the updates; under vmap a cond
 #     becomes a select, so acting only is timed under map alone) -> ab19.json
+#   experiments/gpu_session.sh split19 OUT [SECONDS]   the same 20 runs under vmap and under
+#     seed_axis 'split' (acting vmapped, each run's learning phase one after another) -> split19.json
 #   experiments/gpu_session.sh d2s OUT [SECONDS]   the decoder's depth-to-space conv against
 #     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256), then the authors'
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
@@ -97,6 +99,8 @@ repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of
 sens() {  # $1: seconds for each study; then PRESET:TASK ...
   limit=$1
   shift
+  card
+  [ "${IMPL:-}" != warp ] || install_warp || return 1
   mkdir -p runs/sens_results
   for pt in "$@"; do
     timeout -k 10 $(($limit + 60)) python -m experiments.sensitivity --preset "${pt%%:*}" \
@@ -151,6 +155,20 @@ for r in rows[1:]:
           round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('peak_device_gib'),
           r.get('bound'), round(r.get('x_floor', float('nan')), 1))
 " "$out/ab19.json" 2>&1 | quiet | tail -12
+}
+split19() {  # $1: seconds; issue 19's 20 authors pixel runs (reach, 20K replays): one run, then
+  # 20 under vmap and under split (acting under vmap, learning under lax.map) -> split19.json
+  card
+  timeout "$1" python -c "import json, sys; from experiments import bench
+bench.set_limits()
+rows = [{'machine': bench.device_info(), 'limits': bench.LIMITS}]
+for axes in (('vmap',), ('split',)):
+    rows += bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1, 20) if axes == ('vmap',) else (20,), 3, axes, 'map')
+    json.dump(rows, open(sys.argv[1], 'w'), indent=1)
+for r in rows[1:]:
+    print(r['seeds'], r['seed_axis'], round(r['s_per_episode'], 3), round(r.get('cost_vs_1_seed', 1.0), 2),
+          round(r['compile_s'], 1), r.get('peak_device_gib'), r.get('bound'), round(r.get('x_floor', float('nan')), 1))
+" "$out/split19.json" 2>&1 | quiet | tail -12
 }
 d2s() {  # $1: seconds; the depth-to-space decoder against upsampling first, fast, fp32 and bf16
   card
@@ -221,18 +239,22 @@ for prog in progs:
     rows += bench.bench_train([prog], (1, 20), 3, ('vmap',), 'vmap')
     json.dump(rows, open(sys.argv[1], 'w'), indent=1)
 for r in rows[1:]:
-    print(r['task'], 'MJW' if r.get('env.impl') else 'JAX', r['seeds'],  # quiet() drops 'warp' lines round(r['s_per_episode'], 3),
+    # 'MJW', not 'warp': quiet() drops every line that names warp
+    print(r['task'], 'MJW' if r.get('env.impl') else 'JAX', r['seeds'], round(r['s_per_episode'], 3),
           round(1e3 * r['s_per_episode'] / r['episode_length'], 2), 'ms a step',
           round(r.get('cost_vs_1_seed', 1.0), 2), r.get('bound'), round(r.get('x_floor', float('nan')), 1))
 " "$out/step20.json" 2>&1 | quiet | tail -12
 }
+install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
+  python -c "import warp" 2>/dev/null && return
+  ls runs/warp_parts/part_* >/dev/null 2>&1 || { echo "no runs/warp_parts: run warppart a|b|c first"; return 1; }
+  whl=/tmp/warp_lang-1.20.1-py3-none-manylinux_2_28_x86_64.whl
+  cat runs/warp_parts/part_* >"$whl" && ls -la "$whl"
+  python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site "$whl"
+}
 physics() {  # $1: seconds for the rows
   card
-  if ls runs/warp_parts/part_* >/dev/null 2>&1; then
-    whl=/tmp/warp_lang-1.20.1-py3-none-manylinux_2_28_x86_64.whl
-    cat runs/warp_parts/part_* >"$whl" && ls -la "$whl"
-    python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site "$whl"
-  fi
+  install_warp
   timeout "$1" python -m experiments.bench --suite gpu --quick --sections physics \
     --out "$out/physics.json" 2>&1 | grep -v -E '^Module|^[[:space:]]*$' | tail -30
 }
@@ -247,6 +269,7 @@ pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
 pixwatch) pixwatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;
+split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
