@@ -67,7 +67,7 @@
 set -uo pipefail
 phase=$1 out=$2
 export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
-quiet() { grep -v -i -E 'warp|^[[:space:]]*$'; }
+quiet() { grep -v -i -E 'warp|^Module |^[[:space:]]*$'; }
 card() { nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv; }
 in_use() { nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv; }
 bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to skip draw modes]
