@@ -214,7 +214,7 @@ def make_env(cfg: Config, pixels: bool | None = None, worlds: int = 1) -> envs.E
         "render_quality": e.render_quality,
     }
     if e.impl != "jax":  # so that a jax env's cache key (and its traces) stay those of before
-        values.update(impl=e.impl, worlds=worlds)
+        values.update(impl=e.impl, worlds=worlds, warp_graph=e.warp_graph)
     takes = envs.declared(e.task)
     return _make_env(e.task, tuple((k, v) for k, v in values.items() if k in takes))
 

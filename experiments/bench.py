@@ -681,7 +681,8 @@ def main(argv=None):
             batches = (1, 20, 80) if gpu else (1, 20)
             cheaper = ({}, {"substeps": 8}, {"ls_iterations": 1}) if gpu else ({},)
             bench_physics(("jax",), batches, 10, cheaper)
-            bench_physics(("warp",), batches, 10)
+            graphs = ({}, {"warp_graph": "staged"}, {"warp_graph": "staged_ex"}) if gpu else ({},)
+            bench_physics(("warp",), batches, 10, graphs)
         elif section == "readings":
             # What each reading of the method costs an episode, and a sweep of N runs against
             # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20

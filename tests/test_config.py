@@ -45,6 +45,8 @@ def test_fast_and_ci_keep_the_method():
         ("env", "reward", "shaped", "unknown reward"),
         ("env", "impl", "warp", "grasp's only"),  # paper() is reach
         ("env", "impl", "cuda", "unknown impl"),
+        ("env", "warp_graph", "staged", "needs impl 'warp'"),
+        ("env", "warp_graph", "jax", "unknown warp_graph"),
         ("agent", "actor", "sac", "unknown actor"),
         ("agent", "compute_dtype", "float16", "unknown compute_dtype"),
         ("agent", "replay_capacity", 10, "must hold one batch"),
@@ -211,7 +213,8 @@ def test_every_choice_field_checks_the_values_of_its_annotation(section, name, o
     """The annotation is the one list of a field's choices: each of its values is accepted, any
     other is refused with a message that names them all."""
     assert C.choices(SECTIONS[section], name) == options
-    base = C.replace(C.paper(), env={"task": "grasp"}) if name == "impl" else C.paper()
+    grasp_warp = {"impl": {"task": "grasp"}, "warp_graph": {"task": "grasp", "impl": "warp"}}
+    base = C.replace(C.paper(), env=grasp_warp[name]) if name in grasp_warp else C.paper()
     for value in options:
         c = C.replace(base, **{section: {name: value}})
         assert getattr(getattr(c, section), name) == value

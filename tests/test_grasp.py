@@ -268,6 +268,25 @@ def test_warp_physics_grasps_with_one_contact_buffer_for_all_worlds():
         grasp.GraspEnv(pixels=False, impl="cuda")
 
 
+@pytest.mark.xdist_group("warp")
+def test_warp_graph_mode_reaches_the_model_that_warps_calls_read():
+    """env.warp_graph picks the CUDA-graph mode every Warp call of the step captures with (MJX
+    reads it from the model's opt); the CPU runs none of them, so only the plumbing is tested."""
+    _warp_or_skip()
+    import warp
+
+    from cmc_jax import config as C
+    from cmc_jax import train
+
+    modes = warp.JaxCallableGraphMode
+    for name, mode in (("warp", modes.WARP), ("staged", modes.WARP_STAGED)):
+        cfg = C.replace(C.ci(), env={"task": "grasp", "impl": "warp", "warp_graph": name})
+        env = train.make_env(cfg, pixels=False, worlds=2)
+        assert env._mjx_model.opt._impl.graph_mode == mode
+    with pytest.raises(ValueError, match="unknown warp_graph"):
+        grasp.GraspEnv(pixels=False, impl="warp", warp_graph="jax")
+
+
 def mjx_warp_per_world() -> int:
     from mujoco import mjx
 

@@ -128,18 +128,30 @@ STATE_SIZE = 13
 
 FINGERS = ("r_index1", "r_index2", "r_thumb")
 IMPLS = ("jax", "warp")
+# How Warp's FFI calls capture CUDA graphs (warp.JaxCallableGraphMode): "warp" (MJX's default)
+# replays a graph only for buffer addresses it has seen; the staged modes copy the arguments
+# into fixed staging buffers, inside ("staged") or outside ("staged_ex") the graph, so one
+# graph serves any addresses; "none" launches every kernel.
+WARP_GRAPHS = {
+    "warp": "WARP",
+    "staged": "WARP_STAGED",
+    "staged_ex": "WARP_STAGED_EX",
+    "none": "NONE",
+}
 _STEP, _LAST_DIR = 0, 1  # userdata slots
 
 
-def _put_warp(m: mujoco.MjModel) -> mjx.Model:
+def _put_warp(m: mujoco.MjModel, graph: str = "warp") -> mjx.Model:
     """The model on MuJoCo Warp, quieter: Warp prints a line per module it loads, and the solver
     a line per loop that reaches its cap, and the caps are this env's settings (the table above).
-    Every other overflow (a contact buffer too small for the worlds, say) still prints."""
+    Every other overflow (a contact buffer too small for the worlds, say) still prints. `graph`:
+    a key of WARP_GRAPHS."""
     import warp
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 
     warp.config.quiet = True
-    mx = mjx.put_model(m, impl="warp")
+    mode = getattr(warp.JaxCallableGraphMode, WARP_GRAPHS[graph])
+    mx = mjx.put_model(m, impl="warp", graph_mode=mode)
     warn = OverflowType.ALL & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
     return mx.tree_replace({"opt._impl.warn_overflow": int(warn)})
 
@@ -159,6 +171,7 @@ class GraspEnv(base.Env):
         ls_iterations: int = 2,
         impl: str = "jax",
         worlds: int = 1,
+        warp_graph: str = "warp",
         timestep: float | None = None,
     ) -> None:
         """
@@ -175,6 +188,7 @@ class GraspEnv(base.Env):
             all worlds in one buffer that is not batched: vmap worlds with `vmap_reset` and
             `vmap_step`, and select between their data with `select_data`.
           worlds: with impl="warp", how many worlds step together (sizes that buffer).
+          warp_graph: with impl="warp", how its calls capture CUDA graphs (WARP_GRAPHS).
           timestep: physics step in seconds (None: the MJCF's 10 ms); with substeps, what one
             phase simulates.
         """
@@ -185,6 +199,10 @@ class GraspEnv(base.Env):
             raise ValueError(f"unknown impl {impl!r}; choose one of {IMPLS}")
         if worlds < 1:
             raise ValueError(f"worlds must be >= 1, got {worlds}")
+        if warp_graph not in WARP_GRAPHS:
+            raise ValueError(
+                f"unknown warp_graph {warp_graph!r}; choose one of {tuple(WARP_GRAPHS)}"
+            )
 
         m = mujoco.MjModel.from_xml_path(str(XML_PATH))
         if timestep is not None:
@@ -194,7 +212,9 @@ class GraspEnv(base.Env):
         m.opt.iterations = solver_iterations
         m.opt.ls_iterations = ls_iterations
         self._mj_model = m
-        self._mjx_model = _put_warp(m) if impl == "warp" else mjx.put_model(m, impl="jax")
+        self._mjx_model = (
+            _put_warp(m, warp_graph) if impl == "warp" else mjx.put_model(m, impl="jax")
+        )
         self._substeps = int(substeps)
         self._impl = impl
         self._worlds = int(worlds)
