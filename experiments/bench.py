@@ -676,11 +676,11 @@ def main(argv=None):
             else:
                 bench_env((1, 16) if a.quick else (1, 16, 256), (1,) if a.quick else (1, 16), 10)
         elif section == "physics":
-            # grasp's physics, JAX against MuJoCo Warp, and solver settings that keep the
-            # scripted grasp's 32/32 (cmc_jax/envs/grasp.py's table)
+            # grasp's physics, JAX against MuJoCo Warp and its CUDA-graph modes (the cheaper
+            # JAX solver settings that keep the scripted grasp's 32/32, 8 substeps and
+            # ls_iterations 1, were timed on 2026-12-21 and not taken: grasp.py's table)
             batches = (1, 20, 80) if gpu else (1, 20)
-            cheaper = ({}, {"substeps": 8}, {"ls_iterations": 1}) if gpu else ({},)
-            bench_physics(("jax",), batches, 10, cheaper)
+            bench_physics(("jax",), batches, 10)
             graphs = ({}, {"warp_graph": "staged"}, {"warp_graph": "staged_ex"}) if gpu else ({},)
             bench_physics(("warp",), batches, 10, graphs)
         elif section == "readings":
