@@ -41,7 +41,8 @@
 #     acting only (warm-up never ends: under map its cond skips the updates; under vmap a cond
 #     becomes a select, so acting only is timed under map alone) -> ab19.json
 #   experiments/gpu_session.sh split19 OUT [SECONDS]   the same 20 runs under vmap and under
-#     seed_axis 'split' (acting vmapped, each run's learning phase one after another) -> split19.json
+#     seed_axis 'split' (acting vmapped, each run's learning phase one after another) -> split19.json;
+#     `physics_split19 OUT P_S S_S` runs physics then split19
 #   experiments/gpu_session.sh d2s OUT [SECONDS]   the decoder's depth-to-space conv against
 #     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256), then the authors'
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
@@ -277,5 +278,6 @@ step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
+physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
 esac
