@@ -204,6 +204,7 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
 }
 xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA reads them at start):
   # default, command buffers off, and command buffers that also capture loops and conds; rows:
+  # a step of 40 paper state runs (the sensitivity study's program: 25 updates a step, vmap),
   # one authors reach pixel run's episode (latency-bound acting) and the fast bf16 update
   local i=0
   for flags in "" "--xla_gpu_enable_command_buffer=" \
@@ -214,11 +215,13 @@ xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA r
 bench.OUT_PATH = sys.argv[1]
 bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
 bench.set_limits()
+for r in bench.bench_train([('paper', 'reach', {}, 10, 'state')], (40,), 3, ('vmap',)):
+    print('paper state 40 runs step ms', round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
 for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1,), 3, ('map',), 'map'):
     print('episode', round(r['s_per_episode'], 4), 'kernels', r['kernels'], round(r['x_floor'], 2))
 for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
     print('fast bf16 update ms', round(r['whole_update_ms'], 3))
-" "$out/xlaflags_$i.json" "$flags" 2>&1 | quiet | grep -E '^(episode|fast|Traceback|[A-Za-z]*Error)' | tail -4
+" "$out/xlaflags_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|episode|fast|Traceback|[A-Za-z]*Error)' | tail -5
   done
 }
 step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
