@@ -88,11 +88,11 @@ class EnvConfig:
     XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra).
     On an H200 Warp's step is 2.3x faster at 20 worlds (BENCHMARKS.md); on the CPU 150x slower,
     hence the default."""
-    warp_graph: Literal["warp", "staged", "staged_ex", "none"] = "warp"
+    warp_graph: Literal["default", "staged", "staged_ex", "none"] = "default"
     """impl='warp' only: how Warp's calls capture CUDA graphs (envs/grasp.py's WARP_GRAPHS):
-    'warp' (MJX's default: a graph is replayed only for buffer addresses it was captured with),
-    'staged' / 'staged_ex' (fixed staging buffers, the copies inside / outside the graph), 'none'
-    (no graph). Same physics; only the launch path differs."""
+    'default' (MJX's: on a GPU a graph is replayed only for the buffer addresses it was captured
+    with), 'staged' / 'staged_ex' (fixed staging buffers, the copies inside / outside the graph;
+    GPU only), 'none' (no graph). Same physics; only the launch path differs."""
 
     def __post_init__(self) -> None:
         # Playground names are checked against its registry when the env is built: importing it
@@ -117,7 +117,7 @@ class EnvConfig:
             "drop --config.env.impl",
         )
         _check(
-            self.warp_graph == "warp" or self.impl == "warp",
+            self.warp_graph == "default" or self.impl == "warp",
             f"warp_graph {self.warp_graph!r} needs impl 'warp'",
         )
 

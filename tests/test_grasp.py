@@ -279,7 +279,8 @@ def test_warp_graph_mode_reaches_the_model_that_warps_calls_read():
     from cmc_jax import train
 
     modes = warp.JaxCallableGraphMode
-    for name, mode in (("warp", modes.WARP), ("staged", modes.WARP_STAGED)):
+    # "default" is MJX's own choice: JAX's graphs on the CPU (where Warp's raise), WARP on a GPU.
+    for name, mode in (("default", modes.JAX), ("staged", modes.WARP_STAGED)):
         cfg = C.replace(C.ci(), env={"task": "grasp", "impl": "warp", "warp_graph": name})
         env = train.make_env(cfg, pixels=False, worlds=2)
         assert env._mjx_model.opt._impl.graph_mode == mode

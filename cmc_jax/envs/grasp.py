@@ -128,12 +128,13 @@ STATE_SIZE = 13
 
 FINGERS = ("r_index1", "r_index2", "r_thumb")
 IMPLS = ("jax", "warp")
-# How Warp's FFI calls capture CUDA graphs (warp.JaxCallableGraphMode): "warp" (MJX's default)
-# replays a graph only for buffer addresses it has seen; the staged modes copy the arguments
-# into fixed staging buffers, inside ("staged") or outside ("staged_ex") the graph, so one
-# graph serves any addresses; "none" launches every kernel.
+# How Warp's FFI calls capture CUDA graphs (warp.JaxCallableGraphMode): "default" is MJX's
+# choice (WARP on a GPU: a graph replayed only for the buffer addresses it was captured with;
+# JAX on the CPU, which runs no graphs); the staged modes copy the arguments into fixed staging
+# buffers, inside ("staged") or outside ("staged_ex") the graph, so that one graph serves any
+# addresses (GPU only); "none" launches every kernel.
 WARP_GRAPHS = {
-    "warp": "WARP",
+    "default": None,
     "staged": "WARP_STAGED",
     "staged_ex": "WARP_STAGED_EX",
     "none": "NONE",
@@ -141,7 +142,7 @@ WARP_GRAPHS = {
 _STEP, _LAST_DIR = 0, 1  # userdata slots
 
 
-def _put_warp(m: mujoco.MjModel, graph: str = "warp") -> mjx.Model:
+def _put_warp(m: mujoco.MjModel, graph: str = "default") -> mjx.Model:
     """The model on MuJoCo Warp, quieter: Warp prints a line per module it loads, and the solver
     a line per loop that reaches its cap, and the caps are this env's settings (the table above).
     Every other overflow (a contact buffer too small for the worlds, say) still prints. `graph`:
@@ -150,7 +151,8 @@ def _put_warp(m: mujoco.MjModel, graph: str = "warp") -> mjx.Model:
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 
     warp.config.quiet = True
-    mode = getattr(warp.JaxCallableGraphMode, WARP_GRAPHS[graph])
+    name = WARP_GRAPHS[graph]
+    mode = None if name is None else getattr(warp.JaxCallableGraphMode, name)
     mx = mjx.put_model(m, impl="warp", graph_mode=mode)
     warn = OverflowType.ALL & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
     return mx.tree_replace({"opt._impl.warn_overflow": int(warn)})
@@ -171,7 +173,7 @@ class GraspEnv(base.Env):
         ls_iterations: int = 2,
         impl: str = "jax",
         worlds: int = 1,
-        warp_graph: str = "warp",
+        warp_graph: str = "default",
         timestep: float | None = None,
     ) -> None:
         """
