@@ -52,6 +52,7 @@ def test_each_task_declares_the_keywords_of_its_constructor():
         "ls_iterations",
         "impl",
         "worlds",
+        "warp_graph",
         "timestep",
     )
 
