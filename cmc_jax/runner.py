@@ -280,9 +280,9 @@ ALGO_SHORTCUT = "agent.algo"
 
 def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
     """`["cmc.plan_lr=0.01,0.1,1", "cmc.enabled=true,false"]` -> {"cmc.plan_lr": (0.01, 0.1,
-    1.0), "cmc.enabled": (True, False)}, checked against train.SWEEPABLE (numbers) and
+    1.0), "cmc.enabled": (True, False)}, checked against train.SWEEPABLE (numbers),
     train.CHOICES (named choices, a bool as true/false; "agent.algo=ddpg,cacla+cmc" sets the
-    actor rule and CMC switch together)."""
+    actor rule and CMC switch together) and train.SEED_FIELD (base seeds, integers)."""
     sweep: dict[str, tuple] = {}
     for spec in specs:
         field, sep, values = spec.partition("=")
@@ -292,6 +292,11 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
         if field in sweep:
             raise RunError(f"--sweep names {field!r} twice")
         items = tuple(v.strip() for v in values.split(","))
+        if field == train.SEED_FIELD:
+            if not all(v.isdigit() for v in items):
+                raise RunError(f"--sweep {spec!r}: base seeds are integers >= 0")
+            sweep[field] = tuple(int(v) for v in items)
+            continue
         if field in train.CHOICES:
             spelled = {_spelling(c): c for c in train.CHOICES[field]}
             bad = [v for v in items if v.lower() not in spelled]
@@ -300,7 +305,7 @@ def parse_sweep(specs: Sequence[str]) -> dict[str, tuple]:
             sweep[field] = tuple(spelled[v.lower()] for v in items)
             continue
         if field not in train.SWEEPABLE:
-            per_run = sorted(train.SWEEPABLE) + sorted(train.CHOICES)
+            per_run = sorted(train.SWEEPABLE) + sorted(train.CHOICES) + [train.SEED_FIELD]
             raise RunError(
                 f"--sweep {spec!r}: {field!r} cannot vary inside one program; per-run fields are "
                 f"{per_run}"
@@ -431,7 +436,9 @@ def run(
     if sweep:
         per_variant = [train.run_params(v) for _, v in variants]
         hp = jax.tree.map(lambda *xs: jnp.stack(xs), *per_variant)
-    state = runs.place(runs.init_seeds(program, tc.seed, seeds, run_params=hp), n_dev)
+    bases = [v.train.seed for _, v in variants] if train.SEED_FIELD in (sweep or {}) else None
+    state = runs.init_seeds(program, tc.seed, seeds, run_params=hp, variant_seeds=bases)
+    state = runs.place(state, n_dev)
     # A restored state comes committed to its device(s); commit a fresh one too, so that both
     # are one jit cache entry (else a resume compiles the episode again, in memory and on disk).
     state = jax.device_put(state, jax.tree.map(lambda x: x.sharding, state))

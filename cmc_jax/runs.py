@@ -10,7 +10,7 @@ over that axis (`over_seeds`, `resolve_seed_axis`), the jitted, state-donating e
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -37,24 +37,39 @@ def resolve_seed_axis(seed_axis: str, obs: str = "pixels", learn_every: str = "s
     return "vmap" if learn_every == "episode" and jax.default_backend() == "gpu" else "map"
 
 
+def seed_keys(seed: int, num_seeds: int) -> jax.Array:
+    """The keys of seeds 0..num_seeds-1 of base seed `seed`: fold_in(PRNGKey(seed), i)."""
+    return jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
+        jnp.arange(num_seeds)
+    )
+
+
 def init_seeds(
-    program: Program, seed: int, num_seeds: int, run_params: RunParams | None = None
+    program: Program,
+    seed: int,
+    num_seeds: int,
+    run_params: RunParams | None = None,
+    variant_seeds: Sequence[int] | None = None,
 ) -> TrainState:
     """`num_seeds` runs on a leading axis; run i uses fold_in(PRNGKey(seed), i). With
     `run_params` (leaves [V]) there are V x num_seeds runs, variant-major: run v * num_seeds + i
     has variant v's values and seed i's key, so it starts exactly as seed i of variant v run
-    alone."""
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(
-        jnp.arange(num_seeds)
-    )
+    alone. `variant_seeds` (V base seeds, a sweep over train.seed): variant v's keys are those
+    of base seed variant_seeds[v] instead of `seed`."""
     if run_params is None:
-        return _init_fn(program)(keys)
+        return _init_fn(program)(seed_keys(seed, num_seeds))
     variants = max(jnp.size(x) for x in jax.tree.leaves(run_params))
     hp = jax.tree.map(
         lambda x: jnp.repeat(jnp.broadcast_to(jnp.asarray(x), (variants,)), num_seeds),
         run_params,
     )
-    return _init_fn(program)(jnp.tile(keys, (variants, 1)), hp)
+    if variant_seeds is None:
+        keys = jnp.tile(seed_keys(seed, num_seeds), (variants, 1))
+    else:
+        if len(variant_seeds) != variants:
+            raise ValueError(f"{len(variant_seeds)} variant seeds for {variants} variants")
+        keys = jnp.concatenate([seed_keys(int(s), num_seeds) for s in variant_seeds])
+    return _init_fn(program)(keys, hp)
 
 
 @functools.lru_cache(maxsize=8)

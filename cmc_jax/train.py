@@ -117,6 +117,9 @@ CHOICES = {
 """Choice fields a sweep may vary inside one program (a 'mixed' Program: both actor rules, the
 CMC parts for every run, both rewards), with their values. 'agent.algo' is no field: it is the
 shortcut (config.ALGOS) that sets agent.actor and cmc.enabled together."""
+SEED_FIELD = "train.seed"
+"""The base seed, sweepable too: it is no RunParams value but the runs' keys (runs.init_seeds),
+so that tuning seeds and fresh seeds (0-4, 100-104) can run as points of one program."""
 
 
 def run_params(cfg: Config) -> RunParams:

@@ -237,6 +237,33 @@ def test_a_mixed_sweep_gives_each_run_the_rows_it_has_alone(tmp_path):
                 assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (algo, reward, alpha, k, x, y)
 
 
+def test_a_sweep_over_the_base_seed_gives_each_point_the_rows_of_that_seed_alone(tmp_path):
+    """train.seed as a sweep field: tuning and fresh seeds as points of one program. The point
+    seed=7 has the rows of the run alone with train.seed 7 (its keys, not the base's), and
+    differs from the point seed=0 (the base's keys; sweeps of other fields test those rows)."""
+    assert runner.parse_sweep(["train.seed=0,100"]) == {"train.seed": (0, 100)}
+    with pytest.raises(runner.RunError, match="integers"):
+        runner.parse_sweep(["train.seed=1.5"])
+    cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seeds": 2, "episodes": 2})
+    root = str(tmp_path / "sweep")
+    runner.run(cfg, root, progress=False, plot=False, sweep={"train.seed": (0, 7)})
+    points = {0: _metrics(os.path.join(root, "seed=0"))}
+    for seed in (7,):  # one run alone: its compile is most of the test
+        alone = str(tmp_path / f"alone{seed}")
+        runner.run(C.replace(cfg, train={"seed": seed}), alone, progress=False, plot=False)
+        point = os.path.join(root, f"seed={seed}")
+        with open(os.path.join(point, "config.json")) as f:
+            assert json.load(f)["train"]["seed"] == seed
+        points[seed] = _metrics(point)
+        for a, b in zip(_metrics(alone), points[seed], strict=True):
+            for k in ("episode", "seed", "env_steps", "success", "return_ext"):
+                assert a[k] == b[k], (seed, k, a[k], b[k])
+            for k in ("critic_loss", "actor_loss", "model_loss", "model_error"):
+                x, y = float(a[k]), float(b[k])
+                assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (seed, k, x, y)
+    assert [r["critic_loss"] for r in points[0]] != [r["critic_loss"] for r in points[7]]
+
+
 def test_a_one_valued_choice_sweep_runs_that_value_not_the_base(tmp_path):
     """`--sweep agent.algo=ddpg` on a cacla+cmc base is not mixed; its program is DDPG's."""
     cfg = C.replace(C.ci(), env={"obs": "state"}, train={"seeds": 1, "episodes": 2})
