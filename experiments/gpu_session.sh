@@ -25,7 +25,7 @@
 #     tuning (sensitivity --ahead), for a session that has one command for the whole study;
 #     IMPL=warp steps grasp on MuJoCo Warp (after the three `warppart` commands on the same
 #     warm machine; the first such command installs it, as `physics` does)
-#   IMPL=warp experiments/gpu_session.sh sensstart OUT SECONDS PRESET:TASK   one study that
+#   IMPL=warp experiments/gpu_session.sh sensstart OUT SECONDS PRESET:TASK [FLAGS]   one study that
 #     outlives the command (setsid; it compiles once, where `sens` recompiles each command),
 #     bounded by SECONDS from its start; the command then watches it as `senswatch OUT SECONDS`
 #     does in the next commands on the same warm machine: progress a minute at a time, and
@@ -126,7 +126,8 @@ senspack() {  # the study so far into OUT (written whole, then renamed: a cut co
   tar czf "$out/sens.tgz.tmp" -C runs --exclude=checkpoints sens sens_results sens_bg.log &&
     mv "$out/sens.tgz.tmp" "$out/sens.tgz"
 }
-sensstart() {  # $1: seconds the study may take from now; $2: PRESET:TASK. One study in a process
+sensstart() {  # $1: seconds the study may take from now; $2: PRESET:TASK; then sensitivity's
+  # flags (e.g. --one-program: tuning and fresh seeds in one program). One study in a process
   # session of its own (setsid), which the warm machine keeps running between commands: it
   # compiles once, where a study resumed command by command recompiles in each
   card
@@ -134,7 +135,7 @@ sensstart() {  # $1: seconds the study may take from now; $2: PRESET:TASK. One s
   mkdir -p runs/sens_results
   setsid nohup python -m experiments.sensitivity --preset "${2%%:*}" --task "${2#*:}" \
     --root runs/sens --results runs/sens_results --time-limit "$1" --no-progress \
-    ${IMPL:+--impl $IMPL} >runs/sens_bg.log 2>&1 </dev/null &
+    ${IMPL:+--impl $IMPL} "${@:3}" >runs/sens_bg.log 2>&1 </dev/null &
   sleep 5
 }
 senswatch() {  # $1: seconds to watch: the study's progress a minute at a time, packed into OUT
@@ -142,7 +143,7 @@ senswatch() {  # $1: seconds to watch: the study's progress a minute at a time, 
   local end=$((SECONDS + $1))
   while [ $SECONDS -lt $end ] && pgrep -f "experiments.sensitivity" >/dev/null; do
     sleep $((end - SECONDS < 60 ? (end - SECONDS > 0 ? end - SECONDS : 1) : 60))
-    f=$(ls runs/sens/*/tune/*/metrics.csv 2>/dev/null | head -1)
+    f=$(find runs/sens -name metrics.csv 2>/dev/null | head -1)
     [ -n "$f" ] && tail -n 1 "$f" | awk -F, -v s=$SECONDS '{print s " s: episode " $1 ", wall_s " $NF}'
     senspack
   done
@@ -304,7 +305,7 @@ sens) sens "$3" "${@:4}" ;;
 readings) bench "${3:-300}" readings norender ;;
 pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
 pixwatch) pixwatch "${3:-560}" ;;
-sensstart) sensstart "$3" "$4"; senswatch $((${WATCH:-560} - SECONDS)) ;;
+sensstart) sensstart "$3" "${@:4}"; senswatch $((${WATCH:-560} - SECONDS)) ;;
 senswatch) senswatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;

@@ -75,10 +75,16 @@ def _has_sweep(out: str) -> bool:
     return os.path.exists(os.path.join(out, "sweep.json"))
 
 
+def _points(out: str) -> list[str]:
+    """Every point's directory of the sweep in `out`."""
+    with open(os.path.join(out, "sweep.json")) as f:
+        return [os.path.join(out, name) for name in json.load(f)["variants"]]
+
+
 def _done(out: str, episodes: int) -> bool:
     """Whether the run (or every point of the sweep) in `out` has its episodes."""
     if _has_sweep(out):
-        return all(_done(d, episodes) for _, d in variant_dirs(out))
+        return all(_done(d, episodes) for d in _points(out))
     if plotting.metrics_path(out) is None:
         return False
     return plotting.load_run(out)["episodes"].max() >= episodes
@@ -94,12 +100,31 @@ def tail_stats(run_dir: str) -> dict:
 
 
 def variant_dirs(tune: str) -> list[tuple[float, str]]:
+    """(alpha, directory) of each tuning point: the points of a tune/ sweep, or of a one-program
+    study (ONE) those of the tuning seeds' CACLA+CMC."""
     with open(os.path.join(tune, "sweep.json")) as f:
         sweep = json.load(f)
     values = sweep["sweep"]["cmc.plan_lr"]
+    if "train.seed" in sweep["sweep"]:
+        return [(v, one_point(tune, TUNING_SEED, "cacla+cmc", v)) for v in values]
     return [
         (v, os.path.join(tune, name)) for v, name in zip(values, sweep["variants"], strict=True)
     ]
+
+
+ONE = "one"
+"""A study run as ONE program (--one-program): tuning and fresh seeds, CACLA+CMC and CACLA, every
+alpha: train.seed x agent.algo x cmc.plan_lr, points named as runner.sweep_variants names them."""
+
+
+def one_point(one: str, seed: int, algo: str, alpha: float) -> str:
+    return os.path.join(one, f"seed={seed}", algo, f"plan_lr={alpha:g}")
+
+
+def tune_dir(out: str) -> str:
+    """Where a study's tuning points are listed: out/one for a one-program study, else out/tune."""
+    one = os.path.join(out, ONE)
+    return one if _has_sweep(one) else os.path.join(out, "tune")
 
 
 def sweep_values(d: str) -> list[float]:
@@ -125,6 +150,7 @@ def fresh_dirs(out: str, alpha: float) -> dict[str, str]:
     found = {}
     for algo in ALGOS:
         points = [os.path.join(out, d, algo, f"plan_lr={alpha:g}") for d in (FRESH, AHEAD)]
+        points.append(one_point(os.path.join(out, ONE), FRESH_SEED, algo, alpha))
         for d in [os.path.join(out, f"fresh_{algo}"), *points]:
             if plotting.metrics_path(d) is not None:
                 found[algo] = d
@@ -157,6 +183,28 @@ def run_ahead(args) -> None:
     run_fresh(args, d, args.ahead, args.time_limit)
 
 
+def run_one_program(args) -> None:
+    """The whole study as ONE program (ONE): on a card where the runs are latency-bound, its 160
+    runs cost about what the 40 tuning runs do, where tuning and fresh seeds as two programs
+    cost the two. The pick is still made on the tuning seeds alone."""
+    d = os.path.join(study_dir(args.root, args.preset, args.task), ONE)
+    values = sweep_values(d) if _has_sweep(d) else VALUES[args.preset]
+    runner.run(
+        base_config(args.preset, args.task, args.episodes, impl=args.impl),
+        d,
+        resume=os.path.isdir(d),
+        sweep={
+            "train.seed": (TUNING_SEED, FRESH_SEED),
+            "agent.algo": ALGOS,
+            "cmc.plan_lr": tuple(values),
+        },
+        time_limit_s=args.time_limit,
+        progress=args.progress,
+    )
+    if not _done(d, args.episodes):
+        print(f"one program: out of time; run again to resume {d}")
+
+
 def run_study(args) -> None:
     out = study_dir(args.root, args.preset, args.task)
     t0 = time.perf_counter()
@@ -164,6 +212,9 @@ def run_study(args) -> None:
     def left():
         return None if args.time_limit is None else args.time_limit - (time.perf_counter() - t0)
 
+    if args.one_program or _has_sweep(os.path.join(out, ONE)):
+        run_one_program(args)
+        return
     tune = os.path.join(out, "tune")
     if not _done(tune, args.episodes):
         cfg = base_config(args.preset, args.task, args.episodes, impl=args.impl)
@@ -199,7 +250,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     """Write results/sensitivity_<preset>_<task><suffix>.md and .png; the markdown (None: no
     runs). `suffix` names an earlier study kept beside the current one (e.g. "_grid1")."""
     out = study_dir(root, preset, task, suffix)
-    tune = os.path.join(out, "tune")
+    tune = tune_dir(out)
     if not os.path.exists(os.path.join(tune, "sweep.json")):
         return None
     import matplotlib.pyplot as plt
@@ -246,6 +297,20 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             f"The fresh runs ran ahead of the pick, beside the tuning, as one program of "
             f"CACLA and CACLA+CMC at candidates {cands}; the pick was made on the tuning seeds "
             "alone.",
+        ]
+    if tune.endswith(os.sep + ONE) and picked is not None:
+        others = [
+            (v, one_point(tune, FRESH_SEED, "cacla+cmc", v))
+            for v in sweep_values(tune)
+            if plotting.metrics_path(one_point(tune, FRESH_SEED, "cacla+cmc", v))
+        ]
+        lines += [
+            "",
+            "Tuning and fresh seeds ran as ONE program (CACLA and CACLA+CMC at every alpha on "
+            "both seed blocks); the pick was made on the tuning seeds alone. CACLA+CMC's fresh "
+            "success at every alpha, for the record: "
+            + ", ".join(f"{v:g}: {tail_stats(d)['success'].mean():.3f}" for v, d in others)
+            + ".",
         ]
     if len(fresh) == 2:
         a, b = (tail_stats(fresh[k]) for k in ALGOS)
@@ -435,6 +500,11 @@ def main(argv=None) -> None:
         help="grasp's physics: MJX's JAX (default) or MuJoCo Warp (faster on a GPU)",
     )
     p.add_argument("--no-run", action="store_true", help="only write the report")
+    p.add_argument(
+        "--one-program",
+        action="store_true",
+        help="tuning and fresh seeds, CACLA+CMC and CACLA, every alpha: one program (GPU)",
+    )
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--suffix", default="", help="with --no-run: report an earlier study")
     p.add_argument(

@@ -77,6 +77,36 @@ def test_study_tunes_picks_runs_fresh_seeds_and_reports_and_the_same_runs_ahead(
     with pytest.raises(SystemExit, match="ran ahead for"):
         S.main([*argv, "--ahead", "0.5"])
 
+    # The whole study as ONE program (tuning and fresh seeds, both algos, every alpha): its
+    # tuning points and the pick's fresh runs are the staged study's rows, and so is the pick.
+    one_root = str(tmp_path / "one")
+    S.main([*argv[:-4], "--root", one_root, "--results", results, "--one-program"])
+    one_study = S.study_dir(one_root, "authors", "reach")
+    assert S.tune_dir(one_study) == os.path.join(one_study, S.ONE)
+    assert S.pick(S.tune_dir(one_study)) == alpha
+    pairs = [
+        (d, e)
+        for (_, d), (_, e) in zip(
+            S.variant_dirs(tune), S.variant_dirs(S.tune_dir(one_study)), strict=True
+        )
+    ]
+    staged = S.fresh_dirs(study, alpha)  # fresh_ahead/'s now (fresh/ was removed above)
+    pairs += [(staged[k], S.fresh_dirs(one_study, alpha)[k]) for k in S.ALGOS]
+    for d, e in pairs:
+        assert os.sep + S.ONE + os.sep in e
+        a, b = plotting.read_rows(d), plotting.read_rows(e)
+        assert len(a) == len(b) == 8
+        for ra, rb in zip(a, b, strict=True):
+            for k in ("episode", "seed", "env_steps", "success", "return_ext"):
+                assert ra[k] == rb[k], (e, k, ra[k], rb[k])
+            for k in ("critic_loss", "actor_loss", "model_loss"):
+                x, y = float(ra[k]), float(rb[k])
+                assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (e, k, x, y)
+    with open(md_path) as f:
+        md_one = f.read()
+    assert "ran as ONE program" in md_one and f"**{alpha:g}**" in md_one
+    assert [x for x in md_one.splitlines() if x.startswith("Fresh seeds")] == fresh_line
+
 
 def _run(d, success_per_seed, episodes=10):
     """A run directory whose every episode has these per-seed successes (other metrics 0)."""
