@@ -63,12 +63,10 @@ def init_seeds(
         lambda x: jnp.repeat(jnp.broadcast_to(jnp.asarray(x), (variants,)), num_seeds),
         run_params,
     )
-    if variant_seeds is None:
-        keys = jnp.tile(seed_keys(seed, num_seeds), (variants, 1))
-    else:
-        if len(variant_seeds) != variants:
-            raise ValueError(f"{len(variant_seeds)} variant seeds for {variants} variants")
-        keys = jnp.concatenate([seed_keys(int(s), num_seeds) for s in variant_seeds])
+    bases = [seed] * variants if variant_seeds is None else list(variant_seeds)
+    if len(bases) != variants:
+        raise ValueError(f"{len(bases)} variant seeds for {variants} variants")
+    keys = jnp.concatenate([seed_keys(int(s), num_seeds) for s in bases])
     return _init_fn(program)(keys, hp)
 
 

@@ -13,6 +13,9 @@ observations:
 tuning (a GPU command that cannot wait for the pick): CACLA and CACLA+CMC at each candidate, fresh
 seeds. The pick is still made on the tuning seeds alone; if it is a candidate, its fresh runs are
 the ones reported (the report says they ran ahead); if not, stage 3 runs it as usual.
+`--one-program` runs all three stages' runs as ONE program instead (tuning and fresh seeds,
+CACLA+CMC and CACLA, every value: the sweep train.seed x agent.algo x cmc.plan_lr in one/); the
+pick is still made on the tuning seeds alone.
 Every stage resumes what `--root` already holds, so a study that does not fit one 10-minute GPU
 command goes on in the next; `--time-limit` bounds this command. `--no-run` only writes the
 report (results/sensitivity_<preset>_<task>.md and .png) from the metrics on disk: every value
@@ -145,8 +148,8 @@ ALGOS = ("cacla+cmc", "cacla")
 
 def fresh_dirs(out: str, alpha: float) -> dict[str, str]:
     """The fresh runs of the pick `alpha`, per algo, where they have metrics: the pick's point of
-    fresh/ (stage 3) or of fresh_ahead/ (--ahead), or fresh_<algo>/ (studies before stage 3 was
-    one program)."""
+    fresh/ (stage 3), of fresh_ahead/ (--ahead) or of one/'s fresh seeds (--one-program), or
+    fresh_<algo>/ (studies before stage 3 was one program)."""
     found = {}
     for algo in ALGOS:
         points = [os.path.join(out, d, algo, f"plan_lr={alpha:g}") for d in (FRESH, AHEAD)]
@@ -299,11 +302,8 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             "alone.",
         ]
     if tune.endswith(os.sep + ONE) and picked is not None:
-        others = [
-            (v, one_point(tune, FRESH_SEED, "cacla+cmc", v))
-            for v in sweep_values(tune)
-            if plotting.metrics_path(one_point(tune, FRESH_SEED, "cacla+cmc", v))
-        ]
+        points = [(v, one_point(tune, FRESH_SEED, "cacla+cmc", v)) for v in sweep_values(tune)]
+        others = [(v, d) for v, d in points if plotting.metrics_path(d)]
         lines += [
             "",
             "Tuning and fresh seeds ran as ONE program (CACLA and CACLA+CMC at every alpha on "
