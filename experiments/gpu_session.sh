@@ -54,9 +54,11 @@
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
-#     (git-ignored; `split -b 50M`), then send one part a command with carry [".warp_parts/X"]
-#     (no .whl), back to back on one warm machine; each lands in runs/warp_parts/ (git-ignored,
-#     kept by the warm machine between commands)
+#     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
+#     [".warp_parts/X"], back to back on one warm machine; each lands in runs/warp_parts/
+#     (git-ignored, kept by the warm machine between commands). The last part is small enough to
+#     travel with .whl and .gl, so its command can go on to the Warp work itself:
+#     `bash experiments/gpu_session.sh warppart $OUT c && IMPL=warp bash ... sensstart ...`
 #   experiments/gpu_session.sh physics OUT [SECONDS]   then, with carry [".whl", ".gl"]: join and
 #     install the wheel, and time grasp's physics, JAX against Warp (bench --sections physics)
 #   experiments/gpu_session.sh step20 OUT [SECONDS]   issue 21's per-step path: acting alone (the
