@@ -291,14 +291,19 @@ def test_cli_trains_on_a_playground_task(tmp_path):
 
 
 # -- one world as a gymnasium.Env -----------------------------------------------------------------
-GYM_CASES = [("reach", {"render_mode": "rgb_array"})] + [
-    (name, {"pixels": False}) for name in tasks.names()
-]
+# grasp on MuJoCo Warp too: one world whose Warp buffers the adapter's jitted reset and step share.
+GYM_CASES = (
+    [("reach", {"render_mode": "rgb_array"})]
+    + [(name, {"pixels": False}) for name in tasks.names()]
+    + [("grasp", {"pixels": False, "impl": "warp"})]
+)
 
 
 @pytest.mark.parametrize(("name", "kw"), GYM_CASES, ids=[f"{n}-{k}" for n, k in GYM_CASES])
 def test_gym_adapter_passes_gymnasium_env_checker(name, kw):
     pytest.importorskip("gymnasium")
+    if kw.get("impl") == "warp":
+        pytest.importorskip("warp", reason="impl='warp' needs warp-lang (the ecosystem extra)")
     from gymnasium.utils.env_checker import check_env
 
     from cmc_jax.envs import gym_adapter
