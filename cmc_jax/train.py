@@ -360,14 +360,14 @@ class Program:
         a, c = self.cfg.agent, self.cfg.cmc
         k_ac, k_actor, k_m, k_one = jax.random.split(key, 4)
         if a.reuse_minibatch:  # one minibatch for every step of the phase (the authors')
-            one = replay.sample(state.replay, k_one, a.batch_size)
+            one = replay.sample(state.replay, k_one, a.batch_size, a.replay_search)
 
             def sample(_):
                 return one
         else:
 
             def sample(k):
-                return replay.sample(state.replay, k, a.batch_size)
+                return replay.sample(state.replay, k, a.batch_size, a.replay_search)
 
         joint = a.actor_updates is None
         ac_update = self.agent.update if joint else self.agent.update_critic

@@ -240,7 +240,8 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
 }
 xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA reads them at start):
   # default, command buffers off, and command buffers that also capture loops and conds; rows:
-  # a step of 40 paper state runs (the sensitivity study's program: 25 updates a step, vmap),
+  # a step of 40 paper state runs (the sensitivity study's program: 25 updates a step, vmap)
+  # with each replay search (agent.replay_search: binary, a loop a draw, or blocked, none),
   # one authors reach pixel run's episode (latency-bound acting) and the fast bf16 update
   local i=0
   for flags in "" "--xla_gpu_enable_command_buffer=" \
@@ -251,8 +252,9 @@ xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA r
 bench.OUT_PATH = sys.argv[1]
 bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
 bench.set_limits()
-for r in bench.bench_train([('paper', 'reach', {}, 10, 'state')], (40,), 3, ('vmap',)):
-    print('paper state 40 runs step ms', round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
+for s in ('binary', 'blocked'):
+  for r in bench.bench_train([('paper', 'reach', {'replay_search': s}, 10, 'state')], (40,), 3, ('vmap',)):
+    print('paper state 40 runs step ms', s, round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
 for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1,), 3, ('map',), 'map'):
     print('episode', round(r['s_per_episode'], 4), 'kernels', r['kernels'], round(r['x_floor'], 2))
 for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
