@@ -61,6 +61,9 @@
 #     `bash experiments/gpu_session.sh warppart $OUT c && IMPL=warp bash ... sensstart ...`
 #   experiments/gpu_session.sh physics OUT [SECONDS]   then, with carry [".whl", ".gl"]: join and
 #     install the wheel, and time grasp's physics, JAX against Warp (bench --sections physics)
+#   experiments/gpu_session.sh grasp160 OUT [SECONDS]   a step of the paper grasp sensitivity
+#     study's one program (160 runs on Warp, default and staged graphs) -> grasp160.json: whether
+#     its 1000 episodes fit one session; `physics_grasp160 OUT P_S G_S` runs physics first
 #   experiments/gpu_session.sh step20 OUT [SECONDS]   issue 21's per-step path: acting alone (the
 #     updates set to 0) of 1 and 20 authors pixel runs under vmap, reach and grasp, grasp on Warp
 #     too once `physics` has installed it -> step20.json; `physics_step20 OUT P_S S_S` runs both
@@ -300,6 +303,21 @@ physics() {  # $1: seconds for the rows
   timeout "$1" python -m experiments.bench --suite gpu --quick --sections physics \
     --out "$out/physics.json" 2>&1 | grep -v -E '^Module|^[[:space:]]*$' | tail -30
 }
+grasp160() {  # $1: seconds; what one step of the paper grasp sensitivity study costs: its 160
+  # runs (2 seed blocks x 2 algos x 8 alphas x 5 seeds) in one program on Warp, per graph mode,
+  # 10-step episodes (25 updates a step) -> grasp160.json; after `physics` (which installs Warp)
+  card
+  timeout "$1" python -c "import json, sys; from experiments import bench
+rows = []
+for g in ('default', 'staged'):
+    over = {'env.impl': 'warp', 'env.warp_graph': g}
+    for r in bench.bench_train([('paper', 'grasp', over, 10, 'state')], (160,), 3, ('vmap',)):
+        rows.append(r)
+        print('paper grasp 160 runs', g, 'step ms', round(1e3 * r['s_per_episode'] / 10, 2),
+              'compile s', round(r['compile_s'], 1), flush=True)
+        json.dump(rows, open(sys.argv[1], 'w'), indent=1)
+" "$out/grasp160.json" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
+}
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
 bench2) bench "${3:-420}" train,breakdown,env,planner norender ;;
@@ -317,6 +335,7 @@ split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
+physics_grasp160) physics "${3:-260}"; grasp160 "${4:-280}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
