@@ -305,18 +305,19 @@ physics() {  # $1: seconds for the rows
 }
 grasp160() {  # $1: seconds; what one step of the paper grasp sensitivity study costs: its 160
   # runs (2 seed blocks x 2 algos x 8 alphas x 5 seeds) in one program on Warp, per graph mode,
-  # 10-step episodes (25 updates a step) -> grasp160.json; after `physics` (which installs Warp)
+  # 10-step episodes (25 updates a step), SEARCH=blocked for that replay search -> grasp160.json;
+  # after `physics` (which installs Warp)
   card
   timeout "$1" python -c "import json, sys; from experiments import bench
 rows = []
 for g in ('default', 'staged'):
-    over = {'env.impl': 'warp', 'env.warp_graph': g}
+    over = {'env.impl': 'warp', 'env.warp_graph': g, 'replay_search': sys.argv[2]}
     for r in bench.bench_train([('paper', 'grasp', over, 10, 'state')], (160,), 3, ('vmap',)):
         rows.append(r)
-        print('paper grasp 160 runs', g, 'step ms', round(1e3 * r['s_per_episode'] / 10, 2),
+        print('paper grasp 160 runs', g, sys.argv[2], 'step ms', round(1e3 * r['s_per_episode'] / 10, 2),
               'compile s', round(r['compile_s'], 1), flush=True)
         json.dump(rows, open(sys.argv[1], 'w'), indent=1)
-" "$out/grasp160.json" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
+" "$out/grasp160.json" "${SEARCH:-binary}" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
 }
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
