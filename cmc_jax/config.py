@@ -192,14 +192,6 @@ class AgentConfig:
     """False: every optimisation step samples its own minibatch. True: a learning phase samples
     ONE minibatch and every step of it trains on that one (the authors' Keras
     `fit(batch, epochs=N)`, SynecFD/Master-Thesis-CMC cmc.py `replay`)."""
-    replay_search: Literal["binary", "blocked"] = "binary"
-    """How a minibatch draw finds its slots in the replay ring (replay.sample): 'binary' (a
-    binary search in the running count of valid slots: a loop of log2(capacity) steps) or
-    'blocked' (two compares over blocks of slots, no loop). The same slots either way, so the
-    rows do not depend on it; speed alone. On the 2-core CPU 'binary' is cheaper (25 draws of
-    20 runs: 28 vs 143 ms; a 2-run paper state episode of 10 steps: 0.23 vs 0.41 s); on a GPU,
-    where each step of a loop costs a launch or more, 'blocked' is the candidate: the paper
-    state rows of `gpu_session.sh xlaflags` time both (not yet run)."""
     cacla_advantage: Literal["paper", "td_error"] = "paper"
     """CACLA's A_hat: 'paper' (r + gamma Q(s', mu(s')) - Q(s, mu(s)), current networks, Sec. III-C)
     or 'td_error' (the critic's TD error at the stored action, y - Q(s, a) with y from the target

@@ -18,7 +18,6 @@ write back a single slot (never a `where` over the whole ring), so under vmap an
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
 import chex
@@ -130,52 +129,27 @@ def num_transitions(rs: ReplayState) -> jax.Array:
     return jnp.sum(rs.valid, dtype=jnp.int32)
 
 
-def _block_size(capacity: int) -> int:
-    """The power of two nearest sqrt(capacity) / 2, in [8, 512]: the blocked search's compares
-    (batch x blocks, then batch x block) stay small together (CPU timing, 500 to 100K slots)."""
-    return int(min(512, max(8, 2 ** round(math.log2(max(1.0, math.sqrt(capacity) / 2))))))
-
-
-def _nth_valid_binary(valid: jax.Array, u: jax.Array) -> jax.Array:
-    """searchsorted(cumsum(valid), u, side="right"): a running count over the ring, then a
-    binary search in it (a loop of log2(capacity) steps)."""
+def _nth_valid(valid: jax.Array, u: jax.Array) -> jax.Array:
+    """For each u: the index of the (u+1)-th valid slot, a binary search in the running count
+    of valid slots (capacity - 1 for a u past the last one)."""
     cum = jnp.cumsum(valid, dtype=jnp.int32)
     return jnp.minimum(jnp.searchsorted(cum, u, side="right"), valid.shape[-1] - 1)
 
 
-def _nth_valid_blocked(valid: jax.Array, u: jax.Array) -> jax.Array:
-    """The same integers as `_nth_valid_binary`, in two short compares and no loop: count the
-    valid slots of each block of B, find u's block among the blocks' running counts, then u's
-    place inside that one block. (On the 2-core CPU it is dearer than the binary search,
-    ~4x at 20 runs; on a GPU, where each step of a loop costs a kernel launch or more, it is
-    the candidate: config.AgentConfig.replay_search.)"""
-    cap = valid.shape[-1]
-    block = _block_size(cap)
-    nb = -(-cap // block)
-    flags = jnp.pad(valid, (0, nb * block - cap)).reshape(nb, block).astype(jnp.int32)
-    ends = jnp.cumsum(flags.sum(axis=1))  # valid slots up to each block's end
-    b = jnp.minimum(jnp.sum(ends[None, :] <= u[:, None], axis=1, dtype=jnp.int32), nb - 1)
-    rank = u - jnp.where(b > 0, ends[b - 1], 0)  # u's rank among its block's valid slots
-    inside = jnp.sum(jnp.cumsum(flags[b], axis=1) <= rank[:, None], axis=1, dtype=jnp.int32)
-    return jnp.minimum(b * block + inside, cap - 1)
-
-
-SEARCHES = {"binary": _nth_valid_binary, "blocked": _nth_valid_blocked}
-
-
-def sample(rs: ReplayState, key: jax.Array, batch_size: int, search: str = "binary") -> Transition:
-    """Draw batch_size transitions uniformly (with replacement) over the valid slots.
-
-    A uniform integer u in [0, n) picks the (u+1)-th valid slot, found by `search` ("binary" or
-    "blocked": the same slot either way, so only the speed differs): exact for any n, and the
-    ring is only gathered from. Sampling an empty ring returns the last slot; callers wait for
-    warm-up.
-    """
-    cap = rs.capacity
+def draw(rs: ReplayState, key: jax.Array, batch_size: int) -> jax.Array:
+    """The slots of a minibatch of batch_size transitions drawn uniformly (with replacement) over
+    the valid slots: a uniform integer u in [0, n) picks the (u+1)-th valid slot. Exact for any
+    n, and the ring is only read. An empty ring gives the last slot; callers wait for warm-up.
+    Under vmap over keys, many minibatches share one search (train draws a learning phase's
+    minibatches so)."""
     n = num_transitions(rs)
     u = jax.random.randint(key, (batch_size,), 0, jnp.maximum(n, 1))
-    idx = SEARCHES[search](rs.valid, u)
-    nxt = (idx + 1) % cap
+    return _nth_valid(rs.valid, u)
+
+
+def gather(rs: ReplayState, idx: jax.Array) -> Transition:
+    """The transitions at slots `idx` (any shape): each slot's frame and the next slot's."""
+    nxt = (idx + 1) % rs.capacity
     return Transition(
         obs=rs.frames[idx],
         action=rs.action[idx],
@@ -184,3 +158,8 @@ def sample(rs: ReplayState, key: jax.Array, batch_size: int, search: str = "bina
         discount=rs.discount[idx],
         next_obs=rs.frames[nxt],
     )
+
+
+def sample(rs: ReplayState, key: jax.Array, batch_size: int) -> Transition:
+    """Draw a minibatch of batch_size transitions: `gather` of `draw`'s slots."""
+    return gather(rs, draw(rs, key, batch_size))

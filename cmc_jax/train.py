@@ -359,29 +359,45 @@ class Program:
         """One learning phase: the actor-critic steps, the model's steps, the target update."""
         a, c = self.cfg.agent, self.cfg.cmc
         k_ac, k_actor, k_m, k_one = jax.random.split(key, 4)
+        joint = a.actor_updates is None
+        keys = {"ac": jax.random.split(k_ac, a.updates_per_step)}
+        if not joint:
+            keys["actor"] = jax.random.split(k_actor, a.actor_updates)
+        if self.with_cmc and c.model_updates_per_step > 0:
+            keys["model"] = jax.random.split(k_m, c.model_updates_per_step)
         if a.reuse_minibatch:  # one minibatch for every step of the phase (the authors')
-            one = replay.sample(state.replay, k_one, a.batch_size, a.replay_search)
+            one = replay.sample(state.replay, k_one, a.batch_size)
+            steps = {name: (k, None) for name, k in keys.items()}
 
-            def sample(_):
+            def batch(_):
                 return one
         else:
+            # Every step's slots, drawn at once before the steps: the ring does not change
+            # during a phase, so these are the slots each step's own draw would find, and the
+            # search runs once a phase instead of once a step (the paper reading's 25 draws a
+            # step were 25 binary searches, each a loop of log2(capacity) steps, and 25
+            # threefry calls: 15,371 -> 5,607 kernels a step in XLA:CPU's HLO).
+            slots = jax.vmap(lambda k: replay.draw(state.replay, k, a.batch_size))(
+                jnp.concatenate(list(keys.values()))
+            )
+            start, steps = 0, {}
+            for name, k in keys.items():
+                steps[name] = (k, slots[start : start + len(k)])
+                start += len(k)
 
-            def sample(k):
-                return replay.sample(state.replay, k, a.batch_size, a.replay_search)
+            def batch(s):
+                return replay.gather(state.replay, s)
 
-        joint = a.actor_updates is None
         ac_update = self.agent.update if joint else self.agent.update_critic
         agent_state, ac_metrics = jax.lax.scan(
-            lambda s, k: ac_update(s, sample(k), _update_key(k)),
-            state.agent,
-            jax.random.split(k_ac, a.updates_per_step),
+            lambda s, x: ac_update(s, batch(x[1]), _update_key(x[0])), state.agent, steps["ac"]
         )
         losses = _means(ac_metrics, self.agent_metric_names)
         if not joint:
             agent_state, actor_metrics = jax.lax.scan(
-                lambda s, k: self.agent.update_actor(s, sample(k), _update_key(k)),
+                lambda s, x: self.agent.update_actor(s, batch(x[1]), _update_key(x[0])),
                 agent_state,
-                jax.random.split(k_actor, a.actor_updates),
+                steps["actor"],
             )
             losses.update(_means(actor_metrics, tuple(actor_metrics)))
         if a.target_update == "per_phase":
@@ -391,20 +407,14 @@ class Program:
             update_model = model.make_model_update(self.latent_model, c)
             scale = self.action_scale
 
-            def model_step(model_state, k):
-                batch = sample(k)
+            def model_step(model_state, x):
+                b = batch(x[1])
                 # Latents from the current encoder, gradients stopped (DESIGN: stored phi go stale).
-                phi = jax.lax.stop_gradient(self.agent.encode(agent_state.params, batch.obs))
-                phi_next = jax.lax.stop_gradient(
-                    self.agent.encode(agent_state.params, batch.next_obs)
-                )
-                return update_model(
-                    model_state, phi, scale * batch.action, phi_next, batch.reward_ext
-                )
+                phi = jax.lax.stop_gradient(self.agent.encode(agent_state.params, b.obs))
+                phi_next = jax.lax.stop_gradient(self.agent.encode(agent_state.params, b.next_obs))
+                return update_model(model_state, phi, scale * b.action, phi_next, b.reward_ext)
 
-            model_state, model_losses = jax.lax.scan(
-                model_step, state.model, jax.random.split(k_m, c.model_updates_per_step)
-            )
+            model_state, model_losses = jax.lax.scan(model_step, state.model, steps["model"])
             losses["model_loss"] = jnp.mean(model_losses)
             if self.mixed:  # a run with CMC off keeps its model untouched
                 model_state = _select(state.hp.cmc, model_state, state.model)

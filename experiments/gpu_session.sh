@@ -61,6 +61,9 @@
 #     `bash experiments/gpu_session.sh warppart $OUT c && IMPL=warp bash ... sensstart ...`
 #   experiments/gpu_session.sh physics OUT [SECONDS]   then, with carry [".whl", ".gl"]: join and
 #     install the wheel, and time grasp's physics, JAX against Warp (bench --sections physics)
+#   experiments/gpu_session.sh paperstep OUT [SECONDS]   a step of the paper reading's studies:
+#     40 reach runs and 160 grasp runs (JAX physics), XLA's default command buffers and with
+#     loops and conds captured -> paperstep_{1,2}.json
 #   experiments/gpu_session.sh grasp160 OUT [SECONDS]   a step of the paper grasp sensitivity
 #     study's one program (160 runs on Warp, default and staged graphs) -> grasp160.json: whether
 #     its 1000 episodes fit one session; `physics_grasp160 OUT P_S G_S` runs physics first
@@ -243,8 +246,7 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
 }
 xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA reads them at start):
   # default, command buffers off, and command buffers that also capture loops and conds; rows:
-  # a step of 40 paper state runs (the sensitivity study's program: 25 updates a step, vmap)
-  # with each replay search (agent.replay_search: binary, a loop a draw, or blocked, none),
+  # a step of 40 paper state runs (the sensitivity study's program: 25 updates a step, vmap),
   # one authors reach pixel run's episode (latency-bound acting) and the fast bf16 update
   local i=0
   for flags in "" "--xla_gpu_enable_command_buffer=" \
@@ -255,9 +257,8 @@ xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA r
 bench.OUT_PATH = sys.argv[1]
 bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
 bench.set_limits()
-for s in ('binary', 'blocked'):
-  for r in bench.bench_train([('paper', 'reach', {'replay_search': s}, 10, 'state')], (40,), 3, ('vmap',)):
-    print('paper state 40 runs step ms', s, round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
+for r in bench.bench_train([('paper', 'reach', {}, 10, 'state')], (40,), 3, ('vmap',)):
+    print('paper state 40 runs step ms', round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
 for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1,), 3, ('map',), 'map'):
     print('episode', round(r['s_per_episode'], 4), 'kernels', r['kernels'], round(r['x_floor'], 2))
 for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
@@ -303,21 +304,41 @@ physics() {  # $1: seconds for the rows
   timeout "$1" python -m experiments.bench --suite gpu --quick --sections physics \
     --out "$out/physics.json" 2>&1 | grep -v -E '^Module|^[[:space:]]*$' | tail -30
 }
+paperstep() {  # $1: seconds for both: what a step of the paper reading's studies costs (25 small
+  # updates a step, vmap): 40 reach runs and the grasp study's 160 runs (MJX's JAX physics; no
+  # Warp needed), with XLA's default command buffers, then with loops and conds captured too
+  # (a process each: XLA reads its flags at start) -> paperstep_{1,2}.json
+  card
+  local i=0
+  for flags in "" \
+      "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"; do
+    i=$((i + 1))
+    echo "== flags $i: ${flags:-(default)}"
+    XLA_FLAGS="$flags" timeout $(($1 / 2)) python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
+bench.set_limits()
+for task, n in (('reach', 40), ('grasp', 160)):
+    for r in bench.bench_train([('paper', task, {}, 10, 'state')], (n,), 3, ('vmap',)):
+        print('paper', task, n, 'runs: step ms', round(1e3 * r['s_per_episode'] / 10, 2),
+              'kernels', r['kernels'], 'compile s', round(r['compile_s'], 1), flush=True)
+" "$out/paperstep_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
+  done
+}
 grasp160() {  # $1: seconds; what one step of the paper grasp sensitivity study costs: its 160
   # runs (2 seed blocks x 2 algos x 8 alphas x 5 seeds) in one program on Warp, per graph mode,
-  # 10-step episodes (25 updates a step), SEARCH=blocked for that replay search -> grasp160.json;
-  # after `physics` (which installs Warp)
+  # 10-step episodes (25 updates a step) -> grasp160.json; after `physics` (which installs Warp)
   card
   timeout "$1" python -c "import json, sys; from experiments import bench
 rows = []
 for g in ('default', 'staged'):
-    over = {'env.impl': 'warp', 'env.warp_graph': g, 'replay_search': sys.argv[2]}
+    over = {'env.impl': 'warp', 'env.warp_graph': g}
     for r in bench.bench_train([('paper', 'grasp', over, 10, 'state')], (160,), 3, ('vmap',)):
         rows.append(r)
-        print('paper grasp 160 runs', g, sys.argv[2], 'step ms', round(1e3 * r['s_per_episode'] / 10, 2),
+        print('paper grasp 160 runs', g, 'step ms', round(1e3 * r['s_per_episode'] / 10, 2),
               'compile s', round(r['compile_s'], 1), flush=True)
         json.dump(rows, open(sys.argv[1], 'w'), indent=1)
-" "$out/grasp160.json" "${SEARCH:-binary}" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
+" "$out/grasp160.json" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
 }
 case $phase in
 bench) bench "${3:-540}" planner,env,updates,train,breakdown ;;
@@ -337,6 +358,7 @@ d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
 physics_grasp160) physics "${3:-260}"; grasp160 "${4:-280}" ;;
+paperstep) paperstep "${3:-440}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
 xlaflags) xlaflags "${3:-450}" ;;

@@ -3,7 +3,6 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from cmc_jax import replay
 
@@ -11,7 +10,7 @@ OBS_SHAPE = (2, 2, 3)
 A = 2
 start_episode = jax.jit(replay.start_episode)
 add = jax.jit(replay.add)
-sample = jax.jit(replay.sample, static_argnums=(2, 3))
+sample = jax.jit(replay.sample, static_argnums=2)
 
 
 def frame(ep, step):
@@ -143,36 +142,43 @@ def test_fixed_length_scan_with_early_end_under_vmap():
     np.testing.assert_array_equal(b.discount, np.where(last, 0.0, 1.0))
 
 
-@pytest.mark.parametrize("search", sorted(replay.SEARCHES))
-def test_sampling_is_uniform_over_valid_transitions(search):
+def test_sampling_is_uniform_over_valid_transitions():
     rs = replay.init(16, OBS_SHAPE, jnp.uint8, A)
     rs, _ = run_episodes(rs, [4, 1, 3], [False, True, False])  # 8 transitions in 11 slots
-    b = sample(rs, jax.random.PRNGKey(3), 16_000, search)
-    if search != "binary":  # the same draws as the binary search's, slot for slot
-        ref = sample(rs, jax.random.PRNGKey(3), 16_000, "binary")
-        jax.tree.map(np.testing.assert_array_equal, b, ref)
+    b = sample(rs, jax.random.PRNGKey(3), 16_000)
     keys = np.asarray(b.obs[:, 0, 0, 0]) * 10 + np.asarray(b.obs[:, 0, 0, 1])
     values, counts = np.unique(keys, return_counts=True)
     np.testing.assert_array_equal(values, [0, 1, 2, 3, 10, 20, 21, 22])
     assert np.all(np.abs(counts - 2000) < 200)  # ~4.5 std of a binomial(16000, 1/8)
 
 
-def test_each_search_finds_numpys_slot_in_the_running_count():
-    """Both searches give numpy's slots: searchsorted in cumsum(valid) (so a run's draws, and
-    its rows, do not depend on the search), for rings that are and are not a whole number of
-    blocks, sparse and dense, every u in [0, n) and u past the end."""
-    searches = {name: jax.jit(f) for name, f in replay.SEARCHES.items()}
+def test_the_nth_valid_slot_is_numpys_searchsorted_in_the_running_count():
+    """For rings sparse and dense, every u in [0, n) lands on its valid slot, in order, and a u
+    past the end on the last slot."""
+    nth = jax.jit(replay._nth_valid)
     rng = np.random.default_rng(0)
-    for cap in (2, 7, 8, 64, 200, 1000, 5003):  # 200 is whole blocks of 8; 1000 and 5003 pad
+    for cap in (2, 7, 64, 1000):
         for density in (0.0, 0.05, 0.5, 0.98, 1.0):
             valid = rng.random(cap) < density
             n = int(valid.sum())
             # Every u < n, then u past the end (one shape a capacity: one compile each)
             u = np.concatenate([np.arange(n), n + np.arange(cap + 2 - n)]).astype(np.int32)
-            want = np.minimum(np.searchsorted(np.cumsum(valid), u, side="right"), cap - 1)
-            for name, nth in searches.items():
-                got = np.asarray(nth(jnp.asarray(valid), jnp.asarray(u)))
-                np.testing.assert_array_equal(got, want, err_msg=f"{name}: {cap}, {density}")
-            assert np.all(valid[got[:n]])  # each u < n lands on a valid slot, in order
-            assert np.all(np.diff(got[:n]) > 0)
-    assert [replay._block_size(c) for c in (2, 500, 20_000, 100_000)] == [8, 8, 64, 128]
+            got = np.asarray(nth(jnp.asarray(valid), jnp.asarray(u)))
+            np.testing.assert_array_equal(
+                got[:n], np.flatnonzero(valid), err_msg=f"{cap}, {density}"
+            )
+            assert np.all(got[n:] == cap - 1)
+
+
+def test_many_minibatches_drawn_at_once_are_each_keys_own():
+    """train draws a learning phase's minibatches in one vmap over their keys, before its
+    steps: each must be the minibatch its key alone draws (so rows do not depend on it)."""
+    rs = replay.init(64, OBS_SHAPE, jnp.uint8, A)
+    rs, _ = run_episodes(rs, *random_episodes(1, 30))
+    keys = jax.random.split(jax.random.PRNGKey(5), 7)
+    at_once = jax.jit(jax.vmap(lambda k: replay.draw(rs, k, 32)))(keys)
+    draw = jax.jit(replay.draw, static_argnums=2)
+    for k, slots in zip(keys, at_once, strict=True):
+        np.testing.assert_array_equal(slots, draw(rs, k, 32))
+    one = replay.gather(rs, at_once[3])
+    jax.tree.map(np.testing.assert_array_equal, one, sample(rs, keys[3], 32))
