@@ -343,9 +343,9 @@ class TrainConfig:
     Under vmap each seed's conv kernels become one grouped convolution (feature_group_count =
     seeds), which XLA:CPU and cuDNN both run slower than the same convs seed by seed; state runs
     have no convs and batch well. 'auto' is what measured fastest (runs.resolve_seed_axis;
-    BENCHMARKS.md): vmap for state runs, and for pixel runs that learn once per episode on a GPU
-    (their acting steps batch); map for the other pixel runs. The rows are the same either way
-    (to float rounding)."""
+    BENCHMARKS.md): vmap for state runs, split for pixel runs that learn once per episode on a
+    GPU (their acting steps batch, their learning phases keep plain convs), map for the other
+    pixel runs. The rows are the same either way (to float rounding)."""
 
     def __post_init__(self) -> None:
         _check_choices(self)

@@ -25,16 +25,17 @@ def resolve_seed_axis(seed_axis: str, obs: str = "pixels", learn_every: str = "s
     vmap batches the runs' small dense layers into larger ones: 'vmap'. Pixels with updates every
     step: 'map', on a CPU and on an H100: vmap turns the per-seed convs into grouped convs, which
     neither backend runs well, and the updates are the cost. Pixels learning once per episode
-    (the authors' schedule) on a GPU: 'vmap', since there the 50 acting steps are most of a
-    run's episode and batch under vmap (one render callback for all worlds): 20 `authors` reach
-    runs (20K-frame replays) took 2.43 s an episode under vmap against 5.58 under map, on one
-    H200 in one process (2026-12-21), and map's stacked outputs copy the replays (20 of 100K
-    frames did not fit). Others pass unchanged."""
+    (the authors' schedule) on a GPU: 'split', whose 50 acting steps batch under vmap (one
+    render callback for all worlds) and whose learning phases run one run at a time with plain
+    convs: 20 `authors` reach runs (20K-frame replays) took 1.61 s an episode under split
+    against 2.22 under vmap, on one H200 in one process (2026-12-22; 2.43 vmap against 5.58 map
+    on 2026-12-21), and map's stacked outputs copy the replays (20 of 100K frames did not fit).
+    Others pass unchanged."""
     if seed_axis != "auto":
         return seed_axis
     if obs == "state":
         return "vmap"
-    return "vmap" if learn_every == "episode" and jax.default_backend() == "gpu" else "map"
+    return "split" if learn_every == "episode" and jax.default_backend() == "gpu" else "map"
 
 
 def seed_keys(seed: int, num_seeds: int) -> jax.Array:

@@ -358,6 +358,7 @@ d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
 physics_grasp160) physics "${3:-260}"; grasp160 "${4:-280}" ;;
+grasp160) install_warp; grasp160 "${3:-280}" ;;
 paperstep) paperstep "${3:-440}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;

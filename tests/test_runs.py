@@ -154,9 +154,9 @@ def test_seed_axis_split_gives_the_rows_of_map_and_stacks_no_replay():
     assert max(_stacked_bytes(runs.over_seeds(program, "map"), s_map)) > nbytes(s_map.replay)
 
 
-def test_auto_seed_axis_vmaps_pixel_runs_that_learn_once_per_episode_on_a_gpu(monkeypatch):
+def test_auto_seed_axis_splits_pixel_runs_that_learn_once_per_episode_on_a_gpu(monkeypatch):
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
-    assert runs.resolve_seed_axis("auto", "pixels", "episode") == "vmap"
+    assert runs.resolve_seed_axis("auto", "pixels", "episode") == "split"
     assert runs.resolve_seed_axis("auto", "pixels", "step") == "map"
     assert runs.resolve_seed_axis("auto", "state", "step") == "vmap"
     assert runs.resolve_seed_axis("map", "pixels", "episode") == "map"
