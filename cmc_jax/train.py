@@ -376,7 +376,7 @@ class Program:
             # during a phase, so these are the slots each step's own draw would find, and the
             # search runs once a phase instead of once a step (the paper reading's 25 draws a
             # step were 25 binary searches, each a loop of log2(capacity) steps, and 25
-            # threefry calls: 15,371 -> 5,607 kernels a step in XLA:CPU's HLO).
+            # threefry calls; a paper state step on an H200: 6.94 -> 3.21 ms, BENCHMARKS.md).
             slots = jax.vmap(lambda k: replay.draw(state.replay, k, a.batch_size))(
                 jnp.concatenate(list(keys.values()))
             )
