@@ -244,27 +244,35 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
     tail -n 1 runs/bf16/$dt/metrics.csv | cut -c1-80; done
   tar czf "$out/bf16.tgz" -C runs bf16
 }
-xlaflags() {  # $1: seconds for all; issue 21's XLA flags, a process each (XLA reads them at start):
-  # default, command buffers off, and command buffers that also capture loops and conds; rows:
-  # a step of 40 paper state runs (the sensitivity study's program: 25 updates a step, vmap),
-  # one authors reach pixel run's episode (latency-bound acting) and the fast bf16 update
-  local i=0
-  for flags in "" "--xla_gpu_enable_command_buffer=" \
-      "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"; do
+with_flags() {  # $1: seconds for all; $2: the JSON's name; $3: python rows (bench is imported,
+  # its limits measured); then one XLA_FLAGS value a process (XLA reads its flags at start)
+  # -> NAME_1.json, NAME_2.json, ... (bench.RESULT, xla_flags named in each)
+  local seconds=$1 name=$2 rows=$3 i=0
+  shift 3
+  local each=$((seconds / $#))
+  for flags in "$@"; do
     i=$((i + 1))
     echo "== flags $i: ${flags:-(default)}"
-    XLA_FLAGS="$flags" timeout $(($1 / 3)) python -c "import sys; from experiments import bench
+    XLA_FLAGS="$flags" timeout "$each" python -c "import sys; from experiments import bench
 bench.OUT_PATH = sys.argv[1]
 bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
 bench.set_limits()
+$rows" "$out/${name}_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|episode|fast|Traceback|[A-Za-z]*Error)' | tail -5
+  done
+}
+LOOPS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
+xlaflags() {  # $1: seconds for all; issue 21's XLA flags: default, command buffers off, and
+  # command buffers that also capture loops and conds; rows: a step of 40 paper state runs (the
+  # sensitivity study's program: 25 updates a step, vmap), one authors reach pixel run's episode
+  # (latency-bound acting) and the fast bf16 update -> xlaflags_{1,2,3}.json
+  with_flags "$1" xlaflags "
 for r in bench.bench_train([('paper', 'reach', {}, 10, 'state')], (40,), 3, ('vmap',)):
     print('paper state 40 runs step ms', round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
 for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1,), 3, ('map',), 'map'):
     print('episode', round(r['s_per_episode'], 4), 'kernels', r['kernels'], round(r['x_floor'], 2))
 for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
     print('fast bf16 update ms', round(r['whole_update_ms'], 3))
-" "$out/xlaflags_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|episode|fast|Traceback|[A-Za-z]*Error)' | tail -5
-  done
+" "" "--xla_gpu_enable_command_buffer=" "$LOOPS"
 }
 step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
   # under vmap, authors pixels, reach and grasp (grasp on Warp too where warp-lang is installed:
@@ -307,23 +315,14 @@ physics() {  # $1: seconds for the rows
 paperstep() {  # $1: seconds for both: what a step of the paper reading's studies costs (25 small
   # updates a step, vmap): 40 reach runs and the grasp study's 160 runs (MJX's JAX physics; no
   # Warp needed), with XLA's default command buffers, then with loops and conds captured too
-  # (a process each: XLA reads its flags at start) -> paperstep_{1,2}.json
+  # -> paperstep_{1,2}.json
   card
-  local i=0
-  for flags in "" \
-      "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL"; do
-    i=$((i + 1))
-    echo "== flags $i: ${flags:-(default)}"
-    XLA_FLAGS="$flags" timeout $(($1 / 2)) python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
-bench.set_limits()
+  with_flags "$1" paperstep "
 for task, n in (('reach', 40), ('grasp', 160)):
     for r in bench.bench_train([('paper', task, {}, 10, 'state')], (n,), 3, ('vmap',)):
         print('paper', task, n, 'runs: step ms', round(1e3 * r['s_per_episode'] / 10, 2),
               'kernels', r['kernels'], 'compile s', round(r['compile_s'], 1), flush=True)
-" "$out/paperstep_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|Traceback|[A-Za-z]*Error)' | tail -5
-  done
+" "" "$LOOPS"
 }
 grasp160() {  # $1: seconds; what one step of the paper grasp sensitivity study costs: its 160
   # runs (2 seed blocks x 2 algos x 8 alphas x 5 seeds) in one program on Warp, per graph mode,
