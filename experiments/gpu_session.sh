@@ -326,8 +326,9 @@ for task, n in (('reach', 40), ('grasp', 160)):
 }
 grasp160() {  # $1: seconds; what one step of the paper grasp sensitivity study costs: its 160
   # runs (2 seed blocks x 2 algos x 8 alphas x 5 seeds) in one program on Warp, per graph mode,
-  # 10-step episodes (25 updates a step) -> grasp160.json; after `physics` (which installs Warp)
+  # 10-step episodes (25 updates a step) -> grasp160.json; installs Warp as `physics` does
   card
+  install_warp || return 1
   timeout "$1" python -c "import json, sys; from experiments import bench
 rows = []
 for g in ('default', 'staged'):
@@ -357,7 +358,7 @@ d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
 physics) physics "${3:-400}" ;;
 physics_grasp160) physics "${3:-260}"; grasp160 "${4:-280}" ;;
-grasp160) install_warp; grasp160 "${3:-280}" ;;
+grasp160) grasp160 "${3:-280}" ;;
 paperstep) paperstep "${3:-440}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
