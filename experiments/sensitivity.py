@@ -312,6 +312,9 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
             + ", ".join(f"{v:g}: {tail_stats(d)['success'].mean():.3f}" for v, d in others)
             + ".",
         ]
+    baseline = tuning_baseline(tune) if tune.endswith(os.sep + ONE) else None
+    if baseline is not None:
+        lines += baseline_lines(baseline, rows)
     if len(fresh) == 2:
         a, b = (tail_stats(fresh[k]) for k in ALGOS)
         p = permutation_p(a["success"], b["success"])
@@ -346,6 +349,16 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
         mean = np.array([s[m].mean() for _, s in rows])
         std = np.array([s[m].std() for _, s in rows])
         ax.errorbar(vs, mean, yerr=std, marker="o", capsize=3, label="CACLA+CMC (tuning)")
+        if m == "success" and baseline is not None:
+            ax.axhline(baseline.mean(), color="0.4", ls=":", lw=1.2, label="CACLA, tuning seeds")
+            fresh_cmc = [
+                (v, tail_stats(d)["success"].mean())
+                for v, d in ((v, one_point(tune, FRESH_SEED, "cacla+cmc", v)) for v in vs)
+                if plotting.metrics_path(d)
+            ]
+            if fresh_cmc:
+                x, y = np.array(fresh_cmc).T
+                ax.plot(x, y, "s", color="0.5", ms=4, label="CACLA+CMC, fresh seeds")
         if m == "success" and "cacla" in fresh:
             c = tail_stats(fresh["cacla"])["success"]
             ax.axhline(c.mean(), color="k", ls="--", lw=1, label="CACLA, fresh seeds")
@@ -356,6 +369,38 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     fig.savefig(base + ".png", dpi=110)
     plt.close(fig)
     return md
+
+
+def tuning_baseline(one: str) -> np.ndarray | None:
+    """CACLA's tail success on the tuning seeds of a one-program study, [copies, seeds]: the
+    study runs CACLA at every alpha, which it never uses (the planner never acts), so each copy
+    is one program of the same runs; None before every copy has metrics."""
+    dirs = [one_point(one, TUNING_SEED, "cacla", v) for v in sweep_values(one)]
+    if not all(plotting.metrics_path(d) for d in dirs):
+        return None
+    return np.stack([tail_stats(d)["success"] for d in dirs])
+
+
+def baseline_lines(copies: np.ndarray, rows: list[tuple[float, dict]]) -> list[str]:
+    """The report's lines for CACLA on the tuning seeds: its mean, each seed's mean and range
+    over the copies (on the CPU the copies are the same rows; on a GPU the order of its float
+    sums differs between them, and a chaotic run turns that into another run), and each
+    alpha's CACLA+CMC against it, seed by seed."""
+    n = len(copies)
+    per_seed = " ".join(
+        f"{m:.2f} ({lo:.2f}-{hi:.2f})"
+        for m, lo, hi in zip(copies.mean(0), copies.min(0), copies.max(0), strict=True)
+    )
+    ref = copies.mean(0)
+    diffs = ", ".join(f"{v:g}: {(s['success'] - ref).mean():+.3f}" for v, s in rows)
+    return [
+        "",
+        f"CACLA on the tuning seeds (the program ran it once per alpha, {n} copies of the same "
+        f"runs: the planner never acts in them): success {copies.mean():.3f}; per seed, the mean "
+        f"over copies and their range: {per_seed}. Where the copies differ, they measure how far "
+        "one seed's run moves under the device's float rounding alone. CACLA+CMC minus this "
+        f"CACLA on the same seeds, at each alpha: {diffs}.",
+    ]
 
 
 SECOND_TUNE, SECOND_FRESH = "tune_b", "fresh_b_{algo}"

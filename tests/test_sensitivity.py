@@ -5,10 +5,13 @@ import json
 import os
 import shutil
 
+import jax
+import numpy as np
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import plotting, runner
+from cmc_jax import plotting, runner, runs, train
+from experiments import init_actions
 from experiments import sensitivity as S
 
 
@@ -102,9 +105,19 @@ def test_study_tunes_picks_runs_fresh_seeds_and_reports_and_the_same_runs_ahead(
             for k in ("critic_loss", "actor_loss", "model_loss"):
                 x, y = float(ra[k]), float(rb[k])
                 assert abs(x - y) <= 1e-5 * max(1.0, abs(x)), (e, k, x, y)
+    # CACLA runs at every alpha and never uses it: on the CPU its copies are the same rows.
+    copies = [
+        plotting.read_rows(S.one_point(S.tune_dir(one_study), seed, "cacla", v))
+        for seed in (S.TUNING_SEED, S.FRESH_SEED)
+        for v in (1e-3, 10.0)
+    ]
+    for r in (r for c in copies for r in c):
+        r.pop("wall_s")
+    assert copies[0] == copies[1] and copies[2] == copies[3] and copies[0] != copies[2]
     with open(md_path) as f:
         md_one = f.read()
     assert "ran as ONE program" in md_one and f"**{alpha:g}**" in md_one
+    assert "CACLA on the tuning seeds (the program ran it once per alpha, 2 copies" in md_one
     assert [x for x in md_one.splitlines() if x.startswith("Fresh seeds")] == fresh_line
 
 
@@ -209,3 +222,27 @@ def test_the_untrained_model_ablation_is_reported_against_the_picks_fresh_runs(t
     assert above.endswith(f"p = {S.format_p(1 / 6)}.")
     # A run that is not the pick's ablation is named, not compared.
     assert "not the pick's ablation" in S.untrained_model_lines(out, 3.0)[1]
+
+
+def test_the_baseline_on_the_tuning_seeds_is_each_seeds_mean_and_range_over_its_copies():
+    copies = np.array([[0.2, 0.0], [0.6, 0.0], [0.4, 0.1]])  # 3 copies x 2 seeds
+    rows = [(1.0, {"success": np.array([0.5, 0.3])}), (10.0, {"success": np.array([0.0, 0.0])})]
+    (line,) = S.baseline_lines(copies, rows)[1:]
+    assert "3 copies" in line and "success 0.217;" in line
+    assert "0.40 (0.20-0.60) 0.03 (0.00-0.10)" in line
+    # CMC minus the per-seed means (0.4, 0.0333): (0.1 + 0.2667) / 2 and -(0.4333) / 2.
+    assert line.endswith("1: +0.183, 10: -0.217.")
+
+
+def test_the_initial_actions_are_those_of_the_keys_training_starts_from():
+    cfg = C.tiny(S.base_config("paper", "grasp", 4))
+    acts = init_actions.initial_actions(cfg, 100, 2)
+    assert acts.shape == (2, init_actions.RESETS, 2)
+    program = train.make_program(cfg)
+    reset, _ = train.env_fns(program.env)
+    obs = jax.vmap(reset)(jax.random.split(jax.random.PRNGKey(7), init_actions.RESETS)).obs
+    for i, key in enumerate(runs.seed_keys(100, 2)):
+        params = program.init(key).agent.params
+        want = program.agent.act(params, program.agent.encode(params, obs["state"]))
+        np.testing.assert_allclose(acts[i], want, rtol=1e-6, atol=1e-7)
+    assert not np.allclose(acts[0], acts[1])  # two seeds, two actors
