@@ -84,6 +84,11 @@ export XLA_PYTHON_CLIENT_PREALLOCATE=false PYTHONUNBUFFERED=1
 quiet() { grep -v -i -E 'warp|^Module |^[[:space:]]*$'; }
 card() { nvidia-smi --query-gpu=name,memory.total,driver_version,clocks.max.sm --format=csv; }
 in_use() { nvidia-smi --query-gpu=memory.used,utilization.gpu --format=csv; }
+need_cli() {  # experiments.run's CLI is tyro, which the image lacks (2026-12-22: bf16 lost a run)
+  python -c "import tyro" 2>/dev/null && return
+  echo "no tyro: build .whl with ../shared/gpu/prepare.sh tyro==1.0.17 docstring-parser==0.18.0 typeguard==4.7.0"
+  return 1
+}
 bench() {  # $1: seconds for the suite, $2: its sections[, $3: "norender" to skip draw modes]
   card
   [ "${3:-}" = norender ] || timeout 60 python -m experiments.render_bench --batches 1 16 64 \
@@ -113,7 +118,7 @@ repro() {  # $1: seconds per run; then FIGURE:SETTING ... (default: all three of
 sens() {  # $1: seconds for each study; then PRESET:TASK ...
   limit=$1
   shift
-  card
+  card; need_cli || return 1
   [ "${IMPL:-}" != warp ] || install_warp || return 1
   mkdir -p runs/sens_results
   for pt in "$@"; do
@@ -174,7 +179,7 @@ pixwatch() {  # $1: seconds to watch
 pixstart() {  # $1: seconds the run may take; then the run's flags
   limit=$1
   shift
-  card
+  card; need_cli || return 1
   # one cacla+cmc run of the authors' reach pixels (100K replay), 3 episodes after the compile
   [ -n "${SKIP_BENCH:-}" ] || timeout 240 python -c "import json, sys; from experiments import bench
 r = bench.bench_train([('authors', 'reach')], (1,), 3); print(r)
@@ -229,7 +234,7 @@ for r in rows:
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
   # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
-  card
+  card; need_cli || return 1
   mkdir -p runs/bf16
   for dt in float32 bfloat16; do
     timeout -k 10 $(($1 + 45)) python -m experiments.run --preset authors --task reach \
