@@ -52,6 +52,8 @@
 #     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256), then the authors'
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
+#   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
+#     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -249,6 +251,27 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
     tail -n 1 runs/bf16/$dt/metrics.csv | cut -c1-80; done
   tar czf "$out/bf16.tgz" -C runs bf16
 }
+determinism() {  # $1: seconds for all: is the same run the same run twice on the card, and what
+  # do XLA's deterministic ops cost? experiments/determinism.py (4 copies x 5 seeds in one
+  # program, 20 episodes) on authors reach and paper grasp (JAX physics; Warp too where the
+  # `warppart` commands installed it), default flags then --xla_gpu_deterministic_ops=true
+  # -> determinism_N.json
+  card
+  local specs=("authors reach jax" "paper grasp jax") i=0
+  python -c "import warp" 2>/dev/null && specs+=("paper grasp warp")
+  local each=$(($1 / (2 * ${#specs[@]})))
+  for flags in "" "--xla_gpu_deterministic_ops=true"; do
+    for spec in "${specs[@]}"; do
+      read -r preset task impl <<<"$spec"
+      i=$((i + 1))
+      echo "== $i: $spec ${flags:-(default flags)}"
+      XLA_FLAGS="$flags" timeout "$each" python -m experiments.determinism --preset "$preset" \
+        --task "$task" --impl "$impl" --episodes 20 --out "$out/determinism_$i.json" 2>&1 |
+        quiet | grep -E '"(identical|s_per_episode|first_difference)"|Error' | tr -d '\n'
+      echo
+    done
+  done
+}
 with_flags() {  # $1: seconds for all; $2: the JSON's name; $3: python rows (bench is imported,
   # its limits measured); then one XLA_FLAGS value a process (XLA reads its flags at start)
   # -> NAME_1.json, NAME_2.json, ... (bench.RESULT, xla_flags named in each)
@@ -367,6 +390,7 @@ grasp160) grasp160 "${3:-280}" ;;
 paperstep) paperstep "${3:-440}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
+determinism) determinism "${3:-400}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
