@@ -108,12 +108,16 @@ def smooth(x: np.ndarray, window: int) -> np.ndarray:
     return (c[n] - c[lo]) / counts
 
 
-def _band(ax, episodes, values, label, window, color=None):
+def _band(ax, episodes, values, label, window, color=None, alpha=0.2):
     """Mean over seeds with a shaded +-1 std band, both smoothed over episodes."""
     sm = smooth(values, window)
     mean, std = sm.mean(axis=1), sm.std(axis=1)
     (line,) = ax.plot(episodes, mean, label=label, lw=1.6, color=color)
-    ax.fill_between(episodes, mean - std, mean + std, color=line.get_color(), alpha=0.2, lw=0)
+    ax.fill_between(episodes, mean - std, mean + std, color=line.get_color(), alpha=alpha, lw=0)
+
+
+MANY_RUNS = 10
+"""More runs than this in one figure: one legend beside the panels."""
 
 
 def learning_curves(
@@ -138,19 +142,41 @@ def learning_curves(
             raise ValueError(f"no column {k!r} in metrics.csv; have {sorted(runs[0]['data'])}")
     any_cmc = any(r["cmc"] for r in runs)
     ncols = (3 if any_cmc else 2) + len(extra)
-    fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, 3.6), constrained_layout=True)
+    # A sweep of many points (a one-program study: 32) gets one legend beside the panels, not
+    # one in each, and colours that stay distinct past matplotlib's ten.
+    many = len(runs) > MANY_RUNS
+    height = 3.6 if not many else max(3.6, 0.16 * len(runs) / (1 + len(runs) // 40))
+    fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, height), constrained_layout=True)
     for i, r in enumerate(runs):
         n = len(r["episodes"])
         w = window or max(1, n // 25)
-        color = f"C{i}"  # one colour per run in every panel
-        _band(axes[0], r["episodes"], r["data"]["return_ext"], r["label"], w, color)
-        _band(axes[1], r["episodes"], r["data"]["success"], r["label"], w, color)
+        # one colour per run in every panel
+        color = plt.cm.turbo(i / max(len(runs) - 1, 1)) if many else f"C{i}"
+        alpha = 0.05 if many else 0.2
+        _band(axes[0], r["episodes"], r["data"]["return_ext"], r["label"], w, color, alpha)
+        _band(axes[1], r["episodes"], r["data"]["success"], r["label"], w, color, alpha)
         if r["cmc"]:
             err = r["data"]["model_error"]
             lo, hi = np.nanmin(err), np.nanmax(err)
-            _band(axes[2], r["episodes"], (err - lo) / max(hi - lo, 1e-12), r["label"], w, color)
+            _band(
+                axes[2],
+                r["episodes"],
+                (err - lo) / max(hi - lo, 1e-12),
+                r["label"],
+                w,
+                color,
+                alpha,
+            )
         for j, k in enumerate(extra):
-            _band(axes[ncols - len(extra) + j], r["episodes"], r["data"][k], r["label"], w, color)
+            _band(
+                axes[ncols - len(extra) + j],
+                r["episodes"],
+                r["data"][k],
+                r["label"],
+                w,
+                color,
+                alpha,
+            )
     for j, k in enumerate(extra):
         axes[ncols - len(extra) + j].set(xlabel="episode", ylabel=k, title=k)
     seeds = runs[0]["data"]["return_ext"].shape[1]
@@ -162,7 +188,11 @@ def learning_curves(
         axes[2].set(xlabel="episode", ylabel="normalised error", title="latent model error")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        if not many:
+            ax.legend(fontsize=8)
+    if many:
+        handles, names = axes[0].get_legend_handles_labels()
+        fig.legend(handles, names, loc="outside right upper", fontsize=7, ncols=1 + len(runs) // 40)
     os.makedirs(os.path.dirname(os.path.abspath(out_png)), exist_ok=True)
     fig.savefig(out_png, dpi=120)
     plt.close(fig)

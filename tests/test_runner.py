@@ -360,3 +360,33 @@ def test_logger_writes_its_files(logger, tmp_path, monkeypatch):
 def test_unknown_logger_is_refused(tmp_path):
     with pytest.raises(runner.RunError, match="unknown logger 'mlflow'"):
         runner._Loggers(str(tmp_path), [], "mlflow", ())
+
+
+def test_a_figure_of_many_runs_has_one_legend_beside_its_panels(tmp_path, monkeypatch):
+    """A one-program study plots 32 runs: one legend per panel collapsed the axes to nothing
+    (matplotlib's "constrained_layout not applied" warning)."""
+    import warnings
+
+    from cmc_jax import plotting
+
+    dirs = []
+    for i in range(plotting.MANY_RUNS + 2):
+        d = tmp_path / f"run{i}"
+        d.mkdir()
+        lines = ["episode,seed,return_ext,success"]
+        lines += [f"{e},{s},{-e * (i + 1) / 10},{(e + s) % 2}" for e in (1, 2, 3) for s in (0, 1)]
+        (d / "metrics.csv").write_text("\n".join(lines) + "\n")
+        dirs.append(str(d))
+    legends = []
+    real = plotting.plt.Figure.legend
+    monkeypatch.setattr(
+        plotting.plt.Figure,
+        "legend",
+        lambda self, *a, **k: legends.append(a) or real(self, *a, **k),
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        png = plotting.learning_curves(dirs, str(tmp_path / "many.png"))
+    assert os.path.getsize(png) > 10_000
+    ((handles, names),) = legends  # one figure legend, naming every run
+    assert len(handles) == len(dirs) and names == [f"run{i}" for i in range(len(dirs))]
