@@ -234,11 +234,16 @@ def test_the_baseline_on_the_tuning_seeds_is_each_seeds_mean_and_range_over_its_
     assert line.endswith("1: +0.183, 10: -0.217.")
 
 
-def test_the_initial_actions_are_those_of_the_keys_training_starts_from():
-    cfg = C.tiny(S.base_config("paper", "grasp", 4))
-    acts = init_actions.initial_actions(cfg, 100, 2)
-    assert acts.shape == (2, init_actions.RESETS, 2)
+def test_the_initial_actions_and_rollouts_are_those_of_the_keys_training_starts_from():
+    # The authors' schedule learns after an episode: its first episode acts untrained, from the
+    # same keys and noise as the rollouts.
+    cfg = C.replace(
+        C.tiny(S.base_config("authors", "reach", 2)), env={"reward": "dense"}, train={"seeds": 2}
+    )
+    cfg = C.with_algo(cfg, "cacla")
     program = train.make_program(cfg)
+    acts = init_actions.initial_actions(cfg, 100, 2)
+    assert acts.shape == (2, init_actions.RESETS, program.env.action_size)
     reset, _ = train.env_fns(program.env)
     obs = jax.vmap(reset)(jax.random.split(jax.random.PRNGKey(7), init_actions.RESETS)).obs
     for i, key in enumerate(runs.seed_keys(100, 2)):
@@ -246,3 +251,8 @@ def test_the_initial_actions_are_those_of_the_keys_training_starts_from():
         want = program.agent.act(params, program.agent.encode(params, obs["state"]))
         np.testing.assert_allclose(acts[i], want, rtol=1e-6, atol=1e-7)
     assert not np.allclose(acts[0], acts[1])  # two seeds, two actors
+    (rolled,) = init_actions.untrained_rows(cfg, 100, 2, 1, cfg.agent.noise_std)
+    _, trained = runs.episode_fn(program, 1, "vmap")(runs.init_seeds(program, 100, 2))
+    for k in ("return_ext", "env_steps", "success"):
+        np.testing.assert_array_equal(rolled[k], np.asarray(trained[k]), err_msg=k)
+    assert rolled["return_ext"][0] != rolled["return_ext"][1]
