@@ -56,12 +56,21 @@ def study_dir(root: str, preset: str, task: str, suffix: str = "") -> str:
 
 
 def base_config(
-    preset: str, task: str, episodes: int, algo: str = "cacla+cmc", impl: str = "jax"
+    preset: str,
+    task: str,
+    episodes: int,
+    algo: str = "cacla+cmc",
+    impl: str = "jax",
+    noise_std: float | None = None,
 ) -> C.Config:
     """A study's runs: `impl` "warp" steps grasp's physics on MuJoCo Warp (2.3x faster on a
-    GPU, BENCHMARKS.md); a study resumes only with the impl it started with."""
+    GPU, BENCHMARKS.md); a study resumes only with the impl it started with. `noise_std`
+    (degrees): another exploration noise than the preset's, a study of its own (noise_suffix)."""
+    base = C.preset(preset)
+    if noise_std is not None:
+        base = C.replace(base, agent={"noise_std": noise_std})
     cfg = C.replace(
-        C.preset(preset),
+        base,
         env={"task": task, "reward": "sparse", "obs": "state", "impl": impl},
         train={
             "episodes": episodes,
@@ -72,6 +81,11 @@ def base_config(
         },
     )
     return C.with_algo(cfg, algo)
+
+
+def noise_suffix(noise_std: float) -> str:
+    """The study directory's and report's suffix of a study at another noise: "_noise20"."""
+    return f"_noise{noise_std:g}"
 
 
 def _has_sweep(out: str) -> bool:
@@ -166,7 +180,9 @@ def run_fresh(args, d: str, values, time_limit_s: float | None) -> None:
     sweep), resumed where `d` holds it."""
     values = sweep_values(d) if _has_sweep(d) else list(values)
     cfg = C.replace(
-        base_config(args.preset, args.task, args.episodes, impl=args.impl),
+        base_config(
+            args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
+        ),
         train={"seed": FRESH_SEED},
     )
     runner.run(
@@ -180,7 +196,7 @@ def run_fresh(args, d: str, values, time_limit_s: float | None) -> None:
 
 
 def run_ahead(args) -> None:
-    d = os.path.join(study_dir(args.root, args.preset, args.task), AHEAD)
+    d = os.path.join(study_dir(args.root, args.preset, args.task, args.suffix), AHEAD)
     if _has_sweep(d) and sorted(sweep_values(d)) != sorted(args.ahead):
         raise SystemExit(f"{d} ran ahead for {sweep_values(d)}, not {list(args.ahead)}")
     run_fresh(args, d, args.ahead, args.time_limit)
@@ -190,10 +206,12 @@ def run_one_program(args) -> None:
     """The whole study as ONE program (ONE): on a card where the runs are latency-bound, its 160
     runs cost about what the 40 tuning runs do, where tuning and fresh seeds as two programs
     cost the two. The pick is still made on the tuning seeds alone."""
-    d = os.path.join(study_dir(args.root, args.preset, args.task), ONE)
+    d = os.path.join(study_dir(args.root, args.preset, args.task, args.suffix), ONE)
     values = sweep_values(d) if _has_sweep(d) else VALUES[args.preset]
     runner.run(
-        base_config(args.preset, args.task, args.episodes, impl=args.impl),
+        base_config(
+            args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
+        ),
         d,
         resume=os.path.isdir(d),
         sweep={
@@ -209,7 +227,7 @@ def run_one_program(args) -> None:
 
 
 def run_study(args) -> None:
-    out = study_dir(args.root, args.preset, args.task)
+    out = study_dir(args.root, args.preset, args.task, args.suffix)
     t0 = time.perf_counter()
 
     def left():
@@ -220,7 +238,9 @@ def run_study(args) -> None:
         return
     tune = os.path.join(out, "tune")
     if not _done(tune, args.episodes):
-        cfg = base_config(args.preset, args.task, args.episodes, impl=args.impl)
+        cfg = base_config(
+            args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
+        )
         # A study resumes with the grid it started with (VALUES may have grown since).
         values = sweep_values(tune) if _has_sweep(tune) else VALUES[args.preset]
         runner.run(
@@ -269,8 +289,13 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
         return None
     units = "env units (the box step is alpha / 400)" if preset == "paper" else "the box [-1, 1]"
     eps = rows[0][1]["episodes"]
-    impl = runner.load_config(os.path.join(tune, "config.json")).env.impl
-    physics = ", physics on MuJoCo Warp" if impl == "warp" else ""
+    tuned = runner.load_config(os.path.join(tune, "config.json"))
+    physics = ", physics on MuJoCo Warp" if tuned.env.impl == "warp" else ""
+    own = C.preset(preset).agent.noise_std
+    if tuned.agent.noise_std != own:
+        physics += (
+            f", exploration noise std {tuned.agent.noise_std:g} degrees (the preset's {own:g})"
+        )
     lines = [
         f"### alpha_plan sensitivity: `{preset}` preset, sparse {task}, state observations"
         + physics,
@@ -553,21 +578,33 @@ def main(argv=None) -> None:
     p.add_argument("--no-progress", dest="progress", action="store_false")
     p.add_argument("--suffix", default="", help="with --no-run: report an earlier study")
     p.add_argument(
+        "--noise-std",
+        type=float,
+        default=None,
+        help="exploration noise (degrees) instead of the preset's: a study of its own, "
+        "in <study>_noise<V> and reported as sensitivity_<preset>_<task>_noise<V>",
+    )
+    p.add_argument(
         "--ahead",
         type=float,
         nargs="+",
         help="only run the fresh seeds, before the pick, for these candidate alphas",
     )
     args = p.parse_args(argv)
+    noise_study = args.noise_std is not None
+    if noise_study:
+        if args.suffix:
+            raise SystemExit("--noise-std names its own study (suffix _noise<V>): drop --suffix")
+        args.suffix = noise_suffix(args.noise_std)
     if args.impl != "jax" and args.task != "grasp":
         raise SystemExit(f"--impl {args.impl} is grasp's (reach has no contacts to speed up)")
     if args.ahead:
-        if args.no_run or args.suffix:
+        if args.no_run or (args.suffix and not noise_study):
             raise SystemExit("--ahead runs the fresh seeds; it takes neither --no-run nor --suffix")
         run_ahead(args)
         return
     if not args.no_run:
-        if args.suffix:
+        if args.suffix and not noise_study:
             raise SystemExit("--suffix is for --no-run reports of earlier studies")
         run_study(args)
     md = report(args.root, args.preset, args.task, args.results, args.suffix)

@@ -20,8 +20,8 @@ def test_study_tunes_picks_runs_fresh_seeds_and_reports_and_the_same_runs_ahead(
 ):
     real = S.base_config
 
-    def tiny(preset, task, episodes, algo="cacla+cmc", impl="jax"):
-        cfg = C.tiny(real(preset, task, episodes, algo, impl))
+    def tiny(preset, task, episodes, algo="cacla+cmc", impl="jax", noise_std=None):
+        cfg = C.tiny(real(preset, task, episodes, algo, impl, noise_std))
         return C.replace(cfg, train={"episodes": episodes, "seeds": 2, "episodes_per_chunk": 2})
 
     monkeypatch.setattr(S, "base_config", tiny)
@@ -256,3 +256,26 @@ def test_the_initial_actions_and_rollouts_are_those_of_the_keys_training_starts_
     for k in ("return_ext", "env_steps", "success"):
         np.testing.assert_array_equal(rolled[k], np.asarray(trained[k]), err_msg=k)
     assert rolled["return_ext"][0] != rolled["return_ext"][1]
+
+
+def test_a_study_at_another_noise_is_a_study_of_its_own_and_its_report_says_so(
+    tmp_path, monkeypatch
+):
+    calls = []
+    monkeypatch.setattr(S.runner, "run", lambda cfg, out, **kw: calls.append((cfg, out)))
+    root = str(tmp_path / "root")
+    argv = ["--preset", "paper", "--task", "grasp", "--root", root, "--results", str(tmp_path)]
+    S.main([*argv, "--noise-std", "20", "--one-program"])
+    ((cfg, out),) = calls
+    assert out == os.path.join(S.study_dir(root, "paper", "grasp", "_noise20"), S.ONE)
+    assert cfg.agent.noise_std == 20.0 and S.base_config("paper", "grasp", 9).agent.noise_std == 1
+    with pytest.raises(SystemExit, match="drop --suffix"):
+        S.main([*argv, "--noise-std", "20", "--suffix", "_x", "--no-run"])
+    # The report's header names a noise that is not the preset's.
+    tune = os.path.join(S.study_dir(root, "paper", "grasp", "_noise20"), "tune")
+    _sweep(tune, {1.0: [0.2, 0.4]})
+    with open(os.path.join(tune, "config.json"), "w") as f:
+        json.dump(runner.config_to_dict(cfg), f)
+    md = S.report(root, "paper", "grasp", str(tmp_path), "_noise20")
+    assert "exploration noise std 20 degrees (the preset's 1)" in md.splitlines()[0]
+    assert os.path.exists(tmp_path / "sensitivity_paper_grasp_noise20.md")
