@@ -211,6 +211,14 @@ class AgentConfig:
     on the GPU and the CPU alike (BENCHMARKS.md, the decoder rows). The tiny ci preset (4
     channels) is faster with 'transpose' and uses it. Stride 1 (paper preset): no upsampling,
     both are the same network."""
+    conv_pack: int = 1
+    """1: plain convs. p > 1 (stride-1 convs only: the `paper` and `authors` autoencoders, with
+    p dividing the image's height and width): every conv runs on maps packed by space-to-depth,
+    [B, H / p, W / p, p^2 C], with a kernel that computes the same stride-1 conv there
+    (networks.packed_kernel): the same network and parameters, p^2 times the FLOPs, p^2 times the
+    channels (the authors' 3-16 become 12-64 at p = 2), the same bytes. A layout lever for the
+    GPU, whose convolutions at 3-16 channels run 7-12x above what their bytes need
+    (BENCHMARKS.md, "Floors")."""
     compute_dtype: Literal["float32", "bfloat16"] = "float32"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast)."""

@@ -76,13 +76,25 @@ class ConvEncoder(nn.Module):
     kernel_size: int
     latent_dim: int
     dtype: jnp.dtype = jnp.float32
+    pack: int = 1
+    """> 1: the stride-1 convs run on maps packed by space_to_depth (PackedConv), unpacked
+    before the dense layer: the same network (AgentConfig.conv_pack)."""
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         x = preprocess(obs, self.dtype)
         k = (self.kernel_size, self.kernel_size)
-        for f, s in zip(self.features, self.strides, strict=True):
-            x = nn.relu(nn.Conv(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x))
+        p = self.pack
+        if p > 1:
+            check_pack(p, self.strides, x.shape[1:3])
+            x = space_to_depth(x, p)
+        for i, (f, s) in enumerate(zip(self.features, self.strides, strict=True)):
+            if p > 1:  # named as nn.Conv's own would be: the parameters of the plain network
+                x = nn.relu(PackedConv(f, self.kernel_size, p, self.dtype, name=f"Conv_{i}")(x))
+            else:
+                x = nn.relu(nn.Conv(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x))
+        if p > 1:
+            x = depth_to_space(x, p)
         x = x.reshape(x.shape[0], -1)
         return nn.relu(nn.Dense(self.latent_dim, dtype=self.dtype)(x)).astype(jnp.float32)
 
@@ -129,6 +141,80 @@ def depth_to_space(x: jax.Array, s: int) -> jax.Array:
     b, h, w, c = x.shape
     x = x.reshape(b, h, w, s, s, c // (s * s))
     return x.transpose(0, 1, 3, 2, 4, 5).reshape(b, h * s, w * s, c // (s * s))
+
+
+def space_to_depth(x: jax.Array, s: int) -> jax.Array:
+    """[B, s H, s W, C] -> [B, H, W, s * s * C] with channels ordered (a, b, c): the inverse of
+    `depth_to_space`."""
+    b, h, w, c = x.shape
+    x = x.reshape(b, h // s, s, w // s, s, c)
+    return x.transpose(0, 1, 3, 2, 4, 5).reshape(b, h // s, w // s, s * s * c)
+
+
+def packed_kernel(kernel: jax.Array, pack: int) -> tuple[jax.Array, tuple[int, int]]:
+    """The kernel that computes a stride-1 SAME conv with `kernel` [k, k, C, F] on maps packed by
+    `space_to_depth(x, pack)`: [k', k', p^2 C, p^2 F], input and output channels ordered (a, b, c)
+    and (a, b, f), and the (before, after) padding of the packed map.
+
+    Output pixel (p i + a) reads input row p i + a + du - lo for tap du (lo = (k - 1) // 2, SAME's
+    leading pad): packed row i + floor((a + du - lo) / p), phase (a + du - lo) mod p. So each
+    packed tap is a [p^2 C, p^2 F] block holding the taps of `kernel` that land there, zeros
+    elsewhere: the same function, p^2 times the FLOPs, and channel counts p^2 times larger (the
+    authors' 3-16 channels become 12-64 at p = 2). Zero padding agrees too where p divides H
+    and W (a row outside the image lies in a packed row outside the packed map).
+    """
+    k, p = kernel.shape[0], pack
+    lo = (k - 1) // 2
+    shift = np.arange(p)[:, None] + np.arange(k)[None, :] - lo  # [out phase, tap]
+    m, r = shift // p, shift % p  # packed offset, input phase
+    m_min, m_max = int(m.min()), int(m.max())
+    select = np.zeros((p, k, m_max - m_min + 1, p), np.float32)  # [a, tap, packed tap, in phase]
+    for a in range(p):
+        for du in range(k):
+            select[a, du, m[a, du] - m_min, r[a, du]] = 1.0
+    w = jnp.einsum("aumr,bvns,uvcf->mnrscabf", select, select, kernel)
+    kp, c, f = w.shape[0], kernel.shape[2], kernel.shape[3]
+    return w.reshape(kp, kp, p * p * c, p * p * f), (-m_min, m_max)
+
+
+class PackedConv(nn.Module):
+    """A k x k stride-1 SAME conv of `features` filters (nn.Conv's parameters: kernel
+    [k, k, C, F], bias [F]), applied to a map packed by `space_to_depth(x, pack)` and returning
+    the packed result: one conv with `packed_kernel`, the bias repeated per phase. pack = 1 is
+    the plain conv. AgentConfig.conv_pack says why."""
+
+    features: int
+    kernel_size: int
+    pack: int
+    dtype: jnp.dtype = jnp.float32
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        k, p = self.kernel_size, self.pack
+        c = x.shape[-1] // (p * p)
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, c, self.features))
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        w, pads = packed_kernel(kernel, p)
+        y = jax.lax.conv_general_dilated(
+            x.astype(self.dtype),
+            w.astype(self.dtype),
+            window_strides=(1, 1),
+            padding=(pads, pads),
+            dimension_numbers=("NHWC", "HWIO", "NHWC"),
+        )
+        return y + jnp.tile(bias, p * p).astype(self.dtype)
+
+
+def check_pack(pack: int, strides: Sequence[int], hw: Sequence[int]) -> None:
+    """Raise ConfigError unless maps can be packed by `pack`: stride-1 convs, p dividing H, W."""
+    if pack < 1:
+        raise ConfigError(f"conv_pack must be >= 1, got {pack}")
+    if pack == 1:
+        return
+    if set(strides) != {1}:
+        raise ConfigError(f"conv_pack {pack} needs stride-1 convs, got conv_strides {strides}")
+    if any(d % pack for d in hw):
+        raise ConfigError(f"conv_pack {pack} must divide the image's height and width {hw}")
 
 
 class UpsampleConv(nn.Module):
@@ -195,6 +281,9 @@ class ConvDecoder(nn.Module):
     """The last conv's activation: 'linear' (module docstring) or 'sigmoid' (the authors')."""
     materialize: bool = False
     """'repeat' only: build the upsampled map before each conv (UpsampleConv), for A/Bs."""
+    pack: int = 1
+    """> 1: the convs (all stride 1) run on the map packed by space_to_depth (PackedConv),
+    unpacked after the last: the same network (AgentConfig.conv_pack)."""
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
@@ -208,8 +297,14 @@ class ConvDecoder(nn.Module):
         strides = decoder_strides(self.encoder_strides, len(out_features))
         n = len(self.encoder_strides)
         k = (self.kernel_size, self.kernel_size)
+        p = self.pack
+        if p > 1:
+            check_pack(p, strides, (h, w))
+            x = space_to_depth(x, p)
         for j, (f, s) in enumerate(zip(out_features, strides, strict=True)):
-            if self.upsample == "repeat":
+            if p > 1:  # every stride is 1 here: 'repeat' and 'transpose' are one network
+                x = PackedConv(f, self.kernel_size, p, self.dtype, name=f"Conv_{j}")(x)
+            elif self.upsample == "repeat":
                 # Named as nn.Conv's own would be, so the parameters are those of a plain conv.
                 x = UpsampleConv(
                     f, self.kernel_size, s, self.dtype, self.materialize, name=f"Conv_{j}"
@@ -222,6 +317,8 @@ class ConvDecoder(nn.Module):
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
             if j < len(out_features) - 1:
                 x = nn.relu(x)
+        if p > 1:
+            x = depth_to_space(x, p)
         if self.output == "sigmoid":
             x = nn.sigmoid(x)
         return x.astype(jnp.float32)
@@ -271,8 +368,14 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
     obs_shape = tuple(int(d) for d in obs_shape)
     if len(obs_shape) == 3:
         dtype = jnp.dtype(cfg.compute_dtype)
+        check_pack(cfg.conv_pack, cfg.conv_strides, obs_shape[:2])
         encoder = ConvEncoder(
-            cfg.conv_features, cfg.conv_strides, cfg.kernel_size, cfg.latent_dim, dtype
+            cfg.conv_features,
+            cfg.conv_strides,
+            cfg.kernel_size,
+            cfg.latent_dim,
+            dtype,
+            cfg.conv_pack,
         )
         decoder = ConvDecoder(
             image_shape=obs_shape,
@@ -283,6 +386,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             dtype=dtype,
             upsample=cfg.decoder_upsample,
             output=cfg.decoder_output,
+            pack=cfg.conv_pack,
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)

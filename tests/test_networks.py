@@ -1,5 +1,6 @@
 """Shapes and layer structure of f, g, Q, mu (paper Fig. 3)."""
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -10,12 +11,14 @@ from cmc_jax.config import ConfigError
 from cmc_jax.networks import (
     ConvDecoder,
     ConvEncoder,
+    PackedConv,
     StateEncoder,
     UpsampleConv,
     conv_output_sizes,
     decoder_strides,
     make_networks,
     param_count,
+    space_to_depth,
 )
 
 KEY = jax.random.PRNGKey(0)
@@ -79,6 +82,63 @@ def test_depth_to_space_conv_is_the_upsample_then_conv(k, s, hw):
 
     for a, b in zip(jax.tree.leaves(grads(fast)), jax.tree.leaves(grads(ref)), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("k,p,hw", [(3, 2, (6, 8)), (3, 4, (8, 4)), (5, 3, (6, 9)), (1, 2, (4, 4))])
+def test_packed_conv_is_the_plain_conv(k, p, hw):
+    """A stride-1 SAME conv on a map packed by space-to-depth (PackedConv) is nn.Conv's on the
+    plain map, packed: same parameters (names, shapes, initial values), values and gradients."""
+    x = jax.random.normal(KEY, (2, *hw, 3))
+    plain = nn.Conv(5, (k, k), padding="SAME")
+    packed = PackedConv(5, k, p)
+    xp = space_to_depth(x, p)
+    params = plain.init(KEY, x)
+    for a, b in zip(jax.tree.leaves(packed.init(KEY, xp)), jax.tree.leaves(params), strict=True):
+        np.testing.assert_array_equal(a, b)
+    params = jax.tree.map(lambda q: q + 0.1, params)  # a nonzero bias too
+    out = packed.apply(params, xp)
+    assert out.shape == (2, hw[0] // p, hw[1] // p, p * p * 5)
+    np.testing.assert_allclose(out, space_to_depth(plain.apply(params, x), p), rtol=1e-5, atol=1e-5)
+
+    def grads(f):
+        return jax.grad(lambda q, x: jnp.sum(jnp.sin(f(q, x))), argnums=(0, 1))(params, x)
+
+    g_plain = grads(plain.apply)
+    g_packed = grads(lambda q, x: packed.apply(q, space_to_depth(x, p)))
+    for a, b in zip(jax.tree.leaves(g_packed), jax.tree.leaves(g_plain), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
+
+
+def test_conv_pack_refuses_maps_it_cannot_pack():
+    paper = config.paper()
+    with pytest.raises(ConfigError, match="divide"):
+        make_networks(config.replace(paper, agent={"conv_pack": 5}).agent, (84, 84, 3), 3)
+    with pytest.raises(ConfigError, match="stride-1"):
+        make_networks(config.replace(config.fast(), agent={"conv_pack": 2}).agent, (84, 84, 3), 3)
+    with pytest.raises(ConfigError, match=">= 1"):
+        make_networks(config.replace(paper, agent={"conv_pack": 0}).agent, (84, 84, 3), 3)
+
+
+@pytest.mark.parametrize("preset,hw", [("authors", (84, 84)), ("paper", (32, 64))])
+def test_packed_autoencoder_is_the_same_network(preset, hw):
+    """conv_pack 2 and 4: the authors' (3-16 channels) and the paper's (16) stride-1
+    autoencoders give the plain ones' phi and image from the same parameters."""
+    base = config.preset(preset)
+    nets = make_networks(base.agent, (*hw, 3), 3)
+    obs = jax.random.randint(KEY, (2, *hw, 3), 0, 256).astype(jnp.uint8)
+    enc = nets.encoder.init(KEY, obs)
+    phi = nets.encoder.apply(enc, obs)
+    dec = nets.decoder.init(KEY, phi)
+    image = nets.decoder.apply(dec, phi)
+    assert float(jnp.max(phi)) > 0 and float(jnp.std(image)) > 0
+    for p in (2, 4):
+        packed = make_networks(config.replace(base, agent={"conv_pack": p}).agent, (*hw, 3), 3)
+        assert jax.tree.map(jnp.shape, packed.encoder.init(KEY, obs)) == jax.tree.map(
+            jnp.shape, enc
+        )
+        phi_p = packed.encoder.apply(enc, obs)
+        np.testing.assert_allclose(phi_p, phi, rtol=1e-5, atol=1e-5 * float(jnp.max(phi)))
+        np.testing.assert_allclose(packed.decoder.apply(dec, phi), image, rtol=1e-5, atol=1e-5)
 
 
 def test_fast_decoder_is_the_same_network_computed_either_way():
@@ -199,5 +259,37 @@ def test_updates_with_the_depth_to_space_decoder_follow_the_materialised_one():
     (s_ref, rec_ref), (s_new, rec_new) = out[bench.MATERIALIZED], out["repeat"]
     assert rec_ref[-1] < rec_ref[0]  # it learns
     np.testing.assert_allclose(rec_new, rec_ref, rtol=1e-5)
+    for a, b in zip(jax.tree.leaves(s_new.params), jax.tree.leaves(s_ref.params), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_updates_with_packed_convs_follow_the_plain_ones():
+    """Five actor-critic updates of a tiny stride-1 pixel agent (the authors' schedule, grasp's
+    64 x 32 image) on one minibatch, with plain and with packed convs (conv_pack 2): the same
+    losses and parameters up to float rounding."""
+    from cmc_jax import agents
+    from experiments import bench
+
+    base = config.replace(config.tiny(config.authors()), agent={"conv_strides": (1, 1)})
+    obs_shape = (32, 64, 3)
+    batch = bench._synthetic_batch(obs_shape, jnp.uint8, 3, 8, KEY)
+    out = {}
+    for p in (1, 2):
+        agent = agents.make_agent(
+            config.replace(base, agent={"conv_pack": p}).agent, obs_shape, jnp.uint8, 3
+        )
+
+        def five(state, agent=agent):
+            def body(s, _):
+                s, m = agent.update(s, batch, KEY)
+                return s, (m["rec_loss"], m["critic_loss"])
+
+            return jax.lax.scan(body, state, None, length=5)
+
+        out[p] = jax.jit(five)(agent.init(KEY))
+    (s_ref, (rec_ref, q_ref)), (s_new, (rec_new, q_new)) = out[1], out[2]
+    assert rec_ref[-1] < rec_ref[0]  # it learns
+    np.testing.assert_allclose(rec_new, rec_ref, rtol=1e-5)
+    np.testing.assert_allclose(q_new, q_ref, rtol=1e-4, atol=1e-7)
     for a, b in zip(jax.tree.leaves(s_new.params), jax.tree.leaves(s_ref.params), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
