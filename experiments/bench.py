@@ -27,6 +27,7 @@ import contextlib
 import dataclasses
 import datetime
 import functools
+import itertools
 import json
 import os
 import platform
@@ -384,50 +385,55 @@ def _materialized_repeat():
         agents_common.make_networks = original
 
 
-def bench_breakdown(presets, dtypes, upsamples, batch_size=256, hlo_dir=None) -> list[dict]:
+def bench_breakdown(
+    presets, dtypes, upsamples, batch_size=256, hlo_dir=None, packs=(1,)
+) -> list[dict]:
     """One actor-critic update taken apart: encoder forward, encoder forward and
-    backward, decoder forward and backward, the whole update; per compute dtype and decoder
-    upsampling (`MATERIALIZED`: 'repeat' computed by upsampling first). `hlo_dir`: also write
-    the optimised HLO of each whole update there."""
+    backward, decoder forward and backward, the whole update; per compute dtype, decoder
+    upsampling (`MATERIALIZED`: 'repeat' computed by upsampling first) and conv_pack (maps
+    packed by space-to-depth; stride-1 presets only). `hlo_dir`: also write the optimised HLO
+    of each whole update there."""
     out = []
-    for name in presets:
-        for dtype in dtypes:
-            for up in upsamples:
-                if up == MATERIALIZED and set(C.preset(name).agent.conv_strides) == {1}:
-                    continue  # nothing is upsampled: the same program as 'repeat'
-                with _materialized_repeat() if up == MATERIALIZED else contextlib.nullcontext():
-                    _, _, agent, state, batch = _pixel_agent(
-                        name,
-                        batch_size=batch_size,
-                        compute_dtype=dtype,
-                        decoder_upsample="repeat" if up == MATERIALIZED else up,
-                    )
-                phi = agent.encode(state.params, batch.obs)
-                p = state.params
+    for name, dtype, up, pack in itertools.product(presets, dtypes, upsamples, packs):
+        stride_1 = set(C.preset(name).agent.conv_strides) == {1}
+        if (up == MATERIALIZED and stride_1) or (pack > 1 and not stride_1):
+            continue  # nothing is upsampled (the same program as 'repeat'), or nothing packs
+        with _materialized_repeat() if up == MATERIALIZED else contextlib.nullcontext():
+            _, _, agent, state, batch = _pixel_agent(
+                name,
+                batch_size=batch_size,
+                compute_dtype=dtype,
+                decoder_upsample="repeat" if up == MATERIALIZED else up,
+                conv_pack=pack,
+            )
+        phi = agent.encode(state.params, batch.obs)
+        p = state.params
 
-                def enc_fwd(p, obs, agent=agent):
-                    return agent.encode(p, obs)
+        def enc_fwd(p, obs, agent=agent):
+            return agent.encode(p, obs)
 
-                parts = {
-                    "encoder_forward": (enc_fwd, (p, batch.obs)),
-                    "encoder_fwd_bwd": (functools.partial(_encoder_grad, agent), (p, batch.obs)),
-                    "decoder_fwd_bwd": (functools.partial(_decoder_grad, agent), (p, phi)),
-                    "whole_update": (agent.update, (state, batch, jax.random.PRNGKey(0))),
-                }
-                row = {"preset": name, "compute_dtype": dtype, "decoder_upsample": up}
-                row["batch"] = batch_size
-                for part, (fn, args) in parts.items():
-                    c, t, compiled = timed(fn, *args, repeats=10)
-                    row[f"{part}_ms"] = 1e3 * t
-                    row[f"{part}_gflop"] = flops_of(fn, *args) / 1e9
-                    fl = floors.row_floor(compiled, fn, args, t, LIMITS, dtype)
-                    row.update({f"{part}_{k}": v for k, v in fl.items()})
-                    if hlo_dir and part == "whole_update":
-                        os.makedirs(hlo_dir, exist_ok=True)
-                        path = os.path.join(hlo_dir, f"update_{name}_{dtype}_{up}.hlo.txt")
-                        with open(path, "w") as f:
-                            f.write(compiled.as_text())
-                out.append(record("breakdown", row))
+        parts = {
+            "encoder_forward": (enc_fwd, (p, batch.obs)),
+            "encoder_fwd_bwd": (functools.partial(_encoder_grad, agent), (p, batch.obs)),
+            "decoder_fwd_bwd": (functools.partial(_decoder_grad, agent), (p, phi)),
+            "whole_update": (agent.update, (state, batch, jax.random.PRNGKey(0))),
+        }
+        row = {"preset": name, "compute_dtype": dtype, "decoder_upsample": up}
+        row.update(conv_pack=pack, batch=batch_size)
+        for part, (fn, args) in parts.items():
+            c, t, compiled = timed(fn, *args, repeats=10)
+            row[f"{part}_ms"] = 1e3 * t
+            row[f"{part}_gflop"] = flops_of(fn, *args) / 1e9
+            fl = floors.row_floor(compiled, fn, args, t, LIMITS, dtype)
+            row.update({f"{part}_{k}": v for k, v in fl.items()})
+            if hlo_dir and part == "whole_update":
+                os.makedirs(hlo_dir, exist_ok=True)
+                path = os.path.join(
+                    hlo_dir, f"update_{name}_{dtype}_{up}{f'_p{pack}' * (pack > 1)}.hlo.txt"
+                )
+                with open(path, "w") as f:
+                    f.write(compiled.as_text())
+        out.append(record("breakdown", row))
     return out
 
 

@@ -53,6 +53,10 @@
 #     upsampling first (bench_breakdown, fast, fp32 and bf16, batch 256), then the authors'
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
+#   experiments/gpu_session.sh pack OUT [SECONDS]   conv_pack 1 / 2 / 4 (stride-1 convs on maps
+#     packed by space-to-depth): the authors' and paper's update taken apart, fp32 and bf16, then
+#     the authors reach pixel episode of 1 and 20 runs (split), plain and packed by 2 ->
+#     pack.json, pack_train.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
@@ -235,6 +239,30 @@ for r in rows:
           r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
 " "$out/d2s.json" 2>&1 | quiet | tail -8
 }
+pack() {  # $1: seconds; conv_pack (the stride-1 convs on maps packed by space-to-depth, 2^2 and
+  # 4^2 times the channels) against plain convs: the authors' and the paper's update taken apart,
+  # fp32 and bf16 (bench_breakdown) -> pack.json; then the authors reach pixel episode, 1 run and
+  # 20 under split, plain and packed by 2 -> pack_train.json (each row written as it is measured)
+  card
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT['machine'] = bench.device_info()
+bench.set_limits()
+rows = bench.bench_breakdown(('authors', 'paper'), ('float32', 'bfloat16'), ('repeat',), packs=(1, 2, 4))
+for r in rows:
+    print(r['preset'], r['compute_dtype'], r['conv_pack'], *(round(r[k + '_ms'], 3) for k in
+          ('encoder_forward', 'encoder_fwd_bwd', 'decoder_fwd_bwd', 'whole_update')),
+          r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
+bench.save()
+bench.OUT_PATH = sys.argv[2]
+bench.RESULT.pop('breakdown', None)
+for p in (1, 2):
+    over = {'replay_capacity': 20000, 'conv_pack': p}
+    for r in bench.bench_train([('authors', 'reach', over, 50, 'pixels')], (1, 20), 3, ('split',), 'map'):
+        print('episode', p, r['seeds'], r['seed_axis'], round(r['s_per_episode'], 3),
+              round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('bound'))
+" "$out/pack.json" "$out/pack_train.json" 2>&1 | quiet | tail -20
+}
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
   # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
   card; need_cli || return 1
@@ -382,6 +410,7 @@ sensstart) sensstart "$3" "${@:4}"; senswatch $((${WATCH:-560} - SECONDS)) ;;
 senswatch) senswatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;
+pack) pack "${3:-450}" ;;
 split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
