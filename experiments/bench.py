@@ -10,6 +10,8 @@ Sections (see BENCHMARKS.md for the latest table):
             and the achieved fraction of the device's measured matmul rate (MFU)
   breakdown one update taken apart (encoder, decoder, whole) per dtype and decoder upsampling;
             on a GPU also the optimised HLO of each update, in hlo/ beside --out
+  pack      breakdown of the stride-1 presets' updates (authors, paper) at conv_pack 1 / 2 / 4
+            (batch 256 on a GPU, fp32 and bf16; batch 32 and fp32 on a CPU)
   planner   planner latency per call (H = 3, K = 10), single and vmapped
   loops     each part of an update alone against inside a lax.scan (XLA:CPU's gradient convs
             in loops, jax-ml/jax#12868)
@@ -639,7 +641,7 @@ def main(argv=None):
     p.add_argument(
         "--sections",
         default="updates,planner,train,env",
-        help="comma-separated, of: updates planner train env physics breakdown readings loops",
+        help="comma-separated, of: updates planner train env physics breakdown pack readings loops",
     )
     a = p.parse_args(argv)
     OUT_PATH = a.out
@@ -671,6 +673,11 @@ def main(argv=None):
             else:
                 ups = ("transpose", MATERIALIZED, "repeat")
             bench_breakdown(presets, ("float32", "bfloat16"), ups, b, hlo)
+        elif section == "pack":  # agent.conv_pack on the stride-1 presets (batch 32 on a CPU)
+            dtypes = ("float32", "bfloat16") if gpu else ("float32",)
+            bench_breakdown(
+                ("authors", "paper"), dtypes, ("repeat",), 256 if gpu else 32, None, (1, 2, 4)
+            )
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "loops":
