@@ -177,6 +177,18 @@ def packed_kernel(kernel: jax.Array, pack: int) -> tuple[jax.Array, tuple[int, i
     return w.reshape(kp, kp, p * p * c, p * p * f), (-m_min, m_max)
 
 
+def _stride1_conv(x: jax.Array, w: jax.Array, pads: tuple[int, int], dtype) -> jax.Array:
+    """A stride-1 NHWC conv with an HWIO kernel, the same (before, after) padding on both axes,
+    computed in `dtype`: what PackedConv and UpsampleConv both run with their own kernels."""
+    return jax.lax.conv_general_dilated(
+        x.astype(dtype),
+        w.astype(dtype),
+        window_strides=(1, 1),
+        padding=(pads, pads),
+        dimension_numbers=("NHWC", "HWIO", "NHWC"),
+    )
+
+
 class PackedConv(nn.Module):
     """A k x k stride-1 SAME conv of `features` filters (nn.Conv's parameters: kernel
     [k, k, C, F], bias [F]), applied to a map packed by `space_to_depth(x, pack)` and returning
@@ -195,13 +207,7 @@ class PackedConv(nn.Module):
         kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, c, self.features))
         bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
         w, pads = packed_kernel(kernel, p)
-        y = jax.lax.conv_general_dilated(
-            x.astype(self.dtype),
-            w.astype(self.dtype),
-            window_strides=(1, 1),
-            padding=(pads, pads),
-            dimension_numbers=("NHWC", "HWIO", "NHWC"),
-        )
+        y = _stride1_conv(x, w, pads, self.dtype)
         return y + jnp.tile(bias, p * p).astype(self.dtype)
 
 
@@ -248,13 +254,7 @@ class UpsampleConv(nn.Module):
             if s > 1:
                 x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
             w, pads = kernel, ((k - 1) // 2, k - 1 - (k - 1) // 2)  # SAME
-        y = jax.lax.conv_general_dilated(
-            x.astype(self.dtype),
-            w.astype(self.dtype),
-            window_strides=(1, 1),
-            padding=(pads, pads),
-            dimension_numbers=("NHWC", "HWIO", "NHWC"),
-        )
+        y = _stride1_conv(x, w, pads, self.dtype)
         if subpixel:
             y = depth_to_space(y, s)
         return y + bias.astype(self.dtype)
