@@ -2,11 +2,12 @@
 episodes, and the pixel track's CMC against no CMC; each run against its baseline on the same
 seeds, as a table and a figure, per setting.
 
-    python -m experiments.ablations [--setting reach_sparse|grasp_sparse|pixels_reach_sparse]
-                                    [--root results/runs]
+    python -m experiments.ablations [--setting reach_sparse|grasp_sparse|pixels_reach_sparse|
+                                               paper_grasp_sparse] [--root results/runs]
 
-reads the runs (their commands are in results/REPRODUCTION.md, "Full length on state vectors"
-and "The pixel track's first run")
+reads the runs (their commands are in results/REPRODUCTION.md, "Full length on state vectors",
+"The pixel track's first run" and, for the paper's-text reading at the authors' noise,
+"alpha_plan chosen empirically")
 and writes results/ablations_<setting>.md and .png; runs not present are left out of both.
 """
 
@@ -101,10 +102,33 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
                 f"{pix}/cacla",
             ),
         )
+    if setting == "paper_grasp_sparse":  # the paper's-text reading, a 300-episode CPU pilot
+        pilot = "state_paper/grasp_sparse_noise20_pilot"
+        study = "../sensitivity/paper_grasp_sparse_state/one/seed=0"  # its tuning seeds 0-4
+        return (
+            (
+                "noise 20 degrees (the authors' std 1 of the box) instead of the reading's 1: "
+                "CACLA+CMC at alpha 0.1 env units (the noise-1 study's pick), tuning seeds 0-4",
+                f"{pilot}/enabled=true",
+                f"{pilot}/enabled=false",
+            ),
+            (
+                "CACLA at noise 20 against CACLA at noise 1 (the study's copy at alpha 0.1, "
+                "H200; the same seeds 0-4)",
+                f"{pilot}/enabled=false",
+                f"{study}/cacla/plan_lr=0.1",
+            ),
+            (
+                "CACLA+CMC (alpha 0.1) at noise 20 against noise 1 (the study's run, H200; the "
+                "same seeds 0-4)",
+                f"{pilot}/enabled=true",
+                f"{study}/cacla+cmc/plan_lr=0.1",
+            ),
+        )
     raise ValueError(f"no ablations for setting {setting!r}; have {SETTINGS}")
 
 
-SETTINGS = ("reach_sparse", "grasp_sparse", "pixels_reach_sparse")
+SETTINGS = ("reach_sparse", "grasp_sparse", "pixels_reach_sparse", "paper_grasp_sparse")
 DIAGNOSTICS = ("planner_fraction", "plan_shift", "r_int_abs")
 
 
@@ -150,7 +174,7 @@ def table(root: str, setting: str = "reach_sparse") -> tuple[str, list[tuple[str
     baseline), both loaded and cut to the episodes both have (the figure draws them). Success
     per seed with its test; the episode reward (the paper's figures' metric) with its own p; on
     sparse grasp the share of episodes that toppled the glass (reward = success - toppled)."""
-    grasp = setting.startswith("grasp")
+    grasp = "grasp" in setting
     head = (
         "| ablation | success, run (per seed) | success, baseline (per seed) | difference "
         "[95% bootstrap CI] | p (one-sided exact permutation) | episode reward, run / baseline "
@@ -223,9 +247,10 @@ def figure(done, out_png: str, setting: str = "reach_sparse") -> None:
         ax.set_xlabel("episode")
     for ax in axes[:, 0]:
         ax.set_ylabel("success")
-    obs, task = ("pixels", setting[7:]) if setting.startswith("pixels_") else ("state", setting)
+    preset, rest = ("paper", setting[6:]) if setting.startswith("paper_") else ("authors", setting)
+    obs, task = ("pixels", rest[7:]) if rest.startswith("pixels_") else ("state", rest)
     title = (
-        f"{task.replace('_', ' ')}, {obs}, authors preset: each ablation against its baseline "
+        f"{task.replace('_', ' ')}, {obs}, {preset} preset: each ablation against its baseline "
         "(mean +- std over seeds)"
     )
     fig.suptitle(

@@ -3,6 +3,8 @@
 import csv
 import os
 
+import pytest
+
 from experiments import ablations
 
 
@@ -39,7 +41,8 @@ def test_a_comparison_uses_the_episodes_both_runs_have(tmp_path, monkeypatch):
     assert cells[5] == "1.000 / 0.000 (0.167)"  # the episode reward, here the success
 
 
-def test_sparse_grasp_reports_the_reward_and_the_toppled_share(tmp_path, monkeypatch):
+@pytest.mark.parametrize("setting", ["grasp_sparse", "paper_grasp_sparse"])
+def test_sparse_grasp_reports_the_reward_and_the_toppled_share(tmp_path, monkeypatch, setting):
     root = str(tmp_path)
     # The run never succeeds and never topples (reward 0); the baseline succeeds in a quarter
     # of its episodes and topples the glass (reward -1) in half of them.
@@ -48,7 +51,7 @@ def test_sparse_grasp_reports_the_reward_and_the_toppled_share(tmp_path, monkeyp
     reward = lambda e: [(1.0, -1.0), (-1.0, 0.0), (0.0, -1.0), (0.0, 0.0)][e % 4]  # noqa: E731
     _run(os.path.join(root, "b"), 40, pattern, reward)
     monkeypatch.setattr(ablations, "_comparisons", lambda setting: (("a vs b", "a", "b"),))
-    md, _ = ablations.table(root, "grasp_sparse")
+    md, _ = ablations.table(root, setting)
     assert "toppled, run / baseline" in md.splitlines()[0]
     cells = [c.strip() for c in md.splitlines()[2].split("|")[1:-1]]
     # The last 5 episodes (36..40: e % 4 = 0, 1, 2, 3, 0): seed 0 gets rewards 1 -1 0 0 1, seed
