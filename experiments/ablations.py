@@ -124,6 +124,17 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
                 f"{pilot}/enabled=true",
                 f"{study}/cacla+cmc/plan_lr=0.1",
             ),
+            (
+                "noise 20: CACLA+CMC without r_int in the reward (decay D = 1e6: r_int / (1 + D t) "
+                "~ 0; the planner and the switch as before) against CACLA",
+                f"{pilot}/no_r_int",
+                f"{pilot}/enabled=false",
+            ),
+            (
+                "noise 20: CACLA+CMC without r_int against CACLA+CMC with it (D = 0.1)",
+                f"{pilot}/no_r_int",
+                f"{pilot}/enabled=true",
+            ),
         )
     raise ValueError(f"no ablations for setting {setting!r}; have {SETTINGS}")
 
