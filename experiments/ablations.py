@@ -105,6 +105,10 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
     if setting == "paper_grasp_sparse":  # the paper's-text reading, a 300-episode CPU pilot
         pilot = "state_paper/grasp_sparse_noise20_pilot"
         study = "../sensitivity/paper_grasp_sparse_state/one/seed=0"  # its tuning seeds 0-4
+
+        def pool(run: str) -> tuple[str, str]:  # seeds 0-4 and the same run on seeds 5-9
+            return f"{pilot}/{run}", f"{pilot}/seeds5/{run}"
+
         return (
             (
                 "noise 20 degrees (the authors' std 1 of the box) instead of the reading's 1: "
@@ -134,6 +138,26 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
                 "noise 20: CACLA+CMC without r_int against CACLA+CMC with it (D = 0.1)",
                 f"{pilot}/no_r_int",
                 f"{pilot}/enabled=true",
+            ),
+            *(
+                (f"{what}, 10 seeds (tuning seeds 0-9: 5-9 pooled in)", pool(a), pool(b))
+                for what, a, b in (
+                    (
+                        "noise 20: CACLA+CMC (alpha 0.1) against CACLA",
+                        "enabled=true",
+                        "enabled=false",
+                    ),
+                    (
+                        "noise 20: CACLA+CMC without r_int against CACLA",
+                        "no_r_int",
+                        "enabled=false",
+                    ),
+                    (
+                        "noise 20: CACLA+CMC without r_int against with it",
+                        "no_r_int",
+                        "enabled=true",
+                    ),
+                )
             ),
         )
     raise ValueError(f"no ablations for setting {setting!r}; have {SETTINGS}")
