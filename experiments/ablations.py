@@ -139,6 +139,17 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
                 f"{pilot}/no_r_int",
                 f"{pilot}/enabled=true",
             ),
+            (
+                "noise 1: alpha 0.001 env units, a decade below the study's grid (CPU, MJX's JAX "
+                "physics; tuning seeds 0-4) against CACLA (the study's copy at alpha 0.1, H200)",
+                "state_paper/grasp_sparse_alpha0.001",
+                f"{study}/cacla/plan_lr=0.1",
+            ),
+            (
+                "noise 1: alpha 0.001 (CPU) against the study's pick, alpha 0.1 (H200)",
+                "state_paper/grasp_sparse_alpha0.001",
+                f"{study}/cacla+cmc/plan_lr=0.1",
+            ),
             *(
                 (f"{what}, 10 seeds (tuning seeds 0-9: 5-9 pooled in)", pool(a), pool(b))
                 for what, a, b in (
