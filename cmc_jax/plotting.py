@@ -147,36 +147,23 @@ def learning_curves(
     many = len(runs) > MANY_RUNS
     height = 3.6 if not many else max(3.6, 0.16 * len(runs) / (1 + len(runs) // 40))
     fig, axes = plt.subplots(1, ncols, figsize=(4.6 * ncols, height), constrained_layout=True)
+    alpha = 0.05 if many else 0.2
     for i, r in enumerate(runs):
-        n = len(r["episodes"])
-        w = window or max(1, n // 25)
+        w = window or max(1, len(r["episodes"]) // 25)
         # one colour per run in every panel
         color = plt.cm.turbo(i / max(len(runs) - 1, 1)) if many else f"C{i}"
-        alpha = 0.05 if many else 0.2
-        _band(axes[0], r["episodes"], r["data"]["return_ext"], r["label"], w, color, alpha)
-        _band(axes[1], r["episodes"], r["data"]["success"], r["label"], w, color, alpha)
+
+        def band(ax, values, r=r, w=w, color=color):
+            _band(ax, r["episodes"], values, r["label"], w, color, alpha)
+
+        band(axes[0], r["data"]["return_ext"])
+        band(axes[1], r["data"]["success"])
         if r["cmc"]:
             err = r["data"]["model_error"]
             lo, hi = np.nanmin(err), np.nanmax(err)
-            _band(
-                axes[2],
-                r["episodes"],
-                (err - lo) / max(hi - lo, 1e-12),
-                r["label"],
-                w,
-                color,
-                alpha,
-            )
+            band(axes[2], (err - lo) / max(hi - lo, 1e-12))
         for j, k in enumerate(extra):
-            _band(
-                axes[ncols - len(extra) + j],
-                r["episodes"],
-                r["data"][k],
-                r["label"],
-                w,
-                color,
-                alpha,
-            )
+            band(axes[ncols - len(extra) + j], r["data"][k])
     for j, k in enumerate(extra):
         axes[ncols - len(extra) + j].set(xlabel="episode", ylabel=k, title=k)
     seeds = runs[0]["data"]["return_ext"].shape[1]
