@@ -83,6 +83,14 @@ def base_config(
     return C.with_algo(cfg, algo)
 
 
+def study_config(args) -> C.Config:
+    """base_config of the study the command line names (its preset, task, episodes, impl and
+    noise)."""
+    return base_config(
+        args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
+    )
+
+
 def noise_suffix(noise_std: float) -> str:
     """The study directory's and report's suffix of a study at another noise: "_noise20"."""
     return f"_noise{noise_std:g}"
@@ -180,9 +188,7 @@ def run_fresh(args, d: str, values, time_limit_s: float | None) -> None:
     sweep), resumed where `d` holds it."""
     values = sweep_values(d) if _has_sweep(d) else list(values)
     cfg = C.replace(
-        base_config(
-            args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
-        ),
+        study_config(args),
         train={"seed": FRESH_SEED},
     )
     runner.run(
@@ -209,9 +215,7 @@ def run_one_program(args) -> None:
     d = os.path.join(study_dir(args.root, args.preset, args.task, args.suffix), ONE)
     values = sweep_values(d) if _has_sweep(d) else VALUES[args.preset]
     runner.run(
-        base_config(
-            args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
-        ),
+        study_config(args),
         d,
         resume=os.path.isdir(d),
         sweep={
@@ -238,9 +242,7 @@ def run_study(args) -> None:
         return
     tune = os.path.join(out, "tune")
     if not _done(tune, args.episodes):
-        cfg = base_config(
-            args.preset, args.task, args.episodes, impl=args.impl, noise_std=args.noise_std
-        )
+        cfg = study_config(args)
         # A study resumes with the grid it started with (VALUES may have grown since).
         values = sweep_values(tune) if _has_sweep(tune) else VALUES[args.preset]
         runner.run(
@@ -591,21 +593,20 @@ def main(argv=None) -> None:
         help="only run the fresh seeds, before the pick, for these candidate alphas",
     )
     args = p.parse_args(argv)
-    noise_study = args.noise_std is not None
-    if noise_study:
-        if args.suffix:
-            raise SystemExit("--noise-std names its own study (suffix _noise<V>): drop --suffix")
-        args.suffix = noise_suffix(args.noise_std)
+    if args.noise_std is not None and args.suffix:
+        raise SystemExit("--noise-std names its own study (suffix _noise<V>): drop --suffix")
     if args.impl != "jax" and args.task != "grasp":
         raise SystemExit(f"--impl {args.impl} is grasp's (reach has no contacts to speed up)")
+    if args.ahead and (args.no_run or args.suffix):
+        raise SystemExit("--ahead runs the fresh seeds; it takes neither --no-run nor --suffix")
+    if not args.ahead and not args.no_run and args.suffix:
+        raise SystemExit("--suffix is for --no-run reports of earlier studies")
+    if args.noise_std is not None:  # checked above as the user gave it; now the study's own
+        args.suffix = noise_suffix(args.noise_std)
     if args.ahead:
-        if args.no_run or (args.suffix and not noise_study):
-            raise SystemExit("--ahead runs the fresh seeds; it takes neither --no-run nor --suffix")
         run_ahead(args)
         return
     if not args.no_run:
-        if args.suffix and not noise_study:
-            raise SystemExit("--suffix is for --no-run reports of earlier studies")
         run_study(args)
     md = report(args.root, args.preset, args.task, args.results, args.suffix)
     where = study_dir(args.root, args.preset, args.task, args.suffix)
