@@ -675,9 +675,8 @@ def main(argv=None):
             bench_breakdown(presets, ("float32", "bfloat16"), ups, b, hlo)
         elif section == "pack":  # agent.conv_pack on the stride-1 presets (batch 32 on a CPU)
             dtypes = ("float32", "bfloat16") if gpu else ("float32",)
-            bench_breakdown(
-                ("authors", "paper"), dtypes, ("repeat",), 256 if gpu else 32, None, (1, 2, 4)
-            )
+            presets, b = ("authors", "paper"), 256 if gpu else 32
+            bench_breakdown(presets, dtypes, ("repeat",), batch_size=b, packs=(1, 2, 4))
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "loops":
