@@ -211,6 +211,23 @@ class PackedConv(nn.Module):
         return y + jnp.tile(bias, p * p).astype(self.dtype)
 
 
+def conv_settings(
+    cfg: AgentConfig, hw: Sequence[int], backend: str | None = None
+) -> tuple[str, int]:
+    """The autoencoder's compute dtype and conv pack for images of height and width `hw` on
+    `backend` (default: JAX's): the config's values, with 'auto' resolved to what measured
+    fastest there: bfloat16 and a pack of 2 on a GPU (2 where the convs are stride-1 and 2
+    divides H and W, else 1), float32 and 1 elsewhere (AgentConfig.compute_dtype, conv_pack)."""
+    gpu = (backend or jax.default_backend()) == "gpu"
+    dtype = cfg.compute_dtype
+    if dtype == "auto":
+        dtype = "bfloat16" if gpu else "float32"
+    pack = cfg.conv_pack
+    if pack == "auto":
+        pack = 2 if gpu and set(cfg.conv_strides) == {1} and not any(d % 2 for d in hw) else 1
+    return dtype, pack
+
+
 def check_pack(pack: int, strides: Sequence[int], hw: Sequence[int]) -> None:
     """Raise ConfigError unless maps can be packed by `pack`: stride-1 convs, p dividing H, W."""
     if pack < 1:
@@ -367,15 +384,11 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
     """Build f, g, Q, mu. obs_shape (H, W, C) is an image, (n,) a state vector (no decoder)."""
     obs_shape = tuple(int(d) for d in obs_shape)
     if len(obs_shape) == 3:
-        dtype = jnp.dtype(cfg.compute_dtype)
-        check_pack(cfg.conv_pack, cfg.conv_strides, obs_shape[:2])
+        dtype_name, pack = conv_settings(cfg, obs_shape[:2])
+        dtype = jnp.dtype(dtype_name)
+        check_pack(pack, cfg.conv_strides, obs_shape[:2])
         encoder = ConvEncoder(
-            cfg.conv_features,
-            cfg.conv_strides,
-            cfg.kernel_size,
-            cfg.latent_dim,
-            dtype,
-            cfg.conv_pack,
+            cfg.conv_features, cfg.conv_strides, cfg.kernel_size, cfg.latent_dim, dtype, pack
         )
         decoder = ConvDecoder(
             image_shape=obs_shape,
@@ -386,7 +399,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             dtype=dtype,
             upsample=cfg.decoder_upsample,
             output=cfg.decoder_output,
-            pack=cfg.conv_pack,
+            pack=pack,
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)

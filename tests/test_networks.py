@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cmc_jax import config
+from cmc_jax import config, networks
 from cmc_jax.config import ConfigError
 from cmc_jax.networks import (
     ConvDecoder,
@@ -293,3 +293,23 @@ def test_updates_with_packed_convs_follow_the_plain_ones():
     np.testing.assert_allclose(q_new, q_ref, rtol=1e-4, atol=1e-7)
     for a, b in zip(jax.tree.leaves(s_new.params), jax.tree.leaves(s_ref.params), strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+
+
+def test_conv_settings_resolve_auto_per_backend_and_keep_explicit_values():
+    authors, fast = config.authors().agent, config.fast().agent
+    assert (authors.compute_dtype, authors.conv_pack) == ("auto", "auto")  # the defaults
+    # A GPU: bf16, and a pack of 2 where the convs are stride-1 and 2 divides the image.
+    assert networks.conv_settings(authors, (84, 84), "gpu") == ("bfloat16", 2)
+    assert networks.conv_settings(authors, (32, 64), "gpu") == ("bfloat16", 2)
+    assert networks.conv_settings(authors, (85, 84), "gpu") == ("bfloat16", 1)
+    assert networks.conv_settings(fast, (84, 84), "gpu") == ("bfloat16", 1)  # stride 2
+    # Elsewhere: fp32, unpacked (packing is 2.4x slower on the CPU).
+    assert networks.conv_settings(authors, (84, 84), "cpu") == ("float32", 1)
+    assert networks.conv_settings(authors, (84, 84)) == ("float32", 1)  # this test's backend
+    # Values given are kept on every backend.
+    given = config.replace(config.authors(), agent={"compute_dtype": "float32", "conv_pack": 4})
+    for backend in ("gpu", "cpu"):
+        assert networks.conv_settings(given.agent, (84, 84), backend) == ("float32", 4)
+    for bad in (0, "two", 1.5):
+        with pytest.raises(config.ConfigError, match="conv_pack must be"):
+            config.replace(config.authors(), agent={"conv_pack": bad})
