@@ -17,6 +17,9 @@ Sections (see BENCHMARKS.md for the latest table):
             in loops, jax-ml/jax#12868)
   train     env steps/s of the whole episode program for 1 and 5 seeds (vmap, map), per preset
   readings  seconds an episode of each reading (paper, authors), pixels and state, 1 to 40 runs
+  table     the README's preset table: each preset x task x obs as one program of 20 runs (a
+            setting's 4 algos x 5 seeds, the axis `auto` picks), and the hours of its protocol
+            (--cells picks cells by PRESET:TASK:OBS[:IMPL] patterns)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -43,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cmc_jax import agents, envs, replay, runs, tasks, train
+from cmc_jax import agents, envs, networks, replay, runs, tasks, train
 from cmc_jax import config as C
 from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
@@ -239,8 +242,9 @@ def _synthetic_batch(obs_shape, dtype, action_size, b, key):
 
 def _pixel_agent(preset: str, **agent_over):
     """(cfg, obs_shape, agent, state, batch): a pixel agent of `preset` with `agent_over`
-    replaced, its initial state and a synthetic uint8 minibatch of cfg.agent.batch_size."""
-    cfg = C.replace(C.preset(preset), agent=agent_over)
+    replaced (convs fp32 and unpacked unless it says otherwise: PLAIN_CONVS), its initial state
+    and a synthetic uint8 minibatch of cfg.agent.batch_size."""
+    cfg = C.replace(C.preset(preset), agent={**PLAIN_CONVS, **agent_over})
     obs_shape = (*C.image_shape(cfg.env), 3)
     agent = agents.make_agent(cfg.agent, obs_shape, jnp.uint8, 3)
     state = agent.init(jax.random.PRNGKey(0))
@@ -552,12 +556,14 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
     `one_axis`: vmap by default (one run batches nothing), map for rows whose warm-up never ends
     (acting only), since under vmap the warm-up's cond becomes a select that runs the updates.
 
-    Warm-up is 1 transition unless a row overrides it: the timed episodes are the first of a
-    fresh program, and warm-up steps skip the updates (under map), so with a preset's warm-up
-    (fast: 10 episodes) they would time the env alone."""
+    Convs are fp32 and unpacked (PLAIN_CONVS) unless a row overrides them: the A/B rows name
+    what they change; {"compute_dtype": "auto", "conv_pack": "auto"} times the runner's defaults
+    (each row names what they resolved to). Warm-up is 1 transition unless a row overrides it:
+    the timed episodes are the first of a fresh program, and warm-up steps skip the updates
+    (under map), so with a preset's warm-up (fast: 10 episodes) they would time the env alone."""
     out = []
     for name, task, *rest in programs:
-        over = {"compute_dtype": "float32", "warmup_steps": 1, **(rest[0] if rest else {})}
+        over = {**PLAIN_CONVS, "warmup_steps": 1, **(rest[0] if rest else {})}
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else (one_axis,))]:
             cfg = train_row_config(name, task, over, *rest[1:], seeds=seeds)
             program = train.make_program(cfg, worlds=seeds)
@@ -570,6 +576,7 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
             state, m = fn_c(state)
             jax.block_until_ready(m)
             times = []
+            axis = runs.resolve_seed_axis(axis, cfg.env.obs, cfg.agent.learn_every)
             for _ in range(episodes):
                 t0 = time.perf_counter()
                 state, m = fn_c(state)
@@ -578,11 +585,15 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
             t = statistics.median(times)
             T = cfg.env.episode_length
             key = (name, task, tuple(sorted(over.items())), T, cfg.env.obs)
+            hw = program.obs_spec.shape[-3:-1] if cfg.env.obs == "pixels" else (1, 1)
+            dtype, pack = networks.conv_settings(cfg.agent, hw)
             row = {
                 "preset": name,
                 "task": task,
                 "obs": cfg.env.obs,
                 **over,
+                "compute_dtype": dtype,  # 'auto' resolved (the ask stays in the row's key)
+                "conv_pack": pack,
                 "seeds": seeds,
                 "seed_axis": axis,
                 "episode_length": T,
@@ -593,7 +604,7 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 / seeds
                 / cfg.agent.replay_capacity,
                 # pixels: the host's rendering is not in the floor
-                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, cfg.agent.compute_dtype),
+                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, dtype),
             }
             same_run = TRAIN_ROWS.setdefault(key, [])
             one = [r["s_per_episode"] for r in same_run + [row] if r["seeds"] == 1]
@@ -606,6 +617,70 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30
             out.append(record("train", row))
             del state
+    return out
+
+
+PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1}
+AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto"}
+TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
+    ("authors", "reach", "state", 50, 2, {}),
+    ("paper", "reach", "state", 50, 2, {}),
+    ("authors", "grasp", "state", 50, 2, {}),
+    ("paper", "grasp", "state", 50, 2, {}),
+    # 20 pixel replays of 100K frames are 42 GB (and map's outputs copy them): 25K each; a
+    # replay's size does not change a step's cost (one slice write, one minibatch gather)
+    ("authors", "reach", "pixels", 50, 2, {"replay_capacity": 25_000}),
+    ("authors", "grasp", "pixels", 50, 2, {"replay_capacity": 25_000}),
+    # learning every step: 10-step episodes time the same per-step cost in a fifth of the time
+    ("fast", "reach", "pixels", 10, 1, {}),
+    ("fast", "grasp", "pixels", 10, 1, {}),
+    ("paper", "reach", "pixels", 10, 1, {"replay_capacity": 25_000}),
+    ("paper", "grasp", "pixels", 10, 1, {"replay_capacity": 25_000}),
+)
+
+
+def table_cells(patterns: str = "*", warp: bool = False) -> list[tuple]:
+    """TABLE_CELLS whose PRESET:TASK:OBS:IMPL matches one of the comma-separated fnmatch
+    `patterns` (a pattern of three fields matches every impl); grasp cells twice with `warp`,
+    once per physics backend."""
+    import fnmatch
+
+    pats = [q if q.count(":") == 3 else q + ":*" for q in patterns.split(",")]
+    cells = []
+    for preset, task, obs, T, n, over in TABLE_CELLS:
+        for impl in ("jax", "warp") if warp and task == "grasp" else ("jax",):
+            if any(fnmatch.fnmatch(f"{preset}:{task}:{obs}:{impl}", q) for q in pats):
+                extra = {"env.impl": "warp"} if impl == "warp" else {}
+                cells.append((preset, task, obs, T, n, {**over, **extra}))
+    return cells
+
+
+def bench_table(cells, runs_n: int = 20, convs: str = "auto") -> list[dict]:
+    """Each cell as one program of `runs_n` runs on the axis `auto` picks: seconds an episode of
+    T steps, and `protocol_hours`, what the preset's protocol (its episodes of its episode length)
+    costs at that rate: one row per cell of the README's preset table. `convs`: 'auto' (the
+    runner's defaults: bf16 and packed by 2 on a GPU) or 'plain' (fp32, unpacked)."""
+    out = []
+    conv_over = {"auto": AUTO_CONVS, "plain": PLAIN_CONVS}[convs]
+    for preset, task, obs, T, n, over in cells:
+        cfg = C.preset(preset)
+        row = (preset, task, {**conv_over, **over}, T, obs)
+        for r in bench_train([row], (runs_n,), n, ("auto",), "auto"):
+            steps = cfg.train.episodes * cfg.env.episode_length
+            r["protocol_episodes"] = cfg.train.episodes
+            r["protocol_hours"] = r["s_per_episode"] / T * steps / 3600
+            log(
+                "table",
+                preset,
+                task,
+                obs,
+                over.get("env.impl", "jax"),
+                r["seed_axis"],
+                f"{r['s_per_episode']:.3f} s an episode of {T} steps,",
+                f"{r['protocol_hours']:.2f} h for {cfg.train.episodes} episodes",
+            )
+            out.append(r)
+        save()
     return out
 
 
@@ -641,7 +716,21 @@ def main(argv=None):
     p.add_argument(
         "--sections",
         default="updates,planner,train,env",
-        help="comma-separated, of: updates planner train env physics breakdown pack readings loops",
+        help="comma-separated, of: updates planner train env physics breakdown pack readings "
+        "table loops",
+    )
+    p.add_argument(
+        "--cells",
+        default="*",
+        help="table: comma-separated PRESET:TASK:OBS[:IMPL] patterns (fnmatch), e.g. "
+        "'*:*:state,authors:*:pixels'; grasp runs on Warp too where warp-lang imports",
+    )
+    p.add_argument(
+        "--convs",
+        choices=("auto", "plain"),
+        default="auto",
+        help="table: the runner's conv defaults (auto: bf16, packed by 2 on a GPU) or plain "
+        "fp32 unpacked convs (the README table's plain column)",
     )
     a = p.parse_args(argv)
     OUT_PATH = a.out
@@ -714,6 +803,14 @@ def main(argv=None):
                 bench_train(pixels, (1, 5), 2, ("map", "vmap"))
                 small = [(p, t, {"replay_capacity": 25_000}) for p, t in pixels]
                 bench_train(small, (20,), 2, ("map", "vmap"))
+        elif section == "table":
+            try:
+                import warp  # noqa: F401
+
+                warp_ok = gpu  # Warp's CPU kernels are a debugging path (150x slower)
+            except ImportError:
+                warp_ok = False
+            bench_table(table_cells(a.cells, warp_ok), convs=a.convs)
         elif section == "train":
             if gpu and a.quick:
                 # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the

@@ -54,9 +54,12 @@
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
 #   experiments/gpu_session.sh pack OUT [SECONDS]   conv_pack 1 / 2 / 4 (stride-1 convs on maps
-#     packed by space-to-depth): the authors' and paper's update taken apart, fp32 and bf16, then
-#     the authors reach pixel episode of 1 and 20 runs (split), plain and packed by 2 ->
-#     pack.json, pack_train.json
+#     packed by space-to-depth): the authors reach pixel episode of 1 and 20 runs (split, then
+#     20 under vmap), plain and packed by 2, then the authors' and paper's update taken apart,
+#     fp32 and bf16 -> pack_train.json, pack.json
+#   experiments/gpu_session.sh table OUT [SECONDS [CELLS]]   the README's preset table: each
+#     preset x task x obs as one program of 20 runs (bench --sections table --cells CELLS),
+#     grasp on Warp too after the `warppart` commands -> table_N.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
@@ -240,28 +243,42 @@ for r in rows:
 " "$out/d2s.json" 2>&1 | quiet | tail -8
 }
 pack() {  # $1: seconds; conv_pack (the stride-1 convs on maps packed by space-to-depth, 2^2 and
-  # 4^2 times the channels) against plain convs: the authors' and the paper's update taken apart,
-  # fp32 and bf16 (bench_breakdown) -> pack.json; then the authors reach pixel episode, 1 run and
-  # 20 under split, plain and packed by 2 -> pack_train.json (each row written as it is measured)
+  # 4^2 times the channels) against plain convs. Issue 19's row first: the authors reach pixel
+  # episode, 1 run and 20 under split, then 20 under vmap (where packing might make cuDNN's
+  # grouped convs pay), plain and packed by 2 -> pack_train.json; then the authors' and the
+  # paper's update taken apart, fp32 and bf16 (bench_breakdown) -> pack.json (each row written
+  # as it is measured)
   card
   timeout "$1" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
+bench.OUT_PATH = sys.argv[2]
 bench.RESULT['machine'] = bench.device_info()
 bench.set_limits()
-rows = bench.bench_breakdown(('authors', 'paper'), ('float32', 'bfloat16'), ('repeat',), packs=(1, 2, 4))
+# EPISODE_PACKS: the episode rows' packs; VMAP=0 drops the 20 vmap rows (on an H100 the 20 runs
+# packed by 2 under vmap asked 24 GiB more than the card had left, 2026-12-22)
+for axes in (('split',),) + ((('vmap',),) if '${VMAP:-1}' == '1' else ()):
+    for p in (${EPISODE_PACKS:-1, 2}):
+        over = {'replay_capacity': 20000, 'conv_pack': p}
+        for r in bench.bench_train([('authors', 'reach', over, 50, 'pixels')], (1, 20) if axes == ('split',) else (20,), 3, axes, 'map'):
+            print('episode', p, r['seeds'], r['seed_axis'], round(r['s_per_episode'], 3),
+                  round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('bound'), flush=True)
+bench.save()
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.pop('train', None)
+rows = [r for preset in ('${PRESETS:-authors paper}').split() for r in bench.bench_breakdown((preset,), ('float32', 'bfloat16'), ('repeat',), packs=(1, 2, 4))]
 for r in rows:
     print(r['preset'], r['compute_dtype'], r['conv_pack'], *(round(r[k + '_ms'], 3) for k in
           ('encoder_forward', 'encoder_fwd_bwd', 'decoder_fwd_bwd', 'whole_update')),
           r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
-bench.save()
-bench.OUT_PATH = sys.argv[2]
-bench.RESULT.pop('breakdown', None)
-for p in (1, 2):
-    over = {'replay_capacity': 20000, 'conv_pack': p}
-    for r in bench.bench_train([('authors', 'reach', over, 50, 'pixels')], (1, 20), 3, ('split',), 'map'):
-        print('episode', p, r['seeds'], r['seed_axis'], round(r['s_per_episode'], 3),
-              round(r.get('cost_vs_1_seed', 1.0), 2), round(r['compile_s'], 1), r.get('bound'))
-" "$out/pack.json" "$out/pack_train.json" 2>&1 | quiet | tail -20
+" "$out/pack.json" "$out/pack_train.json" 2>&1 | quiet | tail -24
+}
+table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's preset table, each cell
+  # one program of 20 runs on the axis `auto` picks, grasp on Warp too where the `warppart`
+  # commands brought it -> table_N.json (N counts this machine's table commands)
+  card
+  [ ! -d runs/warp_parts ] || install_warp
+  local n=$(( $(ls "$out"/table_*.json 2>/dev/null | wc -l) + 1 ))
+  timeout "$1" python -m experiments.bench --suite gpu --sections table --cells "$2" \
+    --out "$out/table_$n.json" 2>&1 | grep -E '^(table|limits|Traceback|[A-Za-z]*Error)' | tail -20
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
   # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
@@ -411,6 +428,7 @@ senswatch) senswatch "${3:-560}" ;;
 ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;
 pack) pack "${3:-450}" ;;
+table) table "${3:-540}" "${4:-*}" ;;
 split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;

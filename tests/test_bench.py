@@ -68,3 +68,38 @@ def test_a_train_row_overrides_each_section_and_refuses_an_unknown_one():
     assert cfg.train.seeds == 3 and cfg.agent.lr_critic == C.authors().agent.lr_critic
     with pytest.raises(ValueError, match="train.seeds"):
         bench.train_row_config("ci", "reach", {"train.seeds": 2})
+
+
+def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
+    keys = lambda cells: [(p, t, o, over.get("env.impl", "jax")) for p, t, o, *_, over in cells]  # noqa: E731
+    assert keys(bench.table_cells("*:*:state")) == [
+        ("authors", "reach", "state", "jax"),
+        ("paper", "reach", "state", "jax"),
+        ("authors", "grasp", "state", "jax"),
+        ("paper", "grasp", "state", "jax"),
+    ]
+    # With Warp each grasp cell comes twice; an IMPL field picks one backend.
+    both = keys(bench.table_cells("authors:grasp:*", warp=True))
+    assert both == [
+        ("authors", "grasp", o, i) for o in ("state", "pixels") for i in ("jax", "warp")
+    ]
+    assert keys(bench.table_cells("*:*:*:warp", warp=True)) == [
+        (p, "grasp", o, "warp")
+        for p, o in (
+            ("authors", "state"),
+            ("paper", "state"),
+            ("authors", "pixels"),
+            ("fast", "pixels"),
+            ("paper", "pixels"),
+        )
+    ]
+    assert bench.table_cells("*:*:*:warp") == []  # no warp-lang: no Warp cells
+    # Every preset x task x obs of the README's table is a cell, the replays of 20 pixel
+    # runs capped where the preset's would not fit a card.
+    assert len(bench.TABLE_CELLS) == 10 and len(bench.table_cells("*")) == 10
+    for p, _task, o, T, n, over in bench.TABLE_CELLS:
+        assert T in (10, 50) and n >= 1
+        if o == "pixels":
+            assert (
+                min(over.get("replay_capacity", 10**9), C.preset(p).agent.replay_capacity) <= 25_000
+            )
