@@ -59,7 +59,8 @@
 #     fp32 and bf16 -> pack_train.json, pack.json
 #   experiments/gpu_session.sh table OUT [SECONDS [CELLS]]   the README's preset table: each
 #     preset x task x obs as one program of 20 runs (bench --sections table --cells CELLS),
-#     grasp on Warp too after the `warppart` commands -> table_N.json
+#     grasp on Warp too after the `warppart` commands -> table_N.json; CONVS=plain for fp32
+#     unpacked convs (2026-12-22's rows), else the GPU defaults (bf16, packed by 2)
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
@@ -277,7 +278,9 @@ table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's prese
   card
   [ ! -d runs/warp_parts ] || install_warp
   local n=$(( $(ls "$out"/table_*.json 2>/dev/null | wc -l) + 1 ))
+  # CONVS=plain: fp32 unpacked convs (the README's fp32 figures); default: the GPU defaults
   timeout "$1" python -m experiments.bench --suite gpu --sections table --cells "$2" \
+    --convs "${CONVS:-auto}" \
     --out "$out/table_$n.json" 2>&1 | grep -E '^(table|limits|Traceback|[A-Za-z]*Error)' | tail -20
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
