@@ -31,6 +31,7 @@ import argparse
 import contextlib
 import dataclasses
 import datetime
+import fnmatch
 import functools
 import itertools
 import json
@@ -643,8 +644,6 @@ def table_cells(patterns: str = "*", warp: bool = False) -> list[tuple]:
     """TABLE_CELLS whose PRESET:TASK:OBS:IMPL matches one of the comma-separated fnmatch
     `patterns` (a pattern of three fields matches every impl); grasp cells twice with `warp`,
     once per physics backend."""
-    import fnmatch
-
     pats = [q if q.count(":") == 3 else q + ":*" for q in patterns.split(",")]
     cells = []
     for preset, task, obs, T, n, over in TABLE_CELLS:
@@ -738,6 +737,9 @@ def main(argv=None):
     if gpu and jax.devices()[0].platform != "gpu":
         raise SystemExit("--suite gpu needs a GPU; jax sees " + str(jax.devices()))
     sections = a.sections.split(",")
+    if "table" in sections and not table_cells(a.cells, warp=True):  # before minutes of rows
+        names = ", ".join(":".join(c[:3]) for c in TABLE_CELLS)
+        raise SystemExit(f"--cells {a.cells!r} matches no cell; the cells: {names}")
     RESULT.update({"suite": a.suite, "quick": a.quick, "machine": device_info()})
     log(RESULT["machine"])
     peak, peak_name = set_limits()

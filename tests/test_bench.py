@@ -103,3 +103,13 @@ def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
             assert (
                 min(over.get("replay_capacity", 10**9), C.preset(p).agent.replay_capacity) <= 25_000
             )
+
+
+def test_table_refuses_cells_that_match_nothing_before_measuring(monkeypatch, tmp_path):
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    monkeypatch.setattr(bench, "RESULT", {})
+    out = tmp_path / "t.json"
+    argv = ["--suite", "cpu", "--sections", "table", "--cells", "paper:reech:*", "--out", str(out)]
+    with pytest.raises(SystemExit, match="matches no cell; the cells: authors:reach:state"):
+        bench.main(argv)
+    assert not out.exists() and bench.RESULT == {}  # nothing measured, nothing written
