@@ -219,8 +219,8 @@ class AgentConfig:
     channels (the authors' 3-16 become 12-64 at p = 2), the same bytes. 'auto' (default): 2 on a
     GPU where the convs allow it, else 1 (networks.conv_settings). On an H100 packing by 2 took
     the authors' update at batch 256 from 9.7 to 7.2 ms in fp32 and from 9.3 to 4.5 in bf16
-    (the paper's: 14.1 to 10.5, 9.7 to 6.5; 4 was no faster than 2); on the 2-core CPU it is
-    2.4x slower (BENCHMARKS.md, "conv_pack")."""
+    (the paper's: 14.1 to 10.5, 9.7 to 6.5; 4 was within 2% of 2 for the authors' and slower
+    for the paper's); on the 2-core CPU it is 2.4x slower (BENCHMARKS.md, "conv_pack")."""
     compute_dtype: Literal["auto", "float32", "bfloat16"] = "auto"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast).
