@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from cmc_jax import runs, train
+from cmc_jax import networks, runs, train
 from cmc_jax.checkpoint import Checkpointer
 from cmc_jax.config import (
     AgentConfig,
@@ -32,6 +32,7 @@ from cmc_jax.config import (
     TrainConfig,
     algo_fields,
     algo_name,
+    image_shape,
 )
 from cmc_jax.config import replace as replace_config
 
@@ -413,6 +414,9 @@ def run(
             json.dump({"sweep": sweep, "variants": [n for n, _ in variants]}, f, indent=2)
     device = jax.devices()[0]
     info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
+    convs = _convs(cfg, device.platform)  # 'auto' resolved here: what this run computes with
+    if convs:
+        info["convs"] = dict(zip(("compute_dtype", "conv_pack"), convs, strict=True))
     dirs = []
     for name, vcfg in variants:
         vdir = os.path.join(out, name) if name else out
@@ -546,6 +550,14 @@ def run(
     return summary
 
 
+def _convs(cfg: Config, platform: str) -> tuple[str, int] | None:
+    """A pixel run's conv dtype and pack on `platform`, 'auto' resolved (networks.conv_settings);
+    None for state observations, which have no convs."""
+    if cfg.env.obs != "pixels":
+        return None
+    return networks.conv_settings(cfg.agent, image_shape(cfg.env), platform)
+
+
 def _first_lines(
     cfg: Config, runs: int, device: Any, sweep: dict[str, tuple] | None = None
 ) -> list[str]:
@@ -561,12 +573,16 @@ def _first_lines(
     elif "agent.actor" in swept or "cmc.enabled" in swept:
         algo = "sweep over " + ", ".join(f for f in ("agent.actor", "cmc.enabled") if f in swept)
     others = [f"{f}={','.join(map(str, v))}" for f, v in swept.items() if f not in train.CHOICES]
+    convs = _convs(cfg, device.platform)
+    conv_note = ""
+    if convs:
+        conv_note = f", {convs[0]} convs" + (f" packed by {convs[1]}" if convs[1] > 1 else "")
     lines = [
         f"{runs} run(s): {c.task} {reward}, {c.obs} observations, {algo}"
         + "".join(f", {o}" for o in others)
         + ", "
         f"{cfg.train.episodes} episodes, on {getattr(device, 'device_kind', device.platform)} "
-        f"({device.platform}); the first episode compiles the program (~10-60 s)"
+        f"({device.platform}){conv_note}; the first episode compiles the program (~10-60 s)"
     ]
     big = sum(cfg.agent.conv_features) > 16
     if device.platform == "cpu" and c.obs == "pixels" and big:

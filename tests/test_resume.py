@@ -334,6 +334,9 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
     for ra, rb in zip(a, b, strict=True):
         ra.pop("wall_s"), rb.pop("wall_s")
         assert ra == rb
+    # run_info.json names the convs the run computed with ('auto' resolved on this CPU)
+    with open(os.path.join(split, "run_info.json")) as f:
+        assert json.load(f)["convs"] == {"compute_dtype": "float32", "conv_pack": 1}
 
 
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):

@@ -390,3 +390,17 @@ def test_a_figure_of_many_runs_has_one_legend_beside_its_panels(tmp_path, monkey
     assert os.path.getsize(png) > 10_000
     ((handles, names),) = legends  # one figure legend, naming every run
     assert len(handles) == len(dirs) and names == [f"run{i}" for i in range(len(dirs))]
+
+
+def test_the_first_line_and_run_info_name_a_pixel_runs_resolved_convs():
+    import types
+
+    gpu = types.SimpleNamespace(platform="gpu", device_kind="NVIDIA H100 80GB HBM3")
+    cpu = jax.devices("cpu")[0]
+    authors = C.replace(C.authors(), env={"obs": "pixels"})
+    assert "(gpu), bfloat16 convs packed by 2;" in runner._first_lines(authors, 20, gpu)[0]
+    assert "(cpu), float32 convs;" in runner._first_lines(authors, 20, cpu)[0]
+    assert "(gpu), bfloat16 convs;" in runner._first_lines(C.fast(), 5, gpu)[0]  # stride 2
+    assert "convs" not in runner._first_lines(C.replace(authors, env={"obs": "state"}), 5, gpu)[0]
+    fixed = C.replace(authors, agent={"compute_dtype": "float32", "conv_pack": 1})
+    assert "(gpu), float32 convs;" in runner._first_lines(fixed, 20, gpu)[0]
