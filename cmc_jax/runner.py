@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import glob
 import itertools
 import json
 import math
@@ -48,7 +49,8 @@ def config_to_dict(cfg: Config) -> dict:
 # What a config.json written before a field existed ran with, where that differs from today's
 # default: such a run is read back (resumed, labelled, plotted) as what it was.
 LEGACY_DEFAULTS = {
-    "agent": {"target_update": "per_gradient_step"},
+    # conv_pack came with 1 as its default (the plain convs), before 'auto'
+    "agent": {"target_update": "per_gradient_step", "conv_pack": 1},
     "cmc": {"plan_units": "normalised", "r_int_forget": 1.0},
 }
 
@@ -391,6 +393,7 @@ def run(
     sweep_path = os.path.join(out, "sweep.json")
     if resume and os.path.exists(cfg_path):
         check_resume(load_config(cfg_path), cfg, cfg_path)
+        _check_resume_convs(out, cfg)
         if os.path.exists(sweep_path):
             with open(sweep_path) as f:
                 saved_sweep = {k: tuple(v) for k, v in json.load(f)["sweep"].items()}
@@ -548,6 +551,27 @@ def run(
             dirs, os.path.join(out, "plots", "learning_curve.png"), labels=names, extra=extra
         )
     return summary
+
+
+def _check_resume_convs(out: str, cfg: Config) -> None:
+    """RunError if 'auto' resolves here to other convs than the run computed with (its
+    run_info.json's `convs`: a run begun on a GPU, resumed on a CPU): a resumed run must write
+    the rows of an uninterrupted one."""
+    # a run's own, or (a sweep) its first point's: every point runs in the one program
+    paths = [os.path.join(out, "run_info.json")]
+    paths += sorted(glob.glob(os.path.join(out, "*", "run_info.json")))
+    path = next((p for p in paths if os.path.exists(p)), None)
+    if path is None:
+        return
+    with open(path) as f:
+        saved = json.load(f).get("convs")
+    now = _convs(cfg, jax.devices()[0].platform)
+    if saved and now and (saved["compute_dtype"], saved["conv_pack"]) != now:
+        raise RunError(
+            f"--resume: the run computed with {saved['compute_dtype']} convs, conv_pack "
+            f"{saved['conv_pack']} ({path}), but 'auto' resolves to {now[0]}, {now[1]} on this "
+            "device; resume it on the kind of device it began on"
+        )
 
 
 def _convs(cfg: Config, platform: str) -> tuple[str, int] | None:

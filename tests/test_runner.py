@@ -132,7 +132,31 @@ def test_config_json_from_before_the_new_fields_reads_as_what_it_ran():
     old = runner.config_from_dict(d)
     assert old.cmc.plan_units == "normalised" and old.cmc.r_int_forget == 1.0
     assert old.agent.target_update == "per_gradient_step"
+    assert old.agent.conv_pack == 1  # the plain convs it ran with, not today's 'auto'
     assert runner.config_from_dict(runner.config_to_dict(C.fast())) == C.fast()
+    # 'auto' round-trips as 'auto', and an explicit pack as its int
+    packed = C.replace(C.authors(), agent={"conv_pack": 2})
+    assert runner.config_from_dict(runner.config_to_dict(packed)).agent.conv_pack == 2
+    assert runner.config_from_dict(runner.config_to_dict(C.authors())).agent.conv_pack == "auto"
+
+
+def test_a_resume_refuses_convs_that_auto_resolves_otherwise_here(tmp_path):
+    # A pixel run begun on a GPU (bf16, packed by 2) and resumed on this CPU, where 'auto' is
+    # fp32 unpacked, would not write the rows of an uninterrupted run.
+    cfg = C.replace(C.authors(), env={"obs": "pixels"})
+    point = tmp_path / "enabled=true"  # a sweep's point: run_info.json one level down
+    point.mkdir()
+    (point / "run_info.json").write_text(
+        json.dumps({"device": "H100", "convs": {"compute_dtype": "bfloat16", "conv_pack": 2}})
+    )
+    with pytest.raises(runner.RunError, match="bfloat16 convs, conv_pack 2 .* float32, 1"):
+        runner._check_resume_convs(str(tmp_path), cfg)
+    (point / "run_info.json").write_text(
+        json.dumps({"device": "cpu", "convs": {"compute_dtype": "float32", "conv_pack": 1}})
+    )
+    runner._check_resume_convs(str(tmp_path), cfg)  # the same convs: resumes
+    state = C.replace(cfg, env={"obs": "state"})
+    runner._check_resume_convs(str(tmp_path), state)  # no convs to differ
 
 
 def test_a_committed_config_json_with_agent_algo_loads_as_its_actor_and_cmc_switch():
