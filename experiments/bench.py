@@ -547,7 +547,9 @@ def train_row_config(
     return C.replace(C.preset(name), **sections, train={"seeds": seeds})
 
 
-def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap") -> list[dict]:
+def bench_train(
+    programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap", mixed=False
+) -> list[dict]:
     """programs: (preset, task[, overrides[, episode length[, obs]]]); a shorter episode times
     the same per-step cost where a whole one would take minutes (the paper preset). Overrides
     are agent fields, or "cmc.FIELD" / "env.FIELD" for the other sections (e.g. acting alone:
@@ -561,13 +563,16 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
     what they change; {"compute_dtype": "auto", "conv_pack": "auto"} times the runner's defaults
     (each row names what they resolved to). Warm-up is 1 transition unless a row overrides it:
     the timed episodes are the first of a fresh program, and warm-up steps skip the updates
-    (under map), so with a preset's warm-up (fast: 10 episodes) they would time the env alone."""
+    (under map), so with a preset's warm-up (fast: 10 episodes) they would time the env alone.
+    `mixed`: the program of a sweep whose runs differ in actor rule, CMC and reward (both actor
+    losses, the planner and both rewards computed, each run's chosen by select), as a setting's
+    4 algos x 5 seeds run; else the preset's one algo (CACLA+CMC) specialised."""
     out = []
     for name, task, *rest in programs:
         over = {**PLAIN_CONVS, "warmup_steps": 1, **(rest[0] if rest else {})}
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else (one_axis,))]:
             cfg = train_row_config(name, task, over, *rest[1:], seeds=seeds)
-            program = train.make_program(cfg, worlds=seeds)
+            program = train.make_program(cfg, mixed=mixed, worlds=seeds)
             fn = runs.episode_fn(program, 1, axis)
             state = runs.init_seeds(program, 0, seeds)
             t0 = time.perf_counter()
@@ -586,8 +591,9 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
             t = statistics.median(times)
             T = cfg.env.episode_length
             key = (name, task, tuple(sorted(over.items())), T, cfg.env.obs)
-            hw = program.obs_spec.shape[-3:-1] if cfg.env.obs == "pixels" else (1, 1)
-            dtype, pack = networks.conv_settings(cfg.agent, hw)
+            dtype, pack = "float32", 1  # state observations: no convs
+            if cfg.env.obs == "pixels":
+                dtype, pack = networks.conv_settings(cfg.agent, program.obs_spec.shape[-3:-1])
             row = {
                 "preset": name,
                 "task": task,
@@ -596,6 +602,7 @@ def bench_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap")
                 "compute_dtype": dtype,  # 'auto' resolved (the ask stays in the row's key)
                 "conv_pack": pack,
                 "seeds": seeds,
+                "mixed": mixed,
                 "seed_axis": axis,
                 "episode_length": T,
                 "s_per_episode": t,
@@ -655,7 +662,8 @@ def table_cells(patterns: str = "*", warp: bool = False) -> list[tuple]:
 
 
 def bench_table(cells, runs_n: int = 20, convs: str = "auto") -> list[dict]:
-    """Each cell as one program of `runs_n` runs on the axis `auto` picks: seconds an episode of
+    """Each cell as one mixed program of `runs_n` runs (a setting's 4 algos x 5 seeds: both actor
+    rules, CMC on and off, by select) on the axis `auto` picks: seconds an episode of
     T steps, and `protocol_hours`, what the preset's protocol (its episodes of its episode length)
     costs at that rate: one row per cell of the README's preset table. `convs`: 'auto' (the
     runner's defaults: bf16 and packed by 2 on a GPU) or 'plain' (fp32, unpacked)."""
@@ -664,7 +672,7 @@ def bench_table(cells, runs_n: int = 20, convs: str = "auto") -> list[dict]:
     for preset, task, obs, T, n, over in cells:
         cfg = C.preset(preset)
         row = (preset, task, {**conv_over, **over}, T, obs)
-        for r in bench_train([row], (runs_n,), n, ("auto",), "auto"):
+        for r in bench_train([row], (runs_n,), n, ("auto",), "auto", mixed=True):
             steps = cfg.train.episodes * cfg.env.episode_length
             r["protocol_episodes"] = cfg.train.episodes
             r["protocol_hours"] = r["s_per_episode"] / T * steps / 3600

@@ -113,3 +113,22 @@ def test_table_refuses_cells_that_match_nothing_before_measuring(monkeypatch, tm
     with pytest.raises(SystemExit, match="matches no cell; the cells: authors:reach:state"):
         bench.main(argv)
     assert not out.exists() and bench.RESULT == {}  # nothing measured, nothing written
+
+
+def test_a_table_cell_times_a_mixed_program_of_20_runs_with_the_convs_asked(monkeypatch):
+    calls = []
+
+    def fake_train(programs, seeds_list, episodes, axes, one_axis, mixed=False):
+        calls.append((programs, seeds_list, axes, mixed))
+        return [{"s_per_episode": 2.0, "seed_axis": "split"}]
+
+    monkeypatch.setattr(bench, "bench_train", fake_train)
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    (row,) = bench.bench_table(bench.table_cells("authors:reach:pixels"), convs="plain")
+    ((programs, seeds_list, axes, mixed),) = calls
+    assert seeds_list == (20,) and axes == ("auto",) and mixed
+    assert programs[0][2] == {**bench.PLAIN_CONVS, "replay_capacity": 25_000}
+    # 2 s an episode of 50 steps, 10K episodes: 20000 s
+    assert row["protocol_hours"] == 2.0 * 10_000 / 3600 and row["protocol_episodes"] == 10_000
+    bench.bench_table(bench.table_cells("fast:reach:pixels"))
+    assert calls[-1][0][0][2] == bench.AUTO_CONVS and calls[-1][0][0][3] == 10  # T = 10
