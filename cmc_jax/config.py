@@ -219,21 +219,22 @@ class AgentConfig:
     channels (the authors' 3-16 become 12-64 at p = 2), the same bytes. 'auto' (default): 2 on a
     GPU where the convs allow it, else 1 (networks.conv_settings). On an H100 packing by 2 took
     the authors' update at batch 256 from 9.7 to 7.2 ms in fp32 and from 9.3 to 4.5 in bf16
-    (the paper's: 14.1 to 10.5, 9.7 to 6.5; 4 was within 2% of 2 for the authors' and slower
+    (the paper's: 14.1 to 10.5, 9.7 to 6.5; 4 was within 3% of 2 for the authors' and slower
     for the paper's); on the 2-core CPU it is 2.4x slower (BENCHMARKS.md, "conv_pack")."""
     compute_dtype: Literal["auto", "float32", "bfloat16"] = "auto"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast).
     'auto' (default): bfloat16 on a GPU, float32 elsewhere (networks.conv_settings). Taken
     because bf16's learning curve matched fp32's over the same 5 seeds (authors reach pixels,
-    350 episodes: success +0.009, 95% [-0.028, +0.047]; the one curve compared) and, packed by
-    2, it halves the update on an H100; the CPU has no fast bf16 convs. State observations have
-    no convs: either value is the same run."""
+    dense, unpacked, on an H200, 350 episodes in which neither curve climbs: success +0.009, 95%
+    [-0.028, +0.047]; the one curve compared, none for `paper` or `fast`) and, packed by 2, it
+    halves the update on an H100; the CPU has no fast bf16 convs. State observations have no
+    convs: either value is the same run."""
 
     def __post_init__(self) -> None:
         _check_choices(self)
         _check(
-            self.conv_pack == "auto" or (isinstance(self.conv_pack, int) and self.conv_pack >= 1),
+            self.conv_pack == "auto" or (type(self.conv_pack) is int and self.conv_pack >= 1),
             f"conv_pack must be 'auto' or an int >= 1, got {self.conv_pack!r}",
         )
         _check(0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}")

@@ -820,7 +820,10 @@ def main(argv=None):
                 warp_ok = gpu  # Warp's CPU kernels are a debugging path (150x slower)
             except ImportError:
                 warp_ok = False
-            bench_table(table_cells(a.cells, warp_ok), convs=a.convs)
+            cells = table_cells(a.cells, warp_ok)
+            if not cells:  # only Warp cells were asked
+                raise SystemExit(f"--cells {a.cells!r}: Warp cells need warp-lang on a GPU")
+            bench_table(cells, convs=a.convs)
         elif section == "train":
             if gpu and a.quick:
                 # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the

@@ -254,10 +254,11 @@ pack() {  # $1: seconds; conv_pack (the stride-1 convs on maps packed by space-t
 bench.OUT_PATH = sys.argv[2]
 bench.RESULT['machine'] = bench.device_info()
 bench.set_limits()
-# EPISODE_PACKS: the episode rows' packs; VMAP=0 drops the 20 vmap rows (on an H100 the 20 runs
-# packed by 2 under vmap asked 24 GiB more than the card had left, 2026-12-22)
-for axes in (('split',),) + ((('vmap',),) if '${VMAP:-1}' == '1' else ()):
-    for p in (${EPISODE_PACKS:-1, 2}):
+# EPISODE_PACKS: the episode rows' packs (e.g. '4' or '1, 2'); VMAP=1 adds 20 runs under vmap
+# (on an H100 the 20 runs packed by 2 under vmap asked 24 GiB more than the card had left and
+# ended the command, 2026-12-22)
+for axes in (('split',),) + ((('vmap',),) if '${VMAP:-0}' == '1' else ()):
+    for p in [${EPISODE_PACKS:-1, 2}]:
         over = {'replay_capacity': 20000, 'conv_pack': p}
         for r in bench.bench_train([('authors', 'reach', over, 50, 'pixels')], (1, 20) if axes == ('split',) else (20,), 3, axes, 'map'):
             print('episode', p, r['seeds'], r['seed_axis'], round(r['s_per_episode'], 3),
@@ -285,6 +286,7 @@ table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's prese
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
   # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
+  # (conv_pack is left to 'auto': since 2026-12-22 both arms are packed by 2 on a GPU)
   card; need_cli || return 1
   mkdir -p runs/bf16
   for dt in float32 bfloat16; do

@@ -310,6 +310,6 @@ def test_conv_settings_resolve_auto_per_backend_and_keep_explicit_values():
     given = config.replace(config.authors(), agent={"compute_dtype": "float32", "conv_pack": 4})
     for backend in ("gpu", "cpu"):
         assert networks.conv_settings(given.agent, (84, 84), backend) == ("float32", 4)
-    for bad in (0, "two", 1.5):
+    for bad in (0, "two", 1.5, True):
         with pytest.raises(config.ConfigError, match="conv_pack must be"):
             config.replace(config.authors(), agent={"conv_pack": bad})
