@@ -105,6 +105,8 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
     if setting == "paper_grasp_sparse":  # the paper's-text reading, a 300-episode CPU pilot
         pilot = "state_paper/grasp_sparse_noise20_pilot"
         study = "../sensitivity/paper_grasp_sparse_state/one/seed=0"  # its tuning seeds 0-4
+        fresh = "state_paper/grasp_sparse_noise20_seeds100"  # the pilot's pair on fresh seeds
+        study_fresh = "../sensitivity/paper_grasp_sparse_state/one/seed=100"
 
         def pool(run: str) -> tuple[str, str]:  # seeds 0-4 and the same run on seeds 5-9
             return f"{pilot}/{run}", f"{pilot}/seeds5/{run}"
@@ -149,6 +151,24 @@ def _comparisons(setting: str) -> tuple[tuple[str, Runs, Runs], ...]:
                 "noise 1: alpha 0.001 (CPU) against the study's pick, alpha 0.1 (H200)",
                 "state_paper/grasp_sparse_alpha0.001",
                 f"{study}/cacla+cmc/plan_lr=0.1",
+            ),
+            (
+                "noise 20: CACLA+CMC (alpha 0.1) against CACLA on fresh seeds 100-104, 1000 "
+                "episodes (the pilot's pair, nothing tuned at this noise)",
+                f"{fresh}/enabled=true",
+                f"{fresh}/enabled=false",
+            ),
+            (
+                "fresh seeds 100-104: CACLA at noise 20 against CACLA at noise 1 (the study's "
+                "fresh copy at alpha 0.1, H200)",
+                f"{fresh}/enabled=false",
+                f"{study_fresh}/cacla/plan_lr=0.1",
+            ),
+            (
+                "fresh seeds 100-104: CACLA+CMC (alpha 0.1) at noise 20 against noise 1 (the "
+                "study's fresh run, H200)",
+                f"{fresh}/enabled=true",
+                f"{study_fresh}/cacla+cmc/plan_lr=0.1",
             ),
             *(
                 (f"{what}, 10 seeds (tuning seeds 0-9: 5-9 pooled in)", pool(a), pool(b))
