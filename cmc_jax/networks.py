@@ -224,20 +224,28 @@ def conv_settings(
         dtype = "bfloat16" if gpu else "float32"
     pack = cfg.conv_pack
     if pack == "auto":
-        pack = 2 if gpu and set(cfg.conv_strides) == {1} and not any(d % 2 for d in hw) else 1
+        pack = 2 if gpu and pack_problem(2, cfg.conv_strides, hw) is None else 1
     return dtype, pack
 
 
-def check_pack(pack: int, strides: Sequence[int], hw: Sequence[int]) -> None:
-    """Raise ConfigError unless maps can be packed by `pack`: stride-1 convs, p dividing H, W."""
+def pack_problem(pack: int, strides: Sequence[int], hw: Sequence[int]) -> str | None:
+    """Why maps cannot be packed by `pack` (stride-1 convs, p dividing H and W), or None."""
     if pack < 1:
-        raise ConfigError(f"conv_pack must be >= 1, got {pack}")
+        return f"conv_pack must be >= 1, got {pack}"
     if pack == 1:
-        return
+        return None
     if set(strides) != {1}:
-        raise ConfigError(f"conv_pack {pack} needs stride-1 convs, got conv_strides {strides}")
+        return f"conv_pack {pack} needs stride-1 convs, got conv_strides {strides}"
     if any(d % pack for d in hw):
-        raise ConfigError(f"conv_pack {pack} must divide the image's height and width {hw}")
+        return f"conv_pack {pack} must divide the image's height and width {hw}"
+    return None
+
+
+def check_pack(pack: int, strides: Sequence[int], hw: Sequence[int]) -> None:
+    """Raise ConfigError unless maps can be packed by `pack` (pack_problem)."""
+    problem = pack_problem(pack, strides, hw)
+    if problem is not None:
+        raise ConfigError(problem)
 
 
 class UpsampleConv(nn.Module):

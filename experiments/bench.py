@@ -33,6 +33,7 @@ import dataclasses
 import datetime
 import fnmatch
 import functools
+import importlib.util
 import itertools
 import json
 import os
@@ -814,12 +815,8 @@ def main(argv=None):
                 small = [(p, t, {"replay_capacity": 25_000}) for p, t in pixels]
                 bench_train(small, (20,), 2, ("map", "vmap"))
         elif section == "table":
-            try:
-                import warp  # noqa: F401
-
-                warp_ok = gpu  # Warp's CPU kernels are a debugging path (150x slower)
-            except ImportError:
-                warp_ok = False
+            # Warp's CPU kernels are a debugging path (150x slower): its cells on a GPU only
+            warp_ok = gpu and importlib.util.find_spec("warp") is not None
             cells = table_cells(a.cells, warp_ok)
             if not cells:  # only Warp cells were asked
                 raise SystemExit(f"--cells {a.cells!r}: Warp cells need warp-lang on a GPU")

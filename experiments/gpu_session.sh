@@ -54,12 +54,12 @@
 #     update (stride 1: nothing to upsample), the pixel track's learning phase -> d2s.json;
 #     `d2s_ab19 OUT D2S_S AB_S` runs d2s then ab19 in one command
 #   experiments/gpu_session.sh pack OUT [SECONDS]   conv_pack 1 / 2 / 4 (stride-1 convs on maps
-#     packed by space-to-depth): the authors reach pixel episode of 1 and 20 runs (split, then
-#     20 under vmap), plain and packed by 2, then the authors' and paper's update taken apart,
-#     fp32 and bf16 -> pack_train.json, pack.json
+#     packed by space-to-depth): the authors reach pixel episode of 1 and 20 runs (split; with
+#     VMAP=1 also 20 under vmap), plain and packed by 2, then the authors' and paper's update
+#     taken apart, fp32 and bf16 -> pack_train.json, pack.json
 #   experiments/gpu_session.sh table OUT [SECONDS [CELLS]]   the README's preset table: each
 #     preset x task x obs as one program of 20 runs (bench --sections table --cells CELLS),
-#     grasp on Warp too after the `warppart` commands -> table_N.json; CONVS=plain for fp32
+#     grasp on Warp too after the `warppart` commands -> table.json; CONVS=plain for fp32
 #     unpacked convs (2026-12-22's rows), else the GPU defaults (bf16, packed by 2)
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
@@ -245,8 +245,8 @@ for r in rows:
 }
 pack() {  # $1: seconds; conv_pack (the stride-1 convs on maps packed by space-to-depth, 2^2 and
   # 4^2 times the channels) against plain convs. Issue 19's row first: the authors reach pixel
-  # episode, 1 run and 20 under split, then 20 under vmap (where packing might make cuDNN's
-  # grouped convs pay), plain and packed by 2 -> pack_train.json; then the authors' and the
+  # episode, 1 run and 20 under split (VMAP=1: then 20 under vmap, where packing might make
+  # cuDNN's grouped convs pay), plain and packed by 2 -> pack_train.json; then the authors' and the
   # paper's update taken apart, fp32 and bf16 (bench_breakdown) -> pack.json (each row written
   # as it is measured)
   card
@@ -275,14 +275,13 @@ for r in rows:
 }
 table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's preset table, each cell
   # one program of 20 runs on the axis `auto` picks, grasp on Warp too where the `warppart`
-  # commands brought it -> table_N.json (N counts this machine's table commands)
+  # commands brought it -> table.json
   card
   [ ! -d runs/warp_parts ] || install_warp
-  local n=$(( $(ls "$out"/table_*.json 2>/dev/null | wc -l) + 1 ))
   # CONVS=plain: fp32 unpacked convs (the README's fp32 figures); default: the GPU defaults
   timeout "$1" python -m experiments.bench --suite gpu --sections table --cells "$2" \
     --convs "${CONVS:-auto}" \
-    --out "$out/table_$n.json" 2>&1 | grep -E '^(table|limits|Traceback|[A-Za-z]*Error)' | tail -20
+    --out "$out/table.json" 2>&1 | grep -E '^(table|limits|Traceback|[A-Za-z]*Error)' | tail -20
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
   # bf16, side by side (authors reach pixels, dense reward, CACLA+CMC; 20K-frame replays) -> bf16.tgz
