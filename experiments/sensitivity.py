@@ -392,7 +392,8 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
         ax.set(xscale="log", xlabel=f"alpha_plan ({units.split(' (')[0]})", title=label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle(f"{preset} preset, sparse {task}, state, {eps} episodes x {SEEDS} seeds")
+    noise = "" if tuned.agent.noise_std == own else f", noise std {tuned.agent.noise_std:g} deg"
+    fig.suptitle(f"{preset} preset, sparse {task}, state{noise}, {eps} episodes x {SEEDS} seeds")
     fig.savefig(base + ".png", dpi=110)
     plt.close(fig)
     return md
