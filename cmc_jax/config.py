@@ -83,6 +83,11 @@ class EnvConfig:
     """Maximum step: the actor's tanh output in [-1, 1] is multiplied by this many degrees."""
     render_quality: Literal["fast", "high"] = "fast"
     """'fast' (no shadows: ~10x cheaper under Mesa's CPU rasterizer) or 'high' (shadow map)."""
+    render_threads: int = 1
+    """Host threads that draw a step's frames, each its own part of the worlds with its own GL
+    contexts (envs/render.py); the frames are the same for every count. A frame's cost is mostly
+    the host CPU's scene building and GL calls, one world after another: 20 runs' frames were
+    60% of their acting step on an H200 (BENCHMARKS.md, 2026-12-23)."""
     impl: Literal["jax", "warp"] = "jax"
     """MJX's physics backend for grasp: 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through
     XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra).
@@ -111,6 +116,12 @@ class EnvConfig:
             self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}"
         )
         _check(self.max_step_deg > 0, f"max_step_deg must be > 0, got {self.max_step_deg}")
+        _check(
+            isinstance(self.render_threads, int)
+            and not isinstance(self.render_threads, bool)
+            and self.render_threads >= 1,
+            f"render_threads must be an int >= 1, got {self.render_threads!r}",
+        )
         _check(
             self.impl == "jax" or self.task == "grasp",
             f"impl {self.impl!r} is grasp's only (reach has no contacts to speed up); "

@@ -47,6 +47,8 @@ def test_fast_and_ci_keep_the_method():
         ("env", "impl", "cuda", "unknown impl"),
         ("env", "warp_graph", "staged", "needs impl 'warp'"),
         ("env", "warp_graph", "jax", "unknown warp_graph"),
+        ("env", "render_threads", 0, "render_threads"),
+        ("env", "render_threads", 2.0, "render_threads"),
         ("agent", "actor", "sac", "unknown actor"),
         ("agent", "compute_dtype", "float16", "unknown compute_dtype"),
         ("agent", "replay_capacity", 10, "must hold one batch"),

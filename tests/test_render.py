@@ -113,7 +113,7 @@ def test_equal_models_share_one_gl_renderer(model):
     a = render.Renderer(model, 16, 16, camera="top")
     b = render.Renderer(mujoco.MjModel.from_xml_string(SCENE.format(mocap=BALL)), 16, 16)
     assert a._key == b._key
-    assert sum(key == a._key for key in render._SCENES) == 1
+    assert sum(key == a._key for _, key in render._SCENES) == 1
 
 
 def test_quality_works_on_a_copy(model):
@@ -283,3 +283,34 @@ def test_draw_mode_is_checked(model):
     r.draw = "parallel"
     with pytest.raises(ValueError, match="draw"):
         r.render_batch(np.zeros((2, 1)), np.zeros((2, 1, 3)))
+
+
+# -- several render threads ---------------------------------------------------------------------
+
+
+def test_threads_draw_the_same_frames(reach_env, grasp_env):
+    # Each thread draws its own contiguous part of the batch with its own GL contexts and MjData;
+    # the pixels must not depend on how many threads drew them, nor on which world went where.
+    for env, n, seed in ((reach_env, 7, 4), (grasp_env, 5, 5)):
+        q, m = _random_poses(env.mj_model, n, seed=seed)
+        base = env.renderer
+        one = base.render_batch(q, m)
+        for threads in (2, 3, n + 2):  # n + 2: more threads than worlds (each draws one or none)
+            r = render.Renderer(env.mj_model, base.height, base.width, camera=base.camera)
+            r.threads = threads
+            np.testing.assert_array_equal(r.render_batch(q, m), one)
+            assert {i for i, key in render._SCENES if key == r._key} >= set(range(min(threads, n)))
+    assert not np.array_equal(one[0], one[1])
+
+
+def test_threads_under_jit_vmap_and_bad_counts(model):
+    r1 = render.Renderer(model, 24, 24, camera="top")
+    r3 = render.Renderer(model, 24, 24, camera="top", threads=3)
+    angles = jnp.linspace(-1.0, 1.0, 5)[:, None]
+    balls = jnp.zeros((5, 1, 3)).at[:, 0, 1].set(jnp.linspace(-0.3, 0.3, 5))
+    outs = [np.asarray(jax.jit(jax.vmap(r.render))(angles, balls)) for r in (r1, r3)]
+    np.testing.assert_array_equal(outs[1], outs[0])
+    assert r3.render_batch(np.zeros((0, 1)), np.zeros((0, 1, 3))).shape == (0, 24, 24, 3)
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match="threads"):
+            render.Renderer(model, 24, 24, threads=bad)

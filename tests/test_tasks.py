@@ -8,7 +8,7 @@ from cmc_jax import config as C  # noqa: E402
 from cmc_jax import envs, tasks, train  # noqa: E402
 from cmc_jax.envs import base  # noqa: E402
 
-SHARED = ("reward", "pixels", "episode_length", "max_step_deg", "render_quality")
+SHARED = ("reward", "pixels", "episode_length", "max_step_deg", "render_quality", "render_threads")
 
 
 def test_the_registry_lists_exactly_the_papers_tasks():
@@ -78,3 +78,12 @@ def test_the_trainer_passes_a_task_only_the_config_values_it_declares(monkeypatc
     cfg = C.replace(C.ci(), env={"task": spec.name, "episode_length": 7})
     env = train.make_env(cfg)
     assert isinstance(env, EpisodeOnlyEnv) and env.episode_length == 7
+
+
+def test_render_threads_reach_the_renderer():
+    # The config's render_threads go through make_env to the task's Renderer (a pure speed knob:
+    # test_render.py checks the frames do not depend on it).
+    for task in tasks.names():
+        cfg = C.replace(C.ci(), env={"task": task, "render_threads": 3})
+        assert train.make_env(cfg).renderer.threads == 3
+    assert train.make_env(C.ci()).renderer.threads == 1

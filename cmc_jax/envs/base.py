@@ -122,12 +122,13 @@ class Env(abc.ABC):
         self._max_step = math.radians(max_step_deg)
 
     def _init_renderer(
-        self, pixels: bool, height: int, width: int, camera: str, quality: str
+        self, pixels: bool, height: int, width: int, camera: str, quality: str, threads: int = 1
     ) -> None:
-        """Build the renderer of s_t (obs["pixels/view_0"]) from `_mj_model`, or none for
-        pixels=False. Construction draws a test frame, so a broken EGL setup fails here."""
+        """Build the renderer of s_t (obs["pixels/view_0"]) from `_mj_model` (`threads` host
+        threads draw a batch), or none for pixels=False. Construction draws a test frame, so a
+        broken EGL setup fails here."""
         self._renderer = (
-            Renderer(self._mj_model, height, width, camera=camera, quality=quality)
+            Renderer(self._mj_model, height, width, camera=camera, quality=quality, threads=threads)
             if pixels
             else None
         )

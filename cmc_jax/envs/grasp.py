@@ -168,6 +168,7 @@ class GraspEnv(base.Env):
         episode_length: int = 50,
         max_step_deg: float = 20.0,
         render_quality: str = "fast",
+        render_threads: int = 1,
         substeps: int = 10,
         solver_iterations: int = 4,
         ls_iterations: int = 2,
@@ -183,6 +184,7 @@ class GraspEnv(base.Env):
           episode_length: T, steps before done with truncation.
           max_step_deg: the largest shoulder-target change per step, in degrees, for |a| = 1.
           render_quality: "fast" (no shadows) or "high" (shadow map).
+          render_threads: host threads that draw a batch of worlds (same frames for any count).
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
           impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,
@@ -246,7 +248,9 @@ class GraspEnv(base.Env):
         else:
             self._data0 = mjx.make_data(self._mjx_model)
 
-        self._init_renderer(pixels, IMAGE_HEIGHT, IMAGE_WIDTH, CAMERA, render_quality)
+        self._init_renderer(
+            pixels, IMAGE_HEIGHT, IMAGE_WIDTH, CAMERA, render_quality, render_threads
+        )
 
     # -- contract ------------------------------------------------------------------------------
     @property

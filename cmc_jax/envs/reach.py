@@ -126,6 +126,7 @@ class ReachEnv(Env):
         episode_length: int = 50,
         max_step_deg: float = 20.0,
         render_quality: str = "fast",
+        render_threads: int = 1,
         home_pose: tuple[float, float, float] = HOME_POSE,
         image_height: int = IMAGE_HEIGHT,
         image_width: int = IMAGE_WIDTH,
@@ -137,6 +138,7 @@ class ReachEnv(Env):
           episode_length: T, steps before done with truncation.
           max_step_deg: the largest joint-target change per step, in degrees, for |a| = 1.
           render_quality: "fast" (no shadows) or "high" (shadow map).
+          render_threads: host threads that draw a batch of worlds (same frames for any count).
           home_pose: joint angles (rad) at every reset, each within [-pi/2, pi/2].
           image_height, image_width: camera image size (the paper: 84x84).
         """
@@ -171,7 +173,9 @@ class ReachEnv(Env):
         self._home = jnp.asarray(home_pose, jnp.float32)
         self._data0 = mjx.make_data(self._mjx_model)
 
-        self._init_renderer(pixels, image_height, image_width, CAMERA, render_quality)
+        self._init_renderer(
+            pixels, image_height, image_width, CAMERA, render_quality, render_threads
+        )
 
     @property
     def action_size(self) -> int:

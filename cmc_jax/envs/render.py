@@ -7,10 +7,16 @@ host; only uint8 images come back.
 
 Threading: a GL context is current on one thread only, and XLA runs host callbacks on its own
 threads, so a context made on the caller's thread fails inside the callback with EGL_BAD_ACCESS.
-Every GL object (each `mujoco.Renderer`, each tiling context below) therefore lives on one
+Every GL object (each `mujoco.Renderer`, each tiling context below) therefore lives on a
 dedicated render thread (`_RENDER_THREAD`), which creates them lazily, one set per (model, height,
 width), and reuses them; the callback submits the batch there and waits. Each draw makes its own
 GL context current first, since several share the thread.
+
+`Renderer(threads=N)` cuts a batch into N contiguous parts and draws each on a render thread of
+its own (`_worker`), with its own GL contexts and MjData: what a frame costs is mostly the CPU's
+scene building and GL calls, one world after another, so N threads of a many-core host draw N
+worlds at once. Every world is drawn exactly as on one thread, so the pixels do not depend on N
+(tests/test_render.py checks it).
 
 Drawing (`Renderer.draw`; a batch of one world is always drawn "frame"):
   "frame"     one `mujoco.Renderer` frame after another: per world mj_kinematics, mj_camlight,
@@ -73,7 +79,32 @@ _INSTALL_HINT = (
     "env with pixels=False."
 )
 
-_RENDER_THREAD = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cmc-render")
+_LOCAL = threading.local()
+
+
+def _new_worker(index: int) -> ThreadPoolExecutor:
+    def name_it() -> None:
+        _LOCAL.worker = index
+
+    return ThreadPoolExecutor(1, thread_name_prefix=f"cmc-render-{index}", initializer=name_it)
+
+
+_RENDER_THREAD = _new_worker(0)
+_WORKERS: list[ThreadPoolExecutor] = [_RENDER_THREAD]
+_WORKERS_LOCK = threading.Lock()
+
+
+def _worker(index: int) -> ThreadPoolExecutor:
+    """Render thread `index` (0: `_RENDER_THREAD`), started on first use."""
+    with _WORKERS_LOCK:
+        while len(_WORKERS) <= index:
+            _WORKERS.append(_new_worker(len(_WORKERS)))
+        return _WORKERS[index]
+
+
+def _here() -> int:
+    """The index of the render thread this runs on."""
+    return _LOCAL.worker
 
 
 @dataclass
@@ -100,7 +131,8 @@ class _Scene:
     tilers: dict[str, _Tiler] = field(default_factory=dict)
 
 
-_SCENES: dict[tuple[str, int, int], _Scene] = {}
+_SCENES: dict[tuple[int, tuple[str, int, int]], _Scene] = {}
+"""Every render thread's scenes, by (thread index, key): each thread draws with its own."""
 
 
 def _model_digest(model: mujoco.MjModel) -> str:
@@ -111,12 +143,13 @@ def _model_digest(model: mujoco.MjModel) -> str:
 
 
 def _open_scene(key: tuple[str, int, int], model: mujoco.MjModel) -> _Scene:
-    """Runs on the render thread: create (once) and return the scene for `key`."""
-    if key not in _SCENES:
+    """Runs on a render thread: create (once) and return that thread's scene for `key`."""
+    where = (_here(), key)
+    if where not in _SCENES:
         _, height, width = key
         renderer = mujoco.Renderer(model, height, width)
-        _SCENES[key] = _Scene(model=model, data=mujoco.MjData(model), renderer=renderer)
-    return _SCENES[key]
+        _SCENES[where] = _Scene(model=model, data=mujoco.MjData(model), renderer=renderer)
+    return _SCENES[where]
 
 
 def _pose(scene: _Scene, qpos: np.ndarray, mocap_pos: np.ndarray) -> None:
@@ -131,8 +164,8 @@ def _pose(scene: _Scene, qpos: np.ndarray, mocap_pos: np.ndarray) -> None:
 def _draw(
     key: tuple[str, int, int], camera: int, qpos: np.ndarray, mocap_pos: np.ndarray
 ) -> np.ndarray:
-    """Runs on the render thread: one frame per row of qpos [N, nq] / mocap_pos [N, nmocap, 3]."""
-    scene = _SCENES[key]
+    """Runs on a render thread: one frame per row of qpos [N, nq] / mocap_pos [N, nmocap, 3]."""
+    scene = _SCENES[(_here(), key)]
     _, height, width = key
     out = np.empty((qpos.shape[0], height, width, 3), np.uint8)
     for i in range(qpos.shape[0]):
@@ -208,11 +241,11 @@ def _ensure_atlas(scene: _Scene, tiler: _Tiler, width: int, height: int) -> None
 def _draw_tiled(
     key: tuple[str, int, int], camera: int, qpos: np.ndarray, mocap_pos: np.ndarray, mode: str
 ) -> np.ndarray:
-    """Runs on the render thread: like `_draw`, through one framebuffer of tiles ("tiled" or
+    """Runs on a render thread: like `_draw`, through one framebuffer of tiles ("tiled" or
     "viewport", see the module docstring) read back once per pass."""
     from OpenGL import GL
 
-    scene = _SCENES[key]
+    scene = _SCENES[(_here(), key)]
     _, height, width = key
     n = qpos.shape[0]
     out = np.empty((n, height, width, 3), np.uint8)
@@ -284,20 +317,22 @@ def _draw_tiled(
 
 
 def _close_all() -> None:
-    """Runs on the render thread: free every GL context where it is current."""
-    for scene in _SCENES.values():
+    """Runs on a render thread: free its GL contexts where they are current."""
+    mine = [where for where in _SCENES if where[0] == _here()]
+    for where in mine:
+        scene = _SCENES.pop(where)
         scene.renderer.close()
         for tiler in scene.tilers.values():
             tiler.gl.make_current()
             tiler.con.free()
             tiler.gl.free()
         scene.tilers.clear()
-    _SCENES.clear()
 
 
 def _shutdown() -> None:
-    if _SCENES:
-        _RENDER_THREAD.submit(_close_all).result(timeout=30)
+    busy = {index for index, _ in _SCENES}
+    for job in [_WORKERS[index].submit(_close_all) for index in sorted(busy)]:
+        job.result(timeout=30)
 
 
 # `atexit` handlers run after concurrent.futures has stopped accepting work, too late to reach the
@@ -324,6 +359,7 @@ class Renderer:
         quality: str = "fast",
         timeout_s: float = 120.0,
         draw: str = "tiled",
+        threads: int = 1,
     ) -> None:
         """Build the renderer and draw one test frame, so a broken EGL setup fails here.
 
@@ -336,15 +372,19 @@ class Renderer:
           draw: "tiled" (one readback per batch, the same pixels as "frame"), "frame" (one
             mujoco.Renderer frame after another) or "viewport" (tiles drawn in place; a few edge
             pixels differ from "frame"). Batches of one world are always drawn "frame".
+          threads: render threads a batch is shared among (each its own contiguous part of the
+            worlds, drawn as `draw` says); the pixels are the same for every count.
 
         Raises:
-          ValueError: unknown quality, draw mode or camera.
+          ValueError: unknown quality, draw mode or camera, or threads < 1.
           RuntimeError: EGL cannot be initialised (the message says what to install).
         """
         if quality not in QUALITIES:
             raise ValueError(f"render quality must be one of {QUALITIES}, got {quality!r}")
         if draw not in DRAW_MODES:
             raise ValueError(f"draw must be one of {DRAW_MODES}, got {draw!r}")
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be an int >= 1, got {threads!r}")
         if isinstance(camera, str):
             cam_id = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
             if cam_id < 0:
@@ -362,6 +402,8 @@ class Renderer:
             model.light_castshadow[:] = 0
 
         self.height, self.width, self.camera, self.draw = height, width, cam_id, draw
+        self.threads = threads
+        self._model = model  # what another render thread opens its own scene of
         self._nq, self._nmocap = mj_model.nq, mj_model.nmocap
         self._key = (_model_digest(model), height, width)
         self._check_egl(model, timeout_s)
@@ -408,12 +450,17 @@ class Renderer:
         )
         if self.draw not in DRAW_MODES:
             raise ValueError(f"draw must be one of {DRAW_MODES}, got {self.draw!r}")
-        if n > 1 and self.draw != "frame":
-            job = _RENDER_THREAD.submit(_draw_tiled, self._key, self.camera, q, m, self.draw)
-        else:
-            job = _RENDER_THREAD.submit(_draw, self._key, self.camera, q, m)
-        frames = job.result()
+        parts = np.array_split(np.arange(n), max(1, min(self.threads, n)))
+        jobs = [_worker(j).submit(self._draw_part, q[p], m[p]) for j, p in enumerate(parts)]
+        frames = np.concatenate([job.result() for job in jobs])
         return frames.reshape(*batch, self.height, self.width, 3)
+
+    def _draw_part(self, qpos: np.ndarray, mocap_pos: np.ndarray) -> np.ndarray:
+        """Runs on a render thread: its part of a batch, in its own scene (opened on first use)."""
+        _open_scene(self._key, self._model)
+        if qpos.shape[0] > 1 and self.draw != "frame":
+            return _draw_tiled(self._key, self.camera, qpos, mocap_pos, self.draw)
+        return _draw(self._key, self.camera, qpos, mocap_pos)
 
     def render(self, qpos: jax.Array, mocap_pos: jax.Array) -> jax.Array:
         """s_t of one world: qpos [nq], mocap_pos [nmocap, 3] (may be [0, 3]) -> uint8 [H, W, 3].
