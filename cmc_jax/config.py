@@ -305,6 +305,10 @@ class CMCConfig:
     plan_clip: bool = True
     """Clip every plan iterate to the action box (projected gradient descent; ours). The authors'
     planner does not clip (the env's action is clipped after the noise either way)."""
+    plan_unroll: bool = False
+    """Write the planner's H-step unrolls and K gradient steps out as straight-line code instead
+    of loops (cmc/planner.py): the same plan in fewer, larger kernels, for a GPU's launch-bound
+    acting step; compile time grows with H x K. Not yet timed on a GPU: hence off."""
     r_star: float = 1.0
     """R*: the target return of L_plan = (R* - sum_h r_hat_h)^2 (eq. 4)."""
     sigma: int = 40

@@ -336,6 +336,7 @@ class Program:
                 action_scale=self.action_scale,
                 loss=c.plan_loss,
                 clip=c.plan_clip,
+                unroll=c.plan_unroll,
             )
             # A run with CMC off keeps LP at l < 0 (its curiosity never updates), so this switch
             # never picks its planner.

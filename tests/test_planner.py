@@ -302,3 +302,36 @@ def test_unclipped_steps_may_leave_the_box_and_clipped_ones_stay_in_it():
     boxed, _ = planner.plan(LinearModel(), params, encoding_actor, jnp.asarray(PHI_T), **kw)
     assert float(jnp.max(jnp.abs(free))) > 1.0
     assert float(jnp.max(jnp.abs(boxed))) <= 1.0
+
+
+@pytest.mark.parametrize("loss", ["return", "per_step"])
+def test_unrolled_loops_give_the_same_plan(latent_model, loss):
+    # unroll=True writes the H-step unrolls and the K steps out instead of lax.scan loops: the
+    # same arithmetic, so the same plan to float rounding, and no loop left in the program.
+    params = latent_model.init(jax.random.PRNGKey(8))
+    phi = jax.random.normal(jax.random.PRNGKey(9), (4,))
+
+    def run(unroll):
+        return planner.plan(
+            latent_model,
+            params,
+            _tanh_actor,
+            phi,
+            horizon=H,
+            iters=7,
+            lr=0.3,
+            r_star=2.0,
+            action_scale=20.0,
+            loss=loss,
+            unroll=unroll,
+        )
+
+    plan = jax.jit(run, static_argnums=0)
+    (a_loop, loop), (a_flat, flat) = plan(False), plan(True)
+    np.testing.assert_allclose(a_flat, a_loop, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(flat.actions, loop.actions, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(flat.loss_final, loop.loss_final, rtol=1e-5)
+    proposal = planner.propose(latent_model, params, _tanh_actor, phi, H, 20.0) / 20.0
+    assert float(jnp.abs(loop.actions - proposal).max()) > 1e-3  # the plan moved
+    lowered = {u: jax.jit(run, static_argnums=0).lower(u).as_text() for u in (False, True)}
+    assert "stablehlo.while" in lowered[False] and "stablehlo.while" not in lowered[True]

@@ -185,6 +185,22 @@ def _state_after_one_episode(cfg):
     return prog, state
 
 
+def test_an_unrolled_planner_trains_the_same_run():
+    """cmc.plan_unroll writes the planner's loops out (a GPU speed knob): an episode of a
+    CACLA+CMC run ends in the same state and metrics, the plan's diagnostics (computed every
+    step, whichever acts) included, to float rounding."""
+    cfg = C.replace(_cfg(obs="state"), cmc={"plan_lr": 1.0})
+    states, rows = [], []
+    for unroll in (False, True):
+        prog = train.make_program(C.replace(cfg, cmc={"plan_unroll": unroll}))
+        state, m = jax.jit(prog.run_episode)(prog.init(jax.random.PRNGKey(0)))
+        states.append(state)
+        rows.append(m)
+    assert float(rows[0]["plan_shift"]) > 0.0 and float(rows[0]["plan_gain"]) != 0.0
+    _leaves_close(rows[1], rows[0], rtol=1e-5, atol=1e-6)
+    _leaves_close(states[1].agent.params, states[0].agent.params, rtol=1e-5, atol=1e-6)
+
+
 def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     """Algorithm 1 lines 25-26: U actor-critic updates, then theta' <- tau theta + (1-tau) theta'
     once, whatever U is. Both readings' phases learn from the same state (the update count and

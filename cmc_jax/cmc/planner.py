@@ -28,6 +28,11 @@ The loss is eq. 4's (R* - sum_h r_hat_h)^2 ('return') or the authors' 1/2 sum_h 
 ('per_step', R* = 1 in their code).
 
 `plan` is for one example (phi [latent_dim]); vmap it over seeds or batches outside.
+
+`unroll=True` writes the H-step unrolls and the K gradient steps out as straight-line code
+instead of `lax.scan` loops: the same arithmetic in fewer, larger kernels (XLA:CPU's HLO of an
+authors reach pixel episode: 2167 -> 1476 kernels a step), for a GPU whose acting step is bound by
+kernel launches; compile time grows with H x K.
 """
 
 from __future__ import annotations
@@ -73,13 +78,14 @@ def propose(
     phi: jax.Array,
     horizon: int,
     action_scale: float = 1.0,
+    unroll: bool = False,
 ) -> jax.Array:
     """The actor's proposal u^(0)_{t:t+H-1} [H, action_size] in the model's units, u^(0)_h =
     s mu(phi_hat_h) (Fig. 2)."""
-    return _propose(model, params, actor, phi, horizon, action_scale)[1]
+    return _propose(model, params, actor, phi, horizon, action_scale, unroll)[1]
 
 
-def _propose(model, params, actor, phi, horizon, action_scale):
+def _propose(model, params, actor, phi, horizon, action_scale, unroll=False):
     """(a^(0) in the box, u^(0) = s a^(0)), both [H, action_size]."""
     chex.assert_rank(phi, 1)
 
@@ -89,8 +95,13 @@ def _propose(model, params, actor, phi, horizon, action_scale):
         phi_next, _ = model.apply(params, phi_h, u_h)
         return phi_next, (a_h, u_h)
 
-    _, (a, u) = jax.lax.scan(step, phi, None, length=horizon)
+    _, (a, u) = jax.lax.scan(step, phi, None, length=horizon, unroll=_unroll(unroll))
     return a, u
+
+
+def _unroll(unroll: bool) -> int | bool:
+    """lax.scan's unroll argument: every step written out, or none."""
+    return True if unroll else 1
 
 
 def plan_loss(
@@ -100,6 +111,7 @@ def plan_loss(
     actions: jax.Array,
     r_star: float | jax.Array,
     kind: str = "return",
+    unroll: bool = False,
 ) -> jax.Array:
     """L_plan = (R* - sum_{h=t}^{t+H-1} r_hat_h)^2 (eq. 4, 'return') or 1/2 sum_h (R* - r_hat_h)^2
     ('per_step', the authors'), with r_hat_h = R_hat(phi_hat_h, a_h) along the model's own unroll
@@ -110,7 +122,7 @@ def plan_loss(
         phi_next, r_h = model.apply(params, phi_h, a_h)
         return phi_next, r_h
 
-    _, r_hat = jax.lax.scan(step, phi, actions)
+    _, r_hat = jax.lax.scan(step, phi, actions, unroll=_unroll(unroll))
     if kind == "return":
         return jnp.square(r_star - jnp.sum(r_hat))
     if kind == "per_step":
@@ -131,6 +143,7 @@ def plan(
     action_scale: float = 1.0,
     loss: str = "return",
     clip: bool = True,
+    unroll: bool = False,
 ) -> tuple[jax.Array, PlanInfo]:
     """Plan from phi and return (a_t [action_size], PlanInfo): the first action of the plan
     after K = `iters` steps of eq. 5 with alpha_plan = `lr` on L_plan (`loss`: eq. 4 or the
@@ -138,21 +151,26 @@ def plan(
 
     `model` needs only `apply(params, phi, u) -> (phi_next_hat, r_hat)`; `actor` maps one latent
     [latent_dim] to one action [action_size] in the box. Jittable with model, actor, horizon,
-    iters, action_scale, loss and clip static; lr and r_star may be traced (a per-run value).
+    iters, action_scale, loss, clip and unroll static; lr and r_star may be traced (a per-run
+    value). `unroll`: the loops written out (module docstring), the same plan.
     """
     chex.assert_rank(phi, 1)
     if horizon < 1 or iters < 0:
         raise ValueError(f"need horizon >= 1 and iters >= 0, got H={horizon}, K={iters}")
     if action_scale <= 0:
         raise ValueError(f"action_scale must be > 0, got {action_scale}")
-    loss_fn = functools.partial(plan_loss, model, model_params, phi, r_star=r_star, kind=loss)
+    loss_fn = functools.partial(
+        plan_loss, model, model_params, phi, r_star=r_star, kind=loss, unroll=unroll
+    )
 
     def descend(actions, _):
         stepped = actions - lr * jax.grad(loss_fn)(actions)
         return (_clip(stepped, action_scale) if clip else stepped), None
 
-    box_proposal, proposal = _propose(model, model_params, actor, phi, horizon, action_scale)
-    actions, _ = jax.lax.scan(descend, proposal, None, length=iters)
+    box_proposal, proposal = _propose(
+        model, model_params, actor, phi, horizon, action_scale, unroll
+    )
+    actions, _ = jax.lax.scan(descend, proposal, None, length=iters, unroll=_unroll(unroll))
     # Back in the box as the proposal plus the plan's change, so that K = 0 returns the actor's
     # action exactly (u / s would differ from it by a rounding).
     in_box = box_proposal + (actions - proposal) / action_scale
@@ -173,4 +191,5 @@ def make_planner(cfg: CMCConfig, model: LatentModel, action_scale: float = 1.0):
         action_scale=action_scale,
         loss=cfg.plan_loss,
         clip=cfg.plan_clip,
+        unroll=cfg.plan_unroll,
     )
