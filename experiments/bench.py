@@ -20,6 +20,9 @@ Sections (see BENCHMARKS.md for the latest table):
   table     the README's preset table: each preset x task x obs as one program of 20 runs (a
             setting's 4 algos x 5 seeds, the axis `auto` picks), and the hours of its protocol
             (--cells picks cells by PRESET:TASK:OBS[:IMPL] patterns)
+  stepparts the acting step of 20 authors pixel runs taken apart (physics, rendering per render
+            thread count, encoder, action choice with the planner's loops and unrolled, replay
+            write), then whole with each lever; grasp on Warp too where warp-lang imports (GPU)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -629,6 +632,132 @@ def bench_train(
     return out
 
 
+ACTING = {"updates_per_step": 0, "actor_updates": 0, "cmc.model_updates_per_step": 0}
+"""bench_train overrides of a program that acts and never learns (issue 21's per-step path)."""
+
+
+def _over_steps(body: Callable, steps: int) -> Callable:
+    """carry -> carry after `steps` calls of body(carry, t) in a lax.scan: a part of a step timed
+    the way the episode runs it (t varies the input, so nothing is hoisted out of the loop)."""
+
+    def run(carry):
+        return jax.lax.scan(lambda c, t: (body(c, t), None), carry, jnp.arange(steps))[0]
+
+    return run
+
+
+def bench_stepparts(
+    preset: str = "authors",
+    task: str = "reach",
+    runs_n: int = 20,
+    steps: int = 50,
+    threads=(1, 2, 4, 8),
+    impl: str = "jax",
+    whole: bool = True,
+) -> list[dict]:
+    """Issue 21's per-step path taken apart: each part of the acting step of `runs_n` pixel runs
+    under vmap, alone, `steps` times in a scan (ms a step of all runs, with its floor): physics
+    alone; physics and rendering, drawn by each count of `threads` (env.render_threads); the
+    encoder on the runs' frames; the action choice (actor, planner, noise), with the planner's
+    loops and unrolled (cmc.plan_unroll); the replay write. Then (`whole`) the whole acting step
+    (bench_train, the updates off) as the runner runs it, and with the levers these rows time.
+    fp32 unpacked convs (PLAIN_CONVS), as step20's rows; the rendering's host time is in the
+    rows but not in their floors. The replay row writes a ring of steps + 1 slots, and its time
+    includes one copy of it (the timed call's input is not donated): at most twice the writes."""
+    grasp_kw = {"impl": impl, "worlds": runs_n} if impl != "jax" else {}
+    if grasp_kw and task != "grasp":
+        raise ValueError(f"impl {impl!r} is grasp's only")
+    small = {**PLAIN_CONVS, **ACTING, "replay_capacity": 2000, "warmup_steps": 1}
+    out = []
+
+    def row(part, fn, args, **extra):
+        c, t, compiled = timed(fn, *args, repeats=5)
+        r = {
+            "preset": preset,
+            "task": task,
+            "impl": impl,
+            "runs": runs_n,
+            "part": part,
+            **extra,
+            "ms_per_step": 1e3 * t / steps,
+            "compile_s": c,
+            **floors.row_floor(compiled, fn, args, t, LIMITS),
+        }
+        log("stepparts", part, extra or "", f"{r['ms_per_step']:.3f} ms a step of {runs_n} runs")
+        out.append(record("stepparts", r))
+        return r
+
+    keys = jax.random.split(jax.random.PRNGKey(0), runs_n)
+    state_env = envs.make(task, pixels=False, episode_length=10**6, **grasp_kw)
+    physics = row("physics", random_rollout(state_env, steps), (keys,))
+    for n in threads:
+        env = envs.make(task, pixels=True, episode_length=10**6, render_threads=n, **grasp_kw)
+        r = row("physics + render", random_rollout(env, steps), (keys,), render_threads=n)
+        r["render_ms_per_frame"] = (r["ms_per_step"] - physics["ms_per_step"]) / runs_n
+
+    programs = {}
+    for unroll in (False, True):
+        over = {**small, "cmc.plan_unroll": unroll, **({"env.impl": impl} if grasp_kw else {})}
+        cfg = train_row_config(preset, task, over, steps, "pixels", seeds=runs_n)
+        programs[unroll] = train.make_program(cfg, worlds=runs_n)
+    program = programs[False]
+    state = runs.init_seeds(program, 0, runs_n)
+    obs = program.env.vmap_reset(keys).obs[program.obs_key]
+    encode = jax.vmap(program._encode1)
+    phi = encode(state.agent.params, obs)
+
+    def encode_steps(params, frames):
+        def body(carry, t):
+            frames, acc = carry
+            return frames ^ t.astype(jnp.uint8), acc + encode(params, frames)
+
+        return _over_steps(body, steps)((frames, jnp.zeros_like(phi)))
+
+    row("encode", encode_steps, (state.agent.params, obs))
+    for unroll, prog in programs.items():
+
+        def choose_steps(st, phi, prog=prog):
+            def body(p, t):
+                k = jax.vmap(jax.random.fold_in, (0, None))(keys, t)
+                action, _, _ = jax.vmap(prog._choose_action)(st, p, k)
+                return p + 1e-3 * jnp.sum(action, -1, keepdims=True)
+
+            return _over_steps(body, steps)(phi)
+
+        row("choose action (actor, planner, noise)", choose_steps, (state, phi), unroll=unroll)
+
+    def add_steps(rb, frames):
+        def body(rb, t):
+            a = jnp.full((runs_n, program.env.action_size), 0.1)
+            z = jnp.zeros((runs_n,))
+            return jax.vmap(replay.add)(rb, frames ^ t.astype(jnp.uint8), a, z, z, z + 1.0)
+
+        return _over_steps(body, steps)(rb)
+
+    # A ring of `steps + 1` slots, not the run's: the scan's carry is written in place, but the
+    # timed call copies its (not donated) input once, and that copy should not outweigh the
+    # writes (a write's cost does not depend on the ring's size: one slice, dynamic_update_slice).
+    def ring(o):  # its s_0 written, as the runner's first add finds it
+        rb = replay.init(steps + 1, o.shape, o.dtype, program.env.action_size)
+        return replay.start_episode(rb, o)
+
+    row("replay add", add_steps, (jax.vmap(ring)(obs), obs), ring_slots=steps + 1)
+    del state
+    if whole:
+        act = {**ACTING, "replay_capacity": 20000, **({"env.impl": impl} if grasp_kw else {})}
+        levers = [{}, {"cmc.plan_unroll": True}]
+        levers += [{"env.render_threads": n} for n in threads if n > 1]
+        levers += [{"cmc.plan_unroll": True, "env.render_threads": max(threads)}]
+        for lever in levers if max(threads) > 1 else levers[:2]:
+            for r in bench_train([(preset, task, {**act, **lever}, steps, "pixels")], (runs_n,), 3):
+                r["part"] = "whole acting step"
+                r["ms_per_step"] = 1e3 * r["s_per_episode"] / steps
+                log("stepparts whole", lever or "defaults", f"{r['ms_per_step']:.3f} ms a step")
+                out.append(r)
+    save()
+    return out
+
+
 PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1}
 AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto"}
 TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
@@ -725,7 +854,7 @@ def main(argv=None):
         "--sections",
         default="updates,planner,train,env",
         help="comma-separated, of: updates planner train env physics breakdown pack readings "
-        "table loops",
+        "table stepparts loops",
     )
     p.add_argument(
         "--cells",
@@ -814,6 +943,13 @@ def main(argv=None):
                 bench_train(pixels, (1, 5), 2, ("map", "vmap"))
                 small = [(p, t, {"replay_capacity": 25_000}) for p, t in pixels]
                 bench_train(small, (20,), 2, ("map", "vmap"))
+        elif section == "stepparts":  # issue 21's per-step path of one setting's 20 runs
+            if gpu:
+                bench_stepparts("authors", "reach", 20, 50, (1, 2, 4, 8))
+                if importlib.util.find_spec("warp") is not None:  # grasp: Warp's step is 6x JAX's
+                    bench_stepparts("authors", "grasp", 20, 50, (1, 4), "warp", whole=not a.quick)
+            else:  # llvmpipe draws a frame in ~5 ms on the 2-core CPU: 2 tiny runs there
+                bench_stepparts("ci", "reach", 2, 5, (1, 2), whole=not a.quick)
         elif section == "table":
             # Warp's CPU kernels are a debugging path (150x slower): its cells on a GPU only
             warp_ok = gpu and importlib.util.find_spec("warp") is not None

@@ -61,6 +61,10 @@
 #     preset x task x obs as one program of 20 runs (bench --sections table --cells CELLS),
 #     grasp on Warp too after the `warppart` commands -> table.json; CONVS=plain for fp32
 #     unpacked convs (2026-12-22's rows), else the GPU defaults (bf16, packed by 2)
+#   experiments/gpu_session.sh stepparts OUT [SECONDS]   issue 21's per-step path: the acting
+#     step of 20 authors reach pixel runs taken apart and whole with each lever (render threads
+#     1/2/4/8, the planner unrolled), grasp on Warp too after the `warppart` commands
+#     (bench --sections stepparts) -> stepparts.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
@@ -273,6 +277,12 @@ for r in rows:
           r.get('whole_update_bound'), round(r.get('whole_update_x_floor', float('nan')), 1))
 " "$out/pack.json" "$out/pack_train.json" 2>&1 | quiet | tail -24
 }
+stepparts() {  # $1: seconds; bench's stepparts rows (reach, then grasp on Warp if installed)
+  card
+  [ ! -d runs/warp_parts ] || install_warp
+  timeout "$1" python -m experiments.bench --suite gpu --sections stepparts \
+    --out "$out/stepparts.json" 2>&1 | grep -E '^(stepparts [a-z]|limits|Traceback|[A-Za-z]*Error)' | tail -40
+}
 table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's preset table, each cell
   # one program of 20 runs on the axis `auto` picks, grasp on Warp too where the `warppart`
   # commands brought it -> table.json
@@ -433,6 +443,7 @@ ab19) ab19 "${3:-400}" ;;
 d2s) d2s "${3:-200}" ;;
 pack) pack "${3:-450}" ;;
 table) table "${3:-540}" "${4:-*}" ;;
+stepparts) stepparts "${3:-540}" ;;
 split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;

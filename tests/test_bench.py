@@ -132,3 +132,59 @@ def test_a_table_cell_times_a_mixed_program_of_20_runs_with_the_convs_asked(monk
     assert row["protocol_hours"] == 2.0 * 10_000 / 3600 and row["protocol_episodes"] == 10_000
     bench.bench_table(bench.table_cells("fast:reach:pixels"))
     assert calls[-1][0][0][2] == bench.AUTO_CONVS and calls[-1][0][0][3] == 10  # T = 10
+
+
+def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch):
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    monkeypatch.setattr(bench, "RESULT", {})
+    limits = {
+        "matmul_flops_per_s": {"float32": 1e11},
+        "bandwidth_bytes_per_s": 1e10,
+        "launch_latency_s": 1e-6,
+    }
+    monkeypatch.setattr(bench, "LIMITS", limits)
+    whole = []
+
+    def fake_train(programs, seeds_list, episodes):
+        whole.append((programs, seeds_list))
+        return [{"s_per_episode": 0.5}]
+
+    monkeypatch.setattr(bench, "bench_train", fake_train)
+    with pytest.raises(ValueError, match="grasp's only"):
+        bench.bench_stepparts("ci", "reach", 2, 2, (1,), impl="warp")
+    rows = bench.bench_stepparts("ci", "reach", runs_n=2, steps=2, threads=(1, 2))
+    parts = [(r["part"], r.get("render_threads"), r.get("unroll")) for r in rows]
+    choose = "choose action (actor, planner, noise)"
+    assert parts[:6] == [
+        ("physics", None, None),
+        ("physics + render", 1, None),
+        ("physics + render", 2, None),
+        ("encode", None, None),
+        (choose, None, False),
+        (choose, None, True),
+    ]
+    assert parts[6][0] == "replay add" and rows[6]["ring_slots"] == 3
+    for r in rows[:7]:
+        assert r["ms_per_step"] > 0 and r["floor_s"] > 0 and r["runs"] == 2
+    physics, one, two = rows[:3]
+    assert one["render_ms_per_frame"] == (one["ms_per_step"] - physics["ms_per_step"]) / 2
+    # the unrolled planner leaves no loop: fewer kernels a step, the same arithmetic
+    loops, unrolled = rows[4], rows[5]
+    assert unrolled["kernels"] < loops["kernels"]
+    assert unrolled["floor_gflop"] == pytest.approx(loops["floor_gflop"], rel=1e-6)
+    # the whole step, acting only (no update of any kind), once per lever, 20K-frame replays
+    levers = [
+        {k: v for k, v in p[0][2].items() if k not in (*bench.ACTING, "replay_capacity")}
+        for p, _ in whole
+    ]
+    assert levers == [
+        {},
+        {"cmc.plan_unroll": True},
+        {"env.render_threads": 2},
+        {"cmc.plan_unroll": True, "env.render_threads": 2},
+    ]
+    for programs, seeds_list in whole:
+        ((preset, task, over, steps, obs),) = programs
+        assert (preset, task, steps, obs, seeds_list) == ("ci", "reach", 2, "pixels", (2,))
+        assert over["replay_capacity"] == 20_000 and all(over[k] == 0 for k in bench.ACTING)
+    assert [r["ms_per_step"] for r in rows[7:]] == [250.0] * 4  # 0.5 s / 2 steps
