@@ -88,6 +88,12 @@ class EnvConfig:
     contexts (envs/render.py); the frames are the same for every count. A frame's cost is mostly
     the host CPU's scene building and GL calls, one world after another: 20 runs' frames were
     60% of their acting step on an H200 (BENCHMARKS.md, 2026-12-23)."""
+    renderer: Literal["gl", "warp"] = "gl"
+    """Who draws s_t: 'gl' (OpenGL on the host through EGL, bit-identical to mujoco.Renderer: the
+    device waits for the host every step) or 'warp' (MuJoCo Warp's ray tracer on the device, no
+    host round trip, one sample a pixel: hard edges, a few percent of pixels off OpenGL's;
+    envs/warp_render.py). Needs warp-lang (the ecosystem extra). A run's frames, and so its
+    results, depend on it."""
     impl: Literal["jax", "warp"] = "jax"
     """MJX's physics backend for grasp: 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through
     XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra).
@@ -121,6 +127,14 @@ class EnvConfig:
             and not isinstance(self.render_threads, bool)
             and self.render_threads >= 1,
             f"render_threads must be an int >= 1, got {self.render_threads!r}",
+        )
+        _check(
+            self.renderer in ("gl", "warp"),
+            f"unknown renderer {self.renderer!r}; choose 'gl' or 'warp'",
+        )
+        _check(
+            self.renderer == "gl" or self.render_threads == 1,
+            f"render_threads {self.render_threads} is the 'gl' renderer's; 'warp' takes 1",
         )
         _check(
             self.impl == "jax" or self.task == "grasp",

@@ -216,6 +216,7 @@ def make_env(cfg: Config, pixels: bool | None = None, worlds: int = 1) -> envs.E
         "max_step_deg": e.max_step_deg,
         "render_quality": e.render_quality,
         "render_threads": e.render_threads,
+        "renderer": e.renderer,
     }
     if e.impl != "jax":  # so that a jax env's cache key (and its traces) stay those of before
         values.update(impl=e.impl, worlds=worlds, warp_graph=e.warp_graph)

@@ -657,10 +657,12 @@ def bench_stepparts(
 ) -> list[dict]:
     """Issue 21's per-step path taken apart: each part of the acting step of `runs_n` pixel runs
     under vmap, alone, `steps` times in a scan (ms a step of all runs, with its floor): physics
-    alone; physics and rendering, drawn by each count of `threads` (env.render_threads); the
-    encoder on the runs' frames; the action choice (actor, planner, noise), with the planner's
-    loops and unrolled (cmc.plan_unroll); the replay write. Then (`whole`) the whole acting step
-    (bench_train, the updates off) as the runner runs it, and with the levers these rows time.
+    alone; physics and rendering, drawn by OpenGL on each count of `threads` host threads
+    (env.render_threads) and, where warp-lang imports, by MuJoCo Warp's ray tracer on the
+    device (env.renderer 'warp'); the encoder on the runs' frames; the action choice (actor,
+    planner, noise), with the planner's loops and unrolled (cmc.plan_unroll); the replay write.
+    Then (`whole`) the whole acting step (bench_train, the updates off) as the runner runs it,
+    and with the levers these rows time.
     fp32 unpacked convs (PLAIN_CONVS), as step20's rows; the rendering's host time is in the
     rows but not in their floors. The replay row writes a ring of steps + 1 slots, and its time
     includes one copy of it (the timed call's input is not donated): at most twice the writes."""
@@ -690,9 +692,11 @@ def bench_stepparts(
     keys = jax.random.split(jax.random.PRNGKey(0), runs_n)
     state_env = envs.make(task, pixels=False, episode_length=10**6, **grasp_kw)
     physics = row("physics", random_rollout(state_env, steps), (keys,))
-    for n in threads:
-        env = envs.make(task, pixels=True, episode_length=10**6, render_threads=n, **grasp_kw)
-        r = row("physics + render", random_rollout(env, steps), (keys,), render_threads=n)
+    warp = importlib.util.find_spec("warp") is not None
+    drawers = [{"render_threads": n} for n in threads] + warp * [{"renderer": "warp"}]
+    for drawer in drawers:
+        env = envs.make(task, pixels=True, episode_length=10**6, **drawer, **grasp_kw)
+        r = row("physics + render", random_rollout(env, steps), (keys,), **drawer)
         r["render_ms_per_frame"] = (r["ms_per_step"] - physics["ms_per_step"]) / runs_n
 
     programs = {}
@@ -748,7 +752,10 @@ def bench_stepparts(
         levers = [{}, {"cmc.plan_unroll": True}]
         levers += [{"env.render_threads": n} for n in threads if n > 1]
         levers += [{"cmc.plan_unroll": True, "env.render_threads": max(threads)}]
-        for lever in levers if max(threads) > 1 else levers[:2]:
+        levers = levers if max(threads) > 1 else levers[:2]
+        if warp:
+            levers += [{"env.renderer": "warp"}, {"env.renderer": "warp", "cmc.plan_unroll": True}]
+        for lever in levers:
             for r in bench_train([(preset, task, {**act, **lever}, steps, "pixels")], (runs_n,), 3):
                 r["part"] = "whole acting step"
                 r["ms_per_step"] = 1e3 * r["s_per_episode"] / steps

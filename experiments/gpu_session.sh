@@ -63,7 +63,8 @@
 #     unpacked convs (2026-12-22's rows), else the GPU defaults (bf16, packed by 2)
 #   experiments/gpu_session.sh stepparts OUT [SECONDS]   issue 21's per-step path: the acting
 #     step of 20 authors reach pixel runs taken apart and whole with each lever (render threads
-#     1/2/4/8, the planner unrolled), grasp on Warp too after the `warppart` commands
+#     1/2/4/8, the planner unrolled, and after the `warppart` commands MuJoCo Warp's ray tracer
+#     for the frames, env.renderer warp), then grasp on Warp physics
 #     (bench --sections stepparts) -> stepparts.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost

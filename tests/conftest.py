@@ -31,11 +31,13 @@ from cmc_jax import train  # noqa: E402
 # short tests on both workers instead of one worker finishing a long one alone (idle worker
 # time 80 s -> 55 s, 2026-12-17). Order only: every test still runs.
 HEAVY_FIRST = (
+    "tests/test_bench.py::test_stepparts",
     "tests/test_sharding.py",
     "tests/test_resume.py::test_resume_reproduces",
     "tests/test_runs.py::test_seed_axis_map",
     "tests/test_runs.py::test_seed_axis_split",
     "tests/test_runs.py::test_warp_grasp",
+    "tests/test_warp_render.py",
     "tests/test_train.py::test_each_algo",
     "tests/test_sensitivity.py",
     "tests/test_runner.py::test_a_mixed_sweep",

@@ -1,5 +1,7 @@
 """bench.py's FLOP count against closed-form counts (BENCHMARKS.md's MFU rests on it)."""
 
+import importlib.util
+
 import jax
 import jax.numpy as jnp
 import pytest
@@ -152,24 +154,28 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
     monkeypatch.setattr(bench, "bench_train", fake_train)
     with pytest.raises(ValueError, match="grasp's only"):
         bench.bench_stepparts("ci", "reach", 2, 2, (1,), impl="warp")
-    rows = bench.bench_stepparts("ci", "reach", runs_n=2, steps=2, threads=(1, 2))
-    parts = [(r["part"], r.get("render_threads"), r.get("unroll")) for r in rows]
+    warp = importlib.util.find_spec("warp") is not None  # the ecosystem extra: CI has it
+    rows = bench.bench_stepparts("ci", "reach", runs_n=2, steps=2, threads=(2,))
+    parts = [
+        (r["part"], r.get("render_threads") or r.get("renderer"), r.get("unroll")) for r in rows
+    ]
     choose = "choose action (actor, planner, noise)"
-    assert parts[:6] == [
+    renders = [("physics + render", 2, None)] + warp * [("physics + render", "warp", None)]
+    assert parts[: 5 + warp] == [
         ("physics", None, None),
-        ("physics + render", 1, None),
-        ("physics + render", 2, None),
+        *renders,
         ("encode", None, None),
         (choose, None, False),
         (choose, None, True),
     ]
-    assert parts[6][0] == "replay add" and rows[6]["ring_slots"] == 3
-    for r in rows[:7]:
+    for r in rows[1 : 2 + warp]:
+        assert r["render_ms_per_frame"] == (r["ms_per_step"] - rows[0]["ms_per_step"]) / 2
+    rows = rows[:2] + rows[2 + warp :]  # the OpenGL rows' places below
+    assert rows[5]["part"] == "replay add" and rows[5]["ring_slots"] == 3
+    for r in rows[:6]:
         assert r["ms_per_step"] > 0 and r["floor_s"] > 0 and r["runs"] == 2
-    physics, one, two = rows[:3]
-    assert one["render_ms_per_frame"] == (one["ms_per_step"] - physics["ms_per_step"]) / 2
     # the unrolled planner leaves no loop: fewer kernels a step, the same arithmetic
-    loops, unrolled = rows[4], rows[5]
+    loops, unrolled = rows[3], rows[4]
     assert unrolled["kernels"] < loops["kernels"]
     assert unrolled["floor_gflop"] == pytest.approx(loops["floor_gflop"], rel=1e-6)
     # the whole step, acting only (no update of any kind), once per lever, 20K-frame replays
@@ -182,9 +188,9 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
         {"cmc.plan_unroll": True},
         {"env.render_threads": 2},
         {"cmc.plan_unroll": True, "env.render_threads": 2},
-    ]
+    ] + warp * [{"env.renderer": "warp"}, {"env.renderer": "warp", "cmc.plan_unroll": True}]
     for programs, seeds_list in whole:
         ((preset, task, over, steps, obs),) = programs
         assert (preset, task, steps, obs, seeds_list) == ("ci", "reach", 2, "pixels", (2,))
         assert over["replay_capacity"] == 20_000 and all(over[k] == 0 for k in bench.ACTING)
-    assert [r["ms_per_step"] for r in rows[7:]] == [250.0] * 4  # 0.5 s / 2 steps
+    assert [r["ms_per_step"] for r in rows[6:]] == [250.0] * (4 + 2 * warp)  # 0.5 s / 2 steps

@@ -8,7 +8,15 @@ from cmc_jax import config as C  # noqa: E402
 from cmc_jax import envs, tasks, train  # noqa: E402
 from cmc_jax.envs import base  # noqa: E402
 
-SHARED = ("reward", "pixels", "episode_length", "max_step_deg", "render_quality", "render_threads")
+SHARED = (
+    "reward",
+    "pixels",
+    "episode_length",
+    "max_step_deg",
+    "render_quality",
+    "render_threads",
+    "renderer",
+)
 
 
 def test_the_registry_lists_exactly_the_papers_tasks():

@@ -23,6 +23,11 @@ from flax import struct
 
 from cmc_jax.config import REWARDS
 from cmc_jax.envs.render import Renderer
+from cmc_jax.envs.warp_render import WarpRenderer
+
+RENDERERS = ("gl", "warp")
+"""s_t's renderers: OpenGL on the host (bit-identical to mujoco.Renderer) or MuJoCo Warp's ray
+tracer on the device (no host round trip; close to, not the same as, OpenGL's pixels)."""
 
 Observation = dict[str, jax.Array]
 
@@ -65,7 +70,7 @@ class Env(abc.ABC):
     _reward_kind: str
     _episode_length: int
     _max_step: float
-    _renderer: Renderer | None = None
+    _renderer: Renderer | WarpRenderer | None = None
 
     # -- many worlds: jax.vmap of reset and step, and a per-world select ------------------------
     def shared_data_leaf(self, path: jax.tree_util.KeyPath) -> bool:
@@ -122,16 +127,31 @@ class Env(abc.ABC):
         self._max_step = math.radians(max_step_deg)
 
     def _init_renderer(
-        self, pixels: bool, height: int, width: int, camera: str, quality: str, threads: int = 1
+        self,
+        pixels: bool,
+        height: int,
+        width: int,
+        camera: str,
+        quality: str,
+        threads: int = 1,
+        renderer: str = "gl",
     ) -> None:
-        """Build the renderer of s_t (obs["pixels/view_0"]) from `_mj_model` (`threads` host
-        threads draw a batch), or none for pixels=False. Construction draws a test frame, so a
-        broken EGL setup fails here."""
-        self._renderer = (
-            Renderer(self._mj_model, height, width, camera=camera, quality=quality, threads=threads)
-            if pixels
-            else None
-        )
+        """Build the renderer of s_t (obs["pixels/view_0"]) from `_mj_model`, or none for
+        pixels=False: `renderer` "gl" (OpenGL on the host, `threads` host threads drawing a
+        batch; construction draws a test frame, so a broken EGL setup fails here) or "warp"
+        (MuJoCo Warp's ray tracer on the device, envs/warp_render.py)."""
+        if renderer not in RENDERERS:
+            raise ValueError(f"unknown renderer {renderer!r}; choose one of {RENDERERS}")
+        if renderer == "warp" and threads != 1:
+            raise ValueError(f"render_threads {threads} is the 'gl' renderer's; 'warp' takes 1")
+        if not pixels:
+            self._renderer = None
+        elif renderer == "warp":
+            self._renderer = WarpRenderer(self._mj_model, height, width, camera, quality)
+        else:
+            self._renderer = Renderer(
+                self._mj_model, height, width, camera=camera, quality=quality, threads=threads
+            )
 
     @abc.abstractmethod
     def reset(self, rng: jax.Array) -> State: ...
@@ -157,7 +177,7 @@ class Env(abc.ABC):
         return self._mjx_model
 
     @property
-    def renderer(self) -> Renderer | None:
+    def renderer(self) -> Renderer | WarpRenderer | None:
         """The renderer of s_t, or None when the env gives state observations only."""
         return self._renderer
 

@@ -105,6 +105,7 @@ from mujoco import mjx
 
 from cmc_jax import tasks
 from cmc_jax.envs import base
+from cmc_jax.envs.warp_render import import_warp
 
 XML_PATH = base.mjcf_path("grasp.xml")
 
@@ -147,10 +148,9 @@ def _put_warp(m: mujoco.MjModel, graph: str = "default") -> mjx.Model:
     a line per loop that reaches its cap, and the caps are this env's settings (the table above).
     Every other overflow (a contact buffer too small for the worlds, say) still prints. `graph`:
     a key of WARP_GRAPHS."""
-    import warp
+    warp = import_warp("impl 'warp'")
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 
-    warp.config.quiet = True
     name = WARP_GRAPHS[graph]
     mode = None if name is None else getattr(warp.JaxCallableGraphMode, name)
     mx = mjx.put_model(m, impl="warp", graph_mode=mode)
@@ -169,6 +169,7 @@ class GraspEnv(base.Env):
         max_step_deg: float = 20.0,
         render_quality: str = "fast",
         render_threads: int = 1,
+        renderer: str = "gl",
         substeps: int = 10,
         solver_iterations: int = 4,
         ls_iterations: int = 2,
@@ -185,6 +186,8 @@ class GraspEnv(base.Env):
           max_step_deg: the largest shoulder-target change per step, in degrees, for |a| = 1.
           render_quality: "fast" (no shadows) or "high" (shadow map).
           render_threads: host threads that draw a batch of worlds (same frames for any count).
+          renderer: "gl" (OpenGL on the host) or "warp" (MuJoCo Warp's ray tracer on the
+            device, no host round trip; needs warp-lang), base.RENDERERS.
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
           impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,
@@ -249,7 +252,7 @@ class GraspEnv(base.Env):
             self._data0 = mjx.make_data(self._mjx_model)
 
         self._init_renderer(
-            pixels, IMAGE_HEIGHT, IMAGE_WIDTH, CAMERA, render_quality, render_threads
+            pixels, IMAGE_HEIGHT, IMAGE_WIDTH, CAMERA, render_quality, render_threads, renderer
         )
 
     # -- contract ------------------------------------------------------------------------------

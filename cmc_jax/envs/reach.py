@@ -127,6 +127,7 @@ class ReachEnv(Env):
         max_step_deg: float = 20.0,
         render_quality: str = "fast",
         render_threads: int = 1,
+        renderer: str = "gl",
         home_pose: tuple[float, float, float] = HOME_POSE,
         image_height: int = IMAGE_HEIGHT,
         image_width: int = IMAGE_WIDTH,
@@ -139,6 +140,8 @@ class ReachEnv(Env):
           max_step_deg: the largest joint-target change per step, in degrees, for |a| = 1.
           render_quality: "fast" (no shadows) or "high" (shadow map).
           render_threads: host threads that draw a batch of worlds (same frames for any count).
+          renderer: "gl" (OpenGL on the host) or "warp" (MuJoCo Warp's ray tracer on the
+            device, no host round trip; needs warp-lang), base.RENDERERS.
           home_pose: joint angles (rad) at every reset, each within [-pi/2, pi/2].
           image_height, image_width: camera image size (the paper: 84x84).
         """
@@ -174,7 +177,7 @@ class ReachEnv(Env):
         self._data0 = mjx.make_data(self._mjx_model)
 
         self._init_renderer(
-            pixels, image_height, image_width, CAMERA, render_quality, render_threads
+            pixels, image_height, image_width, CAMERA, render_quality, render_threads, renderer
         )
 
     @property

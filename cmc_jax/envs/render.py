@@ -342,6 +342,19 @@ def _shutdown() -> None:
 threading._register_atexit(_shutdown)
 
 
+def camera_id(mj_model: mujoco.MjModel, camera: str | int) -> int:
+    """The id of a camera given by name or id; ValueError for one the model lacks."""
+    if isinstance(camera, str):
+        cam_id = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam_id < 0:
+            raise ValueError(f"the model has no camera named {camera!r}")
+        return cam_id
+    cam_id = int(camera)
+    if not 0 <= cam_id < mj_model.ncam:
+        raise ValueError(f"camera id {cam_id} out of range [0, {mj_model.ncam})")
+    return cam_id
+
+
 class Renderer:
     """Renders the observation s_t (an RGB image) of one world from its positions.
 
@@ -385,14 +398,7 @@ class Renderer:
             raise ValueError(f"draw must be one of {DRAW_MODES}, got {draw!r}")
         if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be an int >= 1, got {threads!r}")
-        if isinstance(camera, str):
-            cam_id = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-            if cam_id < 0:
-                raise ValueError(f"the model has no camera named {camera!r}")
-        else:
-            cam_id = int(camera)
-            if not 0 <= cam_id < mj_model.ncam:
-                raise ValueError(f"camera id {cam_id} out of range [0, {mj_model.ncam})")
+        cam_id = camera_id(mj_model, camera)
 
         model = copy.deepcopy(mj_model)
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
