@@ -253,9 +253,15 @@ def _check_outputs_exist(loggers: Sequence[_Loggers], ckpt_dir: str | None, epis
         )
 
 
-def num_devices(seeds: int, requested: int | None) -> int:
-    """How many local devices a run of `seeds` seeds is split over."""
+def num_devices(seeds: int, requested: int | None, one_only: str | bool = False) -> int:
+    """How many local devices a run of `seeds` seeds is split over; `one_only` (what needs it):
+    one device whatever the machine has, and an error for --devices above 1. (MuJoCo Warp's
+    render context lives on one device, and its buffers are not safe for two devices' calls.)"""
     available = jax.local_device_count()
+    if one_only and requested not in (None, 1):
+        raise RunError(f"--devices {requested}: {one_only} draws on one device; pass --devices 1")
+    if one_only:
+        return 1
     if requested is None:
         return math.gcd(seeds, available)
     if not 1 <= requested <= available:
@@ -437,7 +443,8 @@ def run(
     tc = cfg.train
     seeds, num_runs = tc.seeds, tc.seeds * len(variants)
     program = train.make_program(cfg if mixed else variants[0][1], mixed=mixed, worlds=num_runs)
-    n_dev = num_devices(num_runs, devices)
+    on_device = cfg.env.renderer == "warp" and cfg.env.obs == "pixels"
+    n_dev = num_devices(num_runs, devices, one_only=on_device and "renderer 'warp'")
     episode_fn = runs.episode_fn(program, n_dev, tc.seed_axis)
     hp = None
     if sweep:

@@ -25,6 +25,14 @@ SCRIPT = textwrap.dedent(
     assert jax.local_device_count() == 2, jax.devices()
     cfg = runner.config_from_dict(json.loads(sys.argv[2]))
     runner.run(cfg, sys.argv[1], progress=False, plot=False, devices=2)
+    # Warp's frames are drawn on one device: 1 on a two-device machine, and --devices 2 refused.
+    assert runner.num_devices(4, None, one_only="renderer 'warp'") == 1
+    try:
+        runner.num_devices(4, 2, one_only="renderer 'warp'")
+    except runner.RunError as e:
+        assert "draws on one device" in str(e), e
+    else:
+        raise AssertionError("--devices 2 with renderer 'warp' ran")
     try:
         runner.num_devices(4, 3)
     except runner.RunError as e:
