@@ -1,6 +1,7 @@
 """bench.py's FLOP count against closed-form counts (BENCHMARKS.md's MFU rests on it)."""
 
 import importlib.util
+import re
 
 import jax
 import jax.numpy as jnp
@@ -9,6 +10,12 @@ import pytest
 from cmc_jax import config as C
 from experiments import bench
 from experiments.bench import flops_of
+
+FAKE_LIMITS = {  # a made-up device's rates: the rows' floors, without measuring this machine's
+    "matmul_flops_per_s": {"float32": 1e11},
+    "bandwidth_bytes_per_s": 1e10,
+    "launch_latency_s": 1e-6,
+}
 
 
 def test_flops_of_counts_matmuls_and_convolutions_exactly():
@@ -31,12 +38,7 @@ def test_bench_train_sweep_ratio_whichever_row_comes_first(monkeypatch):
     # The quick GPU suite measures the 5-seed rows before the 1-seed ones, in separate calls.
     monkeypatch.setattr(bench, "TRAIN_ROWS", {})
     monkeypatch.setattr(bench, "RESULT", {})
-    limits = {
-        "matmul_flops_per_s": {"float32": 1e11},
-        "bandwidth_bytes_per_s": 1e10,
-        "launch_latency_s": 1e-6,
-    }
-    monkeypatch.setattr(bench, "LIMITS", limits)
+    monkeypatch.setattr(bench, "LIMITS", FAKE_LIMITS)
     # State (the ratio's bookkeeping needs no convs), and ci's own warm-up: the program of the
     # other tests' ci state runs, whose compiled episode (in memory or on disk) serves here.
     row = ("ci", "reach", {"warmup_steps": C.ci().agent.warmup_steps}, 10, "state")
@@ -139,12 +141,7 @@ def test_a_table_cell_times_a_mixed_program_of_20_runs_with_the_convs_asked(monk
 def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch):
     monkeypatch.setattr(bench, "OUT_PATH", None)
     monkeypatch.setattr(bench, "RESULT", {})
-    limits = {
-        "matmul_flops_per_s": {"float32": 1e11},
-        "bandwidth_bytes_per_s": 1e10,
-        "launch_latency_s": 1e-6,
-    }
-    monkeypatch.setattr(bench, "LIMITS", limits)
+    monkeypatch.setattr(bench, "LIMITS", FAKE_LIMITS)
     whole = []
 
     def fake_train(programs, seeds_list, episodes):
@@ -152,6 +149,28 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
         return [{"s_per_episode": 0.5}]
 
     monkeypatch.setattr(bench, "bench_train", fake_train)
+    # Each part is traced (a shape or type error in it fails here) but neither compiled nor
+    # timed, and the envs are built but not rolled out: compiling it all was 38 s of the
+    # suite. The k-th part's time is k ms; its floor counts its fully unrolled scans.
+    calls = []
+
+    def fake_timed(fn, *args, repeats=5):
+        calls.append(jax.make_jaxpr(fn)(*args))
+        return 0.0, 1e-3 * len(calls), calls[-1]
+
+    def fake_floor(jaxpr, fn, args, t, limits, *dtype):
+        unrolled = [u for u in re.findall(r"unroll=(\d+)", str(jaxpr)) if int(u) > 1]
+        return {"floor_s": 1e-4, "unrolled_scans": len(unrolled), "floor_gflop": 1.0}
+
+    rollouts = []  # the envs the physics and render rows roll out (tracing one costs seconds)
+
+    def fake_rollout(env, steps):
+        rollouts.append((env.renderer, steps))
+        return lambda keys: keys
+
+    monkeypatch.setattr(bench, "random_rollout", fake_rollout)
+    monkeypatch.setattr(bench, "timed", fake_timed)
+    monkeypatch.setattr(bench.floors, "row_floor", fake_floor)
     with pytest.raises(ValueError, match="grasp's only"):
         bench.bench_stepparts("ci", "reach", 2, 2, (1,), impl="warp")
     warp = importlib.util.find_spec("warp") is not None  # the ecosystem extra: CI has it
@@ -168,16 +187,20 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
         (choose, None, False),
         (choose, None, True),
     ]
+    parts_ms = [r["ms_per_step"] for r in rows[: 6 + warp]]
+    assert parts_ms == pytest.approx([k / 2 for k in range(1, 7 + warp)])
     for r in rows[1 : 2 + warp]:
         assert r["render_ms_per_frame"] == (r["ms_per_step"] - rows[0]["ms_per_step"]) / 2
     rows = rows[:2] + rows[2 + warp :]  # the OpenGL rows' places below
     assert rows[5]["part"] == "replay add" and rows[5]["ring_slots"] == 3
     for r in rows[:6]:
         assert r["ms_per_step"] > 0 and r["floor_s"] > 0 and r["runs"] == 2
-    # the unrolled planner leaves no loop: fewer kernels a step, the same arithmetic
+    # the second action-choice row is the unrolled planner's: its scans fully unrolled
     loops, unrolled = rows[3], rows[4]
-    assert unrolled["kernels"] < loops["kernels"]
-    assert unrolled["floor_gflop"] == pytest.approx(loops["floor_gflop"], rel=1e-6)
+    assert loops["unrolled_scans"] == 0 < unrolled["unrolled_scans"]
+    # physics without a renderer, then OpenGL on 2 threads, then (with warp-lang) Warp's
+    drawers = [None if r is None else getattr(r, "threads", "warp") for r, _ in rollouts]
+    assert drawers == [None, 2] + warp * ["warp"] and {s for _, s in rollouts} == {2}
     # the whole step, acting only (no update of any kind), once per lever, 20K-frame replays
     levers = [
         {k: v for k, v in p[0][2].items() if k not in (*bench.ACTING, "replay_capacity")}

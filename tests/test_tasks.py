@@ -1,3 +1,4 @@
+import importlib.util
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -88,10 +89,13 @@ def test_the_trainer_passes_a_task_only_the_config_values_it_declares(monkeypatc
     assert isinstance(env, EpisodeOnlyEnv) and env.episode_length == 7
 
 
-def test_render_threads_reach_the_renderer():
+def test_render_threads_and_the_renderer_reach_the_task():
     # The config's render_threads go through make_env to the task's Renderer (a pure speed knob:
     # test_render.py checks the frames do not depend on it).
     for task in tasks.names():
         cfg = C.replace(C.ci(), env={"task": task, "render_threads": 3})
         assert train.make_env(cfg).renderer.threads == 3
+        if importlib.util.find_spec("warp"):  # and the renderer: Warp's (the ecosystem extra)
+            cfg = C.replace(C.ci(), env={"task": task, "renderer": "warp"})
+            assert type(train.make_env(cfg).renderer).__name__ == "WarpRenderer"
     assert train.make_env(C.ci()).renderer.threads == 1

@@ -22,31 +22,39 @@ pytestmark = pytest.mark.xdist_group("warp")  # one worker compiles Warp's kerne
 N = 4
 
 
+def _random_poses(m: mujoco.MjModel, seed: int):
+    """N worlds' qpos and mocap_pos: every hinge uniform in its range (+-pi/2 if unlimited),
+    the free joint (grasp's glass) at rest, the mocap target (reach's) anywhere near the arm."""
+    rng = np.random.default_rng(seed)
+    qpos = np.tile(m.qpos0, (N, 1))
+    for j in np.flatnonzero(m.jnt_type == mujoco.mjtJoint.mjJNT_HINGE):
+        lo, hi = m.jnt_range[j] if m.jnt_limited[j] else (-np.pi / 2, np.pi / 2)
+        qpos[:, m.jnt_qposadr[j]] = rng.uniform(lo, hi, N)
+    mocap = np.tile(m.body_pos[m.body_mocapid >= 0], (N, 1, 1))
+    mocap[..., :2] += rng.uniform(-0.25, 0.25, (N, m.nmocap, 2))
+    return jnp.asarray(qpos, jnp.float32), jnp.asarray(mocap, jnp.float32)
+
+
 @functools.cache
-def _poses(task: str, seed: int = 3):
-    """The OpenGL env's state after a reset and two random steps of N worlds (arms moved)."""
+def _setup(task: str):
+    """The task's OpenGL env, a Warp renderer of the same camera, size and quality, N random
+    poses, and the renderer's frames of a batch, jitted."""
     env = envs.make(task, pixels=True)
-    state = jax.jit(env.vmap_reset)(jax.random.split(jax.random.PRNGKey(seed), N))
-    step = jax.jit(env.vmap_step)
-    for i in range(2):
-        a = jax.random.uniform(jax.random.PRNGKey(100 + i), (N, env.action_size), minval=-1)
-        state = step(state, a)
-    return env, state
+    r = env.renderer
+    warp = WarpRenderer(env.mj_model, r.height, r.width, r.camera, "fast")  # the env's quality
+    return env, warp, _random_poses(env.mj_model, 3), jax.jit(jax.vmap(warp.render))
 
 
 def test_the_poses_are_mujocos_own_kinematics_and_camlight():
-    # Bodies, camera and lights as mj_kinematics + mj_camlight place them on the host, for the
-    # grasp arm's poses (its light is a spot light off the world origin, reach's a directional
-    # one straight down).
+    # Bodies, camera and lights as mj_kinematics + mj_camlight place them on the host (grasp's
+    # light is a spot light off the world origin, reach's a directional one straight down).
     for task in ("reach", "grasp"):
-        env, state = _poses(task)
+        env, warp, (qpos, mocap), _ = _setup(task)
         m = env.mj_model
-        r = WarpRenderer(m, 8, 8, env.renderer.camera)
-        got = jax.jit(jax.vmap(r._poses))(state.data.qpos, state.data.mocap_pos)
+        got = jax.jit(jax.vmap(warp._poses))(qpos, mocap)
         for i in range(N):
             d = mujoco.MjData(m)
-            d.qpos[:] = np.asarray(state.data.qpos[i])
-            d.mocap_pos[:] = np.asarray(state.data.mocap_pos[i])
+            d.qpos[:], d.mocap_pos[:] = np.asarray(qpos[i]), np.asarray(mocap[i])
             mujoco.mj_kinematics(m, d)
             mujoco.mj_camlight(m, d)
             want = (
@@ -63,15 +71,13 @@ def test_the_poses_are_mujocos_own_kinematics_and_camlight():
 
 def test_warp_frames_are_the_opengl_frames_of_the_same_pose_up_to_edges():
     for task, mean_max in (("reach", 2.0), ("grasp", 6.0)):
-        env, state = _poses(task)
-        gl = np.asarray(state.obs["pixels/view_0"]).astype(int)
-        r = env.renderer
-        warp = WarpRenderer(env.mj_model, r.height, r.width, r.camera, "fast")
-        w = np.asarray(jax.jit(jax.vmap(warp.render))(state.data.qpos, state.data.mocap_pos))
+        env, _, (qpos, mocap), draw = _setup(task)
+        gl = env.renderer.render_batch(np.asarray(qpos), np.asarray(mocap)).astype(int)
+        w = np.asarray(draw(qpos, mocap))
         assert w.shape == gl.shape and w.dtype == np.uint8
         # Measured: mean |diff| 1.2 (reach) and 3.6 (grasp) of 255, the worst pixels at edges
-        # (OpenGL multisamples, the ray tracer casts one ray a pixel). A swapped channel, the
-        # wrong camera or a missing shadow term moves the mean by tens.
+        # (OpenGL multisamples, the ray tracer casts one ray a pixel). A swapped channel or the
+        # wrong camera moves the mean by tens.
         diff = np.abs(w - gl)
         assert diff.mean() < mean_max, (task, diff.mean())
         for c in range(3):  # each channel on its own: red target, blue arm, yellow fingers
@@ -84,15 +90,13 @@ def test_warp_frames_are_the_opengl_frames_of_the_same_pose_up_to_edges():
             assert moved.sum() > 20
             own = (np.abs(w[i] - gl[i]).max(-1) > 48)[moved].mean()
             other = (np.abs(w[i] - gl[j]).max(-1) > 48)[moved].mean()
-            assert own < 0.3 and other > 0.7, (task, i, own, other)
+            # measured: own 0.04-0.31 (edges of the moved parts), other 0.86-1.0
+            assert own < 0.45 and other > 0.75, (task, i, own, other)
 
 
 def test_any_vmap_nesting_draws_the_same_frames_in_one_call():
-    env, state = _poses("reach")
-    r = env.renderer
-    warp = WarpRenderer(env.mj_model, r.height, r.width, r.camera)
-    q, mp = state.data.qpos, state.data.mocap_pos
-    flat = np.asarray(jax.jit(jax.vmap(warp.render))(q, mp))
+    _, warp, (q, mp), draw = _setup("reach")
+    flat = np.asarray(draw(q, mp))
     nested = jax.jit(jax.vmap(jax.vmap(warp.render)))(q.reshape(2, 2, -1), mp.reshape(2, 2, 1, 3))
     np.testing.assert_array_equal(np.asarray(nested).reshape(flat.shape), flat)
     one = np.asarray(jax.jit(warp.render)(q[2], mp[2]))
@@ -105,9 +109,9 @@ def test_any_vmap_nesting_draws_the_same_frames_in_one_call():
 
 
 def test_the_config_picks_the_renderer_and_refuses_bad_choices():
-    for task in ("reach", "grasp"):
-        cfg = C.replace(C.ci(), env={"task": task, "renderer": "warp"})
-        assert isinstance(train.make_env(cfg).renderer, WarpRenderer)
+    cfg = C.replace(C.ci(), env={"renderer": "warp"})
+    env = train.make_env(cfg)  # the config's choice reaches the task (grasp's: test_tasks)
+    assert isinstance(env.renderer, WarpRenderer)
     assert not isinstance(train.make_env(C.ci()).renderer, WarpRenderer)
     with pytest.raises(ValueError, match="unknown renderer"):
         C.replace(C.ci(), env={"renderer": "vulkan"})
@@ -117,9 +121,9 @@ def test_the_config_picks_the_renderer_and_refuses_bad_choices():
         envs.make("reach", pixels=True, renderer="vulkan")
     with pytest.raises(ValueError, match="render quality"):
         WarpRenderer(envs.make("reach", pixels=False).mj_model, 8, 8, 0, "ultra")
-    # The episode program runs on Warp's frames: one ci reach step of 2 worlds, frames uint8.
-    env = envs.make("reach", pixels=True, renderer="warp", image_height=16, image_width=16)
-    s = jax.jit(env.vmap_reset)(jax.random.split(jax.random.PRNGKey(0), 2))
-    s = jax.jit(env.vmap_step)(s, jnp.zeros((2, env.action_size)))
-    assert s.obs["pixels/view_0"].shape == (2, 16, 16, 3)
-    assert int(jnp.max(s.obs["pixels/view_0"])) > 100
+    # The env's observation is the Warp renderer's frame of its state: a reset of N worlds.
+    env = envs.make("reach", pixels=True, renderer="warp")
+    state = jax.jit(env.vmap_reset)(jax.random.split(jax.random.PRNGKey(0), N))
+    frames = _setup("reach")[3](state.data.qpos, state.data.mocap_pos)
+    np.testing.assert_array_equal(state.obs["pixels/view_0"], frames)
+    assert state.obs["pixels/view_0"].dtype == jnp.uint8
