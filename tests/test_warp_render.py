@@ -18,7 +18,9 @@ from cmc_jax import envs, train  # noqa: E402
 pytest.importorskip("warp", reason="renderer 'warp' needs warp-lang (the ecosystem extra)")
 from cmc_jax.envs.warp_render import WarpRenderer  # noqa: E402
 
-pytestmark = pytest.mark.xdist_group("warp")  # one worker compiles Warp's kernels
+# One worker draws them all (the renderer and its compiled kernels are shared, below); not the
+# physics' "warp" group, whose kernels these tests never compile, so the two can run at once.
+pytestmark = pytest.mark.xdist_group("warp_render")
 N = 4
 
 
