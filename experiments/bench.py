@@ -749,12 +749,14 @@ def bench_stepparts(
     del state
     if whole:
         act = {**ACTING, "replay_capacity": 20000, **({"env.impl": impl} if grasp_kw else {})}
-        levers = [{}, {"cmc.plan_unroll": True}]
-        levers += [{"env.render_threads": n} for n in threads if n > 1]
-        levers += [{"cmc.plan_unroll": True, "env.render_threads": max(threads)}]
-        levers = levers if max(threads) > 1 else levers[:2]
+        # The likeliest levers first: a command cut short keeps the rows it finished.
+        levers = [{}]
         if warp:
             levers += [{"env.renderer": "warp"}, {"env.renderer": "warp", "cmc.plan_unroll": True}]
+        levers += [{"cmc.plan_unroll": True}]
+        levers += [{"env.render_threads": n} for n in threads if n > 1]
+        if max(threads) > 1:
+            levers += [{"cmc.plan_unroll": True, "env.render_threads": max(threads)}]
         for lever in levers:
             for r in bench_train([(preset, task, {**act, **lever}, steps, "pixels")], (runs_n,), 3):
                 r["part"] = "whole acting step"

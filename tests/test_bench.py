@@ -208,10 +208,11 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
     ]
     assert levers == [
         {},
+        *warp * [{"env.renderer": "warp"}, {"env.renderer": "warp", "cmc.plan_unroll": True}],
         {"cmc.plan_unroll": True},
         {"env.render_threads": 2},
         {"cmc.plan_unroll": True, "env.render_threads": 2},
-    ] + warp * [{"env.renderer": "warp"}, {"env.renderer": "warp", "cmc.plan_unroll": True}]
+    ]
     for programs, seeds_list in whole:
         ((preset, task, over, steps, obs),) = programs
         assert (preset, task, steps, obs, seeds_list) == ("ci", "reach", 2, "pixels", (2,))
