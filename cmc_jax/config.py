@@ -129,10 +129,6 @@ class EnvConfig:
             f"render_threads must be an int >= 1, got {self.render_threads!r}",
         )
         _check(
-            self.renderer in ("gl", "warp"),
-            f"unknown renderer {self.renderer!r}; choose 'gl' or 'warp'",
-        )
-        _check(
             self.renderer == "gl" or self.render_threads == 1,
             f"render_threads {self.render_threads} is the 'gl' renderer's; 'warp' takes 1",
         )
@@ -414,6 +410,7 @@ class Config:
 
 
 REWARDS = choices(EnvConfig, "reward")
+RENDERERS = choices(EnvConfig, "renderer")
 ACTORS = choices(AgentConfig, "actor")
 
 

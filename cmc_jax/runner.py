@@ -253,7 +253,7 @@ def _check_outputs_exist(loggers: Sequence[_Loggers], ckpt_dir: str | None, epis
         )
 
 
-def num_devices(seeds: int, requested: int | None, one_only: str | bool = False) -> int:
+def num_devices(seeds: int, requested: int | None, one_only: str | None = None) -> int:
     """How many local devices a run of `seeds` seeds is split over; `one_only` (what needs it):
     one device whatever the machine has, and an error for --devices above 1. (MuJoCo Warp's
     render context lives on one device, and its buffers are not safe for two devices' calls.)"""
@@ -444,7 +444,7 @@ def run(
     seeds, num_runs = tc.seeds, tc.seeds * len(variants)
     program = train.make_program(cfg if mixed else variants[0][1], mixed=mixed, worlds=num_runs)
     on_device = cfg.env.renderer == "warp" and cfg.env.obs == "pixels"
-    n_dev = num_devices(num_runs, devices, one_only=on_device and "renderer 'warp'")
+    n_dev = num_devices(num_runs, devices, one_only="renderer 'warp'" if on_device else None)
     episode_fn = runs.episode_fn(program, n_dev, tc.seed_axis)
     hp = None
     if sweep:

@@ -20,9 +20,10 @@ Sections (see BENCHMARKS.md for the latest table):
   table     the README's preset table: each preset x task x obs as one program of 20 runs (a
             setting's 4 algos x 5 seeds, the axis `auto` picks), and the hours of its protocol
             (--cells picks cells by PRESET:TASK:OBS[:IMPL] patterns)
-  stepparts the acting step of 20 authors pixel runs taken apart (physics, rendering per render
-            thread count, encoder, action choice with the planner's loops and unrolled, replay
-            write), then whole with each lever; grasp on Warp too where warp-lang imports (GPU)
+  stepparts the acting step of 20 authors pixel runs taken apart (physics, OpenGL rendering per
+            render thread count and Warp's ray tracer, encoder, action choice with the planner's
+            loops and unrolled, replay write), then whole with each lever; grasp on Warp's
+            physics too where warp-lang imports (GPU)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -955,7 +956,7 @@ def main(argv=None):
         elif section == "stepparts":  # issue 21's per-step path of one setting's 20 runs
             if gpu:
                 bench_stepparts("authors", "reach", 20, 50, (1, 2, 4, 8))
-                if importlib.util.find_spec("warp") is not None:  # grasp: Warp's step is 6x JAX's
+                if importlib.util.find_spec("warp") is not None:  # grasp on Warp's physics
                     bench_stepparts("authors", "grasp", 20, 50, (1, 4), "warp", whole=not a.quick)
             else:  # llvmpipe draws a frame in ~5 ms on the 2-core CPU: 2 tiny runs there
                 bench_stepparts("ci", "reach", 2, 5, (1, 2), whole=not a.quick)

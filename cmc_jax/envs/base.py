@@ -21,13 +21,9 @@ import jax.numpy as jnp
 import mujoco
 from flax import struct
 
-from cmc_jax.config import REWARDS
+from cmc_jax.config import RENDERERS, REWARDS
 from cmc_jax.envs.render import Renderer
 from cmc_jax.envs.warp_render import WarpRenderer
-
-RENDERERS = ("gl", "warp")
-"""s_t's renderers: OpenGL on the host (bit-identical to mujoco.Renderer) or MuJoCo Warp's ray
-tracer on the device (no host round trip; close to, not the same as, OpenGL's pixels)."""
 
 Observation = dict[str, jax.Array]
 

@@ -187,7 +187,7 @@ class GraspEnv(base.Env):
           render_quality: "fast" (no shadows) or "high" (shadow map).
           render_threads: host threads that draw a batch of worlds (same frames for any count).
           renderer: "gl" (OpenGL on the host) or "warp" (MuJoCo Warp's ray tracer on the
-            device, no host round trip; needs warp-lang), base.RENDERERS.
+            device, no host round trip; needs warp-lang): config.RENDERERS.
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
           impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,

@@ -141,7 +141,7 @@ class ReachEnv(Env):
           render_quality: "fast" (no shadows) or "high" (shadow map).
           render_threads: host threads that draw a batch of worlds (same frames for any count).
           renderer: "gl" (OpenGL on the host) or "warp" (MuJoCo Warp's ray tracer on the
-            device, no host round trip; needs warp-lang), base.RENDERERS.
+            device, no host round trip; needs warp-lang): config.RENDERERS.
           home_pose: joint angles (rad) at every reset, each within [-pi/2, pi/2].
           image_height, image_width: camera image size (the paper: 84x84).
         """
