@@ -87,13 +87,18 @@ class EnvConfig:
     """Host threads that draw a step's frames, each its own part of the worlds with its own GL
     contexts (envs/render.py); the frames are the same for every count. A frame's cost is mostly
     the host CPU's scene building and GL calls, one world after another: 20 runs' frames were
-    60% of their acting step on an H200 (BENCHMARKS.md, 2026-12-23)."""
+    60% of their acting step on an H200 (BENCHMARKS.md, 2026-12-23). On an H100 more threads are
+    slower (20 reach runs' frames: 4.9 ms a step on 1 thread, 12.0 on 2, 24.3 on 8, the same
+    run), presumably the driver serialising the threads' EGL contexts; `renderer='warp'` is the
+    lever there (0.64 ms)."""
     renderer: Literal["gl", "warp"] = "gl"
     """Who draws s_t: 'gl' (OpenGL on the host through EGL, bit-identical to mujoco.Renderer: the
     device waits for the host every step) or 'warp' (MuJoCo Warp's ray tracer on the device, no
     host round trip, one sample a pixel: hard edges, a few percent of pixels off OpenGL's;
     envs/warp_render.py). Needs warp-lang (the ecosystem extra). A run's frames, and so its
-    results, depend on it."""
+    results, depend on it. H100, 20 authors reach pixel runs: physics and frames 4.89 -> 0.64 ms
+    a step, the protocol's 10K episodes 2.67 -> 1.92 h (with the planner unrolled); the same 5
+    seeds learned alike on both for 440 episodes (BENCHMARKS.md, 2026-12-23)."""
     impl: Literal["jax", "warp"] = "jax"
     """MJX's physics backend for grasp: 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through
     XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra).
@@ -315,10 +320,13 @@ class CMCConfig:
     plan_clip: bool = True
     """Clip every plan iterate to the action box (projected gradient descent; ours). The authors'
     planner does not clip (the env's action is clipped after the noise either way)."""
-    plan_unroll: bool = False
+    plan_unroll: bool | Literal["auto"] = "auto"
     """Write the planner's H-step unrolls and K gradient steps out as straight-line code instead
-    of loops (cmc/planner.py): the same plan in fewer, larger kernels, for a GPU's launch-bound
-    acting step; compile time grows with H x K. Not yet timed on a GPU: hence off."""
+    of loops (cmc/planner.py): the same plan to float rounding in fewer, larger kernels, for a
+    GPU's launch-bound acting step; compile time grows with H x K. 'auto' (default): unrolled on
+    a GPU, loops elsewhere (planner.resolve_unroll). H100, 20 authors reach pixel runs, the same
+    run: the action choice 0.699 -> 0.271 ms a step, the whole acting step 8.26 -> 7.15 ms
+    (OpenGL frames) and 2.62 -> 1.93 ms (Warp frames) (BENCHMARKS.md, 2026-12-23)."""
     r_star: float = 1.0
     """R*: the target return of L_plan = (R* - sum_h r_hat_h)^2 (eq. 4)."""
     sigma: int = 40
@@ -364,6 +372,10 @@ class CMCConfig:
             self.lp_init < 0.0, f"lp_init l must be < 0 (Algorithm 1 line 7), got {self.lp_init}"
         )
         _check(self.model_updates_per_step >= 0, "model_updates_per_step must be >= 0")
+        _check(
+            type(self.plan_unroll) is bool or self.plan_unroll == "auto",
+            f"plan_unroll must be True, False or 'auto', got {self.plan_unroll!r}",
+        )
         _check_choices(self)
 
 

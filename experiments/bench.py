@@ -749,7 +749,9 @@ def bench_stepparts(
     row("replay add", add_steps, (jax.vmap(ring)(obs), obs), ring_slots=steps + 1)
     del state
     if whole:
-        act = {**ACTING, "replay_capacity": 20000, **({"env.impl": impl} if grasp_kw else {})}
+        # the planner's loops unless a lever unrolls them ('auto' would unroll them on a GPU)
+        act = {**ACTING, "replay_capacity": 20000, "cmc.plan_unroll": False}
+        act.update({"env.impl": impl} if grasp_kw else {})
         # The likeliest levers first: a command cut short keeps the rows it finished.
         levers = [{}]
         if warp:
@@ -762,7 +764,8 @@ def bench_stepparts(
             for r in bench_train([(preset, task, {**act, **lever}, steps, "pixels")], (runs_n,), 3):
                 r["part"] = "whole acting step"
                 r["ms_per_step"] = 1e3 * r["s_per_episode"] / steps
-                log("stepparts whole", lever or "defaults", f"{r['ms_per_step']:.3f} ms a step")
+                name = lever or "OpenGL, loops"
+                log("stepparts whole", name, f"{r['ms_per_step']:.3f} ms a step")
                 out.append(r)
     save()
     return out

@@ -202,8 +202,14 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
     drawers = [None if r is None else getattr(r, "threads", "warp") for r, _ in rollouts]
     assert drawers == [None, 2] + warp * ["warp"] and {s for _, s in rollouts} == {2}
     # the whole step, acting only (no update of any kind), once per lever, 20K-frame replays
+    # (the planner's loops pinned where no lever unrolls them: 'auto' would on a GPU)
+    assert all(type(p[0][2]["cmc.plan_unroll"]) is bool for p, _ in whole)
     levers = [
-        {k: v for k, v in p[0][2].items() if k not in (*bench.ACTING, "replay_capacity")}
+        {
+            k: v
+            for k, v in p[0][2].items()
+            if k not in (*bench.ACTING, "replay_capacity") and (k, v) != ("cmc.plan_unroll", False)
+        }
         for p, _ in whole
     ]
     assert levers == [

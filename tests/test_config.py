@@ -41,6 +41,8 @@ def test_fast_and_ci_keep_the_method():
         ("cmc", "lp_init", 0.0, "lp_init"),
         ("cmc", "r_int_forget", 0.0, "r_int_forget"),
         ("cmc", "r_int_forget", 1.5, "r_int_forget"),
+        ("cmc", "plan_unroll", 1, "plan_unroll"),  # an int is not a bool here
+        ("cmc", "plan_unroll", "gpu", "plan_unroll"),
         ("env", "task", "push", "unknown task"),
         ("env", "reward", "shaped", "unknown reward"),
         ("env", "impl", "warp", "grasp's only"),  # paper() is reach

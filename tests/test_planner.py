@@ -304,6 +304,17 @@ def test_unclipped_steps_may_leave_the_box_and_clipped_ones_stay_in_it():
     assert float(jnp.max(jnp.abs(boxed))) <= 1.0
 
 
+def test_auto_unroll_writes_the_loops_out_on_a_gpu_only():
+    # the config's default: unrolled where acting is launch-bound (a GPU), loops elsewhere
+    assert planner.resolve_unroll("auto", "gpu") is True
+    assert planner.resolve_unroll("auto", "cpu") is False
+    assert planner.resolve_unroll("auto") is (jax.default_backend() == "gpu")
+    assert [planner.resolve_unroll(u, "gpu") for u in (False, True)] == [False, True]
+    with pytest.raises(ValueError, match="unroll must be"):
+        planner.resolve_unroll("yes")
+    assert CMCConfig().plan_unroll == "auto"
+
+
 @pytest.mark.parametrize("loss", ["return", "per_step"])
 def test_unrolled_loops_give_the_same_plan(latent_model, loss):
     # unroll=True writes the H-step unrolls and the K steps out instead of lax.scan loops: the

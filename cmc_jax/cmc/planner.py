@@ -32,7 +32,8 @@ The loss is eq. 4's (R* - sum_h r_hat_h)^2 ('return') or the authors' 1/2 sum_h 
 `unroll=True` writes the H-step unrolls and the K gradient steps out as straight-line code
 instead of `lax.scan` loops: the same arithmetic in fewer, larger kernels (XLA:CPU's HLO of an
 authors reach pixel episode: 2167 -> 1476 kernels a step), for a GPU whose acting step is bound by
-kernel launches; compile time grows with H x K.
+kernel launches; compile time grows with H x K. `unroll='auto'` (the config's default) writes
+them out on a GPU only (resolve_unroll; on an H100 the 20 runs' action choice 0.70 -> 0.27 ms).
 """
 
 from __future__ import annotations
@@ -78,7 +79,7 @@ def propose(
     phi: jax.Array,
     horizon: int,
     action_scale: float = 1.0,
-    unroll: bool = False,
+    unroll: bool | str = False,
 ) -> jax.Array:
     """The actor's proposal u^(0)_{t:t+H-1} [H, action_size] in the model's units, u^(0)_h =
     s mu(phi_hat_h) (Fig. 2)."""
@@ -99,9 +100,20 @@ def _propose(model, params, actor, phi, horizon, action_scale, unroll=False):
     return a, u
 
 
-def _unroll(unroll: bool) -> int | bool:
+def resolve_unroll(unroll: bool | str, backend: str | None = None) -> bool:
+    """`unroll` with 'auto' resolved for `backend` (default: JAX's): written out on a GPU, whose
+    acting step is bound by kernel launches (BENCHMARKS.md: the H100's action choice 2.6x
+    faster), loops elsewhere (XLA:CPU gains less and compiles longer)."""
+    if unroll == "auto":
+        return (backend or jax.default_backend()) == "gpu"
+    if type(unroll) is not bool:
+        raise ValueError(f"unroll must be True, False or 'auto', got {unroll!r}")
+    return unroll
+
+
+def _unroll(unroll: bool | str) -> int | bool:
     """lax.scan's unroll argument: every step written out, or none."""
-    return True if unroll else 1
+    return True if resolve_unroll(unroll) else 1
 
 
 def plan_loss(
@@ -111,7 +123,7 @@ def plan_loss(
     actions: jax.Array,
     r_star: float | jax.Array,
     kind: str = "return",
-    unroll: bool = False,
+    unroll: bool | str = False,
 ) -> jax.Array:
     """L_plan = (R* - sum_{h=t}^{t+H-1} r_hat_h)^2 (eq. 4, 'return') or 1/2 sum_h (R* - r_hat_h)^2
     ('per_step', the authors'), with r_hat_h = R_hat(phi_hat_h, a_h) along the model's own unroll
@@ -143,7 +155,7 @@ def plan(
     action_scale: float = 1.0,
     loss: str = "return",
     clip: bool = True,
-    unroll: bool = False,
+    unroll: bool | str = False,
 ) -> tuple[jax.Array, PlanInfo]:
     """Plan from phi and return (a_t [action_size], PlanInfo): the first action of the plan
     after K = `iters` steps of eq. 5 with alpha_plan = `lr` on L_plan (`loss`: eq. 4 or the
@@ -152,7 +164,8 @@ def plan(
     `model` needs only `apply(params, phi, u) -> (phi_next_hat, r_hat)`; `actor` maps one latent
     [latent_dim] to one action [action_size] in the box. Jittable with model, actor, horizon,
     iters, action_scale, loss, clip and unroll static; lr and r_star may be traced (a per-run
-    value). `unroll`: the loops written out (module docstring), the same plan.
+    value). `unroll`: the loops written out (module docstring), the same plan; 'auto': on a GPU
+    only (resolve_unroll).
     """
     chex.assert_rank(phi, 1)
     if horizon < 1 or iters < 0:
