@@ -92,6 +92,14 @@
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
+#   experiments/gpu_session.sh rendab OUT [SECONDS]   the same 5 seeds of authors reach pixels
+#     (dense, CACLA+CMC, 20K-frame replays) on OpenGL frames, then on Warp's (env.renderer), one
+#     after another for SECONDS each -> rend.tgz (after the `warppart` commands, which install
+#     Warp); on the CPU then `python -m experiments.plot` of the two runs
+#   experiments/gpu_session.sh levers OUT [SECONDS]   the preset table's cells with issue 21's
+#     per-step levers (env.renderer warp, cmc.plan_unroll) against the same cells without them,
+#     the GPU defaults otherwise: authors reach and grasp pixels (grasp on Warp physics), fast
+#     reach pixels, and a 5-seed fast reach pixel episode -> levers.json (after `warppart`)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -312,6 +320,44 @@ bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning cu
     tail -n 1 runs/bf16/$dt/metrics.csv | cut -c1-80; done
   tar czf "$out/bf16.tgz" -C runs bf16
 }
+rendab() {  # $1: seconds each; does a run learn alike on Warp's frames as on OpenGL's?
+  card; need_cli || return 1; install_warp || return 1
+  for r in gl warp; do
+    timeout -k 10 $(($1 + 25)) python -m experiments.run --preset authors --task reach \
+      --obs pixels --reward dense --algo cacla+cmc --seeds 5 --episodes 3000 \
+      --config.env.renderer $r --config.agent.replay-capacity 20000 --time-limit "$1" \
+      --no-checkpoint --no-progress --out runs/rend/$r --overwrite 2>&1 | quiet | tail -n 2
+    echo "== $r: $(($(wc -l <runs/rend/$r/metrics.csv) - 1)) rows"
+  done
+  tar czf "$out/rend.tgz" runs/rend
+}
+levers() {  # $1: seconds; each cell with the levers, then without (2026-12-23's rows; the
+  # planner's loops pinned: 'auto' has unrolled them on a GPU since)
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info())
+bench.set_limits()
+on = {'env.renderer': 'warp', 'cmc.plan_unroll': True}
+off = {'cmc.plan_unroll': False}
+big, wp = {'replay_capacity': 25000}, {'env.impl': 'warp'}
+cells = [('authors', 'reach', 'pixels', 50, 2, {**big, **on}),
+         ('authors', 'reach', 'pixels', 50, 2, {**big, **off}),
+         ('authors', 'grasp', 'pixels', 50, 2, {**big, **wp, **on}),
+         ('fast', 'reach', 'pixels', 10, 1, on),
+         ('fast', 'reach', 'pixels', 10, 1, off),
+         ('authors', 'grasp', 'pixels', 50, 2, {**big, **wp, **off})]
+for c in cells:
+    for r in bench.bench_table([c]):
+        print('levers', c[0], c[1], c[5], round(r['s_per_episode'], 3), 's an episode of', c[3],
+              round(r['protocol_hours'], 2), 'h', r['seed_axis'], flush=True)
+for lever in (on, off):
+    row = ('fast', 'reach', {**bench.AUTO_CONVS, **lever}, 10, 'pixels')
+    for r in bench.bench_train([row], (5,), 1, ('auto',), 'auto'):
+        print('levers fast 5 seeds', lever, round(r['s_per_episode'], 3), 's an episode of 10',
+              r['seed_axis'], flush=True)
+" "$out/levers.json" 2>&1 | grep -E '^(levers|Traceback|[A-Za-z]*Error)' | tail -12
+}
 determinism() {  # $1: seconds for all: is the same run the same run twice on the card, and what
   # do XLA's deterministic ops cost? experiments/determinism.py (4 copies x 5 seeds in one
   # program, 20 episodes) on authors reach and paper grasp (JAX physics; Warp too where the
@@ -455,6 +501,8 @@ paperstep) paperstep "${3:-440}" ;;
 step20) step20 "${3:-400}" ;;
 bf16) bf16 "${3:-520}" ;;
 determinism) determinism "${3:-400}" ;;
+rendab) rendab "${3:-250}" ;;
+levers) levers "${3:-500}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
