@@ -25,6 +25,7 @@ from tqdm.auto import tqdm
 
 from cmc_jax import networks, runs, train
 from cmc_jax.checkpoint import Checkpointer
+from cmc_jax.cmc import planner
 from cmc_jax.config import (
     AgentConfig,
     CMCConfig,
@@ -117,10 +118,20 @@ def config_diff(saved: Any, given: Any, prefix: str = "") -> list[tuple[str, Any
     return [] if saved == given else [(prefix.rstrip("."), saved, given)]
 
 
+def _auto_means_saved(field: str, saved: Any, given: Any) -> bool:
+    """A run saved with a bool plan_unroll (before 'auto' was the default) and resumed with
+    'auto', which resolves to that bool here: the same program, so the same run."""
+    return field == "cmc.plan_unroll" and given == "auto" and planner.resolve_unroll(given) == saved
+
+
 def check_resume(saved: Config, given: Config, cfg_path: str) -> None:
     """Refuse a resume that would change the run: outside RESUMABLE_FIELDS, `given` must be the
     config the run started with (the one in cfg_path)."""
-    changed = [d for d in config_diff(saved, given) if d[0] not in RESUMABLE_FIELDS]
+    changed = [
+        d
+        for d in config_diff(saved, given)
+        if d[0] not in RESUMABLE_FIELDS and not _auto_means_saved(*d)
+    ]
     if changed:
         what = "; ".join(f"{f} is {a!r} in {cfg_path} but {b!r} was given" for f, a, b in changed)
         flags = "the flag" if len(changed) == 1 else "the flags"

@@ -21,6 +21,7 @@ import pytest
 from cmc_jax import config as C
 from cmc_jax import runner, runs, train
 from cmc_jax.checkpoint import Checkpointer
+from cmc_jax.cmc import planner
 from experiments import run
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -205,6 +206,18 @@ def test_algo_all_resumes_the_sweep_from_its_own_config(tmp_path):
     given = run.resume_config(argv, run.parse(argv))
     with pytest.raises(runner.RunError, match="train.seeds is 2 .* but 3 was given"):
         runner.check_resume(saved, given, "config.json")
+
+
+def test_a_run_saved_before_plan_unroll_auto_resumes_where_auto_means_its_value():
+    # Studies and reproductions rebuild their config from the preset: 'auto' today, where the
+    # runs they resume saved False. On this CPU 'auto' is the loops (False): the same program.
+    given = C.ci()
+    here = planner.resolve_unroll("auto")
+    runner.check_resume(C.replace(given, cmc={"plan_unroll": here}), given, "config.json")
+    with pytest.raises(runner.RunError, match=r"cmc\.plan_unroll is .* but 'auto' was given"):
+        runner.check_resume(C.replace(given, cmc={"plan_unroll": not here}), given, "config.json")
+    with pytest.raises(runner.RunError, match=r"cmc\.plan_unroll is 'auto' .* but False"):
+        runner.check_resume(given, C.replace(given, cmc={"plan_unroll": False}), "config.json")
 
 
 @dataclasses.dataclass(frozen=True)
