@@ -87,7 +87,8 @@
 #     updates set to 0) of 1 and 20 authors pixel runs under vmap, reach and grasp, grasp on Warp
 #     too once `physics` has installed it -> step20.json; `physics_step20 OUT P_S S_S` runs both
 #   experiments/gpu_session.sh xlaflags OUT [SECONDS]   XLA's command buffers default / off / with
-#     loops and conds, a process each: one authors pixel episode and the fast bf16 update ->
+#     loops and conds, a process each: one authors pixel episode, the fast bf16 update and (with
+#     Warp installed) the 20-run acting step on Warp's frames ->
 #     xlaflags_{1,2,3}.json (bench.RESULT, xla_flags named in each)
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
@@ -399,8 +400,17 @@ LOOPS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,W
 xlaflags() {  # $1: seconds for all; issue 21's XLA flags: default, command buffers off, and
   # command buffers that also capture loops and conds; rows: a step of 40 paper state runs (the
   # sensitivity study's program: 25 updates a step, vmap), one authors reach pixel run's episode
-  # (latency-bound acting) and the fast bf16 update -> xlaflags_{1,2,3}.json
+  # (latency-bound acting), the fast bf16 update, and (after the `warppart` commands) the
+  # acting step of 20 authors reach pixel runs on Warp's frames, the fastest one timed (1.93 ms,
+  # H100 2026-12-23), whose loop and FFI call may cut the command buffers -> xlaflags_{1,2,3}.json
+  [ ! -d runs/warp_parts ] || install_warp
   with_flags "$1" xlaflags "
+import importlib.util
+if importlib.util.find_spec('warp'):  # (no 'warp' in what it prints: quiet drops such lines)
+    row = ('authors', 'reach', {**bench.ACTING, 'replay_capacity': 20000, 'env.renderer': 'warp'}, 50, 'pixels')
+    for r in bench.bench_train([row], (20,), 3):
+        print('episode of 20 runs acting, device frames: step ms', round(1e3 * r['s_per_episode'] / 50, 3),
+              'kernels', r['kernels'], round(r['x_floor'], 2), flush=True)
 for r in bench.bench_train([('paper', 'reach', {}, 10, 'state')], (40,), 3, ('vmap',)):
     print('paper state 40 runs step ms', round(1e3 * r['s_per_episode'] / 10, 3), 'kernels', r['kernels'])
 for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50, 'pixels')], (1,), 3, ('map',), 'map'):
