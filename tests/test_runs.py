@@ -59,8 +59,11 @@ def test_warp_grasp_runs_under_vmap_give_the_rows_of_lax_map(tmp_path):
     pytest.importorskip("warp", reason="impl='warp' needs warp-lang (the ecosystem extra)")
     rows = {}
     for axis in ("vmap", "map"):
+        # 6 steps, learning from the 4th: Warp's CPU kernels take ~0.4 s a step
         cfg = C.replace(
-            _cfg(episodes=1, task="grasp", obs="state", impl="warp"), train={"seed_axis": axis}
+            _cfg(episodes=1, task="grasp", obs="state", impl="warp", episode_length=6),
+            agent={"warmup_steps": 4},
+            train={"seed_axis": axis},
         )
         runner.run(cfg, str(tmp_path / axis), progress=False, plot=False, checkpoint=False)
         rows[axis] = _rows(str(tmp_path / axis))

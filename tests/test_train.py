@@ -281,12 +281,13 @@ def test_authors_schedule_learns_once_per_episode_from_the_first_one_on():
 PRESET_CASES = [
     ("authors", "reach", "pixels"),
     ("authors", "grasp", "pixels"),
-    ("authors", "grasp", "state"),
     ("paper", "grasp", "state"),
 ]
 """Reach from state vectors is no case here: paper's is ci's own (ci = tiny(paper()); state
 ignores the decoder), which most tests of the suite run, and the authors' is the runner's
-program in test_sensitivity and the phase tests' above."""
+program in test_sensitivity and the phase tests' above. Nor is authors grasp state: each of its
+pairs is a case (authors + grasp here in pixels, grasp + state in paper's, authors + state in
+test_sensitivity), and its grasp compile was ~24 s of the suite's 2-core budget."""
 
 
 @pytest.mark.parametrize(("preset", "task", "obs"), PRESET_CASES)
