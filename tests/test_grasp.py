@@ -19,6 +19,9 @@ import pytest  # noqa: E402
 from cmc_jax import envs  # noqa: E402
 from cmc_jax.envs import grasp  # noqa: E402
 
+# The tests of the two shared programs run on one xdist worker, which compiles each once (spread
+# over both workers, each compiled them: ~25 s more of the 2-core suite).
+SHARED = pytest.mark.xdist_group("grasp_jax")
 B = 32
 B_SPARSE = 8
 MAX_STEP = math.radians(20.0)
@@ -103,6 +106,7 @@ def test_registry_and_sizes():
         grasp.GraspEnv(reward="shaped", pixels=False)
 
 
+@SHARED
 def test_pixels_under_jit_vmap(dense):
     state = dense.reset(_keys(B))
     assert dense.env.observation_size == {"pixels/view_0": (32, 64, 3), "state": (13,)}
@@ -121,6 +125,7 @@ def test_pixels_under_jit_vmap(dense):
 # -- solvability and failure -------------------------------------------------------------------
 
 
+@SHARED
 def test_scripted_grasp_succeeds(dense):
     state = dense.reset(_keys(B, seed=1))
     out, _ = rollout(dense, state, lambda s: dense.env.scripted_action(s.obs["state"]), steps=8)
@@ -133,6 +138,7 @@ def test_scripted_grasp_succeeds(dense):
     assert (out["distance"][success] < grasp.SUCCESS_DISTANCE).all()
 
 
+@SHARED
 def test_sweep_through_glass_topples_it(sparse):
     state = sparse.reset(_keys(B_SPARSE, seed=2))
     assert set(state.obs) == {"state"}
@@ -171,6 +177,7 @@ def _constructed(c, n):
     return c.step(state, jnp.asarray(action)), group, far
 
 
+@SHARED
 def test_dense_reward_cases(dense):
     state, group, far = _constructed(dense, B)
     r, done, trunc = (np.asarray(x) for x in (state.reward, state.done, state.info["truncation"]))
@@ -194,6 +201,7 @@ def test_dense_reward_cases(dense):
     np.testing.assert_array_equal(np.asarray(state.metrics["success"]), 0.0)
 
 
+@SHARED
 def test_sparse_reward_cases(sparse):
     state, group, _ = _constructed(sparse, B_SPARSE)
     r = np.asarray(state.reward)
@@ -202,6 +210,7 @@ def test_sparse_reward_cases(sparse):
     assert (np.asarray(state.metrics["reward/dense"])[group >= 2] < -0.1).all()
 
 
+@SHARED
 def test_shoulder_target_is_clipped_to_range(sparse):
     state = sparse.reset(_keys(B_SPARSE, seed=4))
     near_limit = math.radians(95.0)
@@ -217,6 +226,7 @@ def test_shoulder_target_is_clipped_to_range(sparse):
 # -- purity ------------------------------------------------------------------------------------
 
 
+@SHARED
 def test_determinism(dense):
     a, b = dense.reset(_keys(B, seed=5)), dense.reset(_keys(B, seed=5))
     jax.tree.map(np.testing.assert_array_equal, a, b)
@@ -229,6 +239,7 @@ def test_determinism(dense):
     np.testing.assert_array_equal(s1.reward, s2.reward)
 
 
+@SHARED
 def test_no_retracing(dense):
     state = dense.reset(_keys(B, seed=7))
     action = jnp.zeros((B, 2))

@@ -18,6 +18,8 @@ import pytest  # noqa: E402
 from cmc_jax import envs  # noqa: E402
 from cmc_jax.envs import base, reach  # noqa: E402
 
+# One xdist worker for the module, so that each fixture's program compiles once, not once a worker.
+pytestmark = pytest.mark.xdist_group("reach_env")
 T = 4
 
 
