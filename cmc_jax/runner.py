@@ -437,6 +437,9 @@ def run(
     convs = _convs(cfg, device.platform)  # 'auto' resolved here: what this run computes with
     if convs:
         info["convs"] = dict(zip(("compute_dtype", "conv_pack"), convs, strict=True))
+    # what 'auto' resolved to (no resume check: the plan differs from the loops' only at float
+    # rounding, as a CPU's arithmetic differs from a GPU's; the convs' 'auto' changes the network)
+    info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
     dirs = []
     for name, vcfg in variants:
         vdir = os.path.join(out, name) if name else out

@@ -347,9 +347,12 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
     for ra, rb in zip(a, b, strict=True):
         ra.pop("wall_s"), rb.pop("wall_s")
         assert ra == rb
-    # run_info.json names the convs the run computed with ('auto' resolved on this CPU)
+    # run_info.json names the convs and planner the run computed with ('auto' resolved on this
+    # CPU: fp32 unpacked convs, the planner's loops)
     with open(os.path.join(split, "run_info.json")) as f:
-        assert json.load(f)["convs"] == {"compute_dtype": "float32", "conv_pack": 1}
+        info = json.load(f)
+    assert info["convs"] == {"compute_dtype": "float32", "conv_pack": 1}
+    assert info["plan_unroll"] is False
 
 
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):
