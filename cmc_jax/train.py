@@ -391,14 +391,25 @@ class Program:
             def batch(s):
                 return replay.gather(state.replay, s)
 
+        # On one minibatch (the authors') what the phase's steps read of it is the same at each
+        # step unless a step moves it: y while the targets wait for the phase's end; phi_s, phi_s'
+        # (and y) at the encoder the critic steps left, in the actor-only steps (they move
+        # theta^mu alone) and the model's steps. Each is computed once here instead of one or two
+        # encoder passes a step (XLA:GPU does not hoist them out of the scans; an authors reach
+        # pixel phase of 20 runs on an H100: 608 -> 308 ms, BENCHMARKS.md).
+        y = inputs = None
+        if a.reuse_minibatch and a.target_update == "per_phase":
+            y = self.agent.critic_target(state.agent, one)
         ac_update = self.agent.update if joint else self.agent.update_critic
         agent_state, ac_metrics = jax.lax.scan(
-            lambda s, x: ac_update(s, batch(x[1]), _update_key(x[0])), state.agent, steps["ac"]
+            lambda s, x: ac_update(s, batch(x[1]), _update_key(x[0]), y), state.agent, steps["ac"]
         )
         losses = _means(ac_metrics, self.agent_metric_names)
+        if a.reuse_minibatch and not joint:
+            inputs = self.agent.actor_inputs(agent_state, one, None, y)
         if not joint:
             agent_state, actor_metrics = jax.lax.scan(
-                lambda s, x: self.agent.update_actor(s, batch(x[1]), _update_key(x[0])),
+                lambda s, x: self.agent.update_actor(s, batch(x[1]), _update_key(x[0]), inputs),
                 agent_state,
                 steps["actor"],
             )
@@ -410,11 +421,21 @@ class Program:
             update_model = model.make_model_update(self.latent_model, c)
             scale = self.action_scale
 
+            def latents(
+                b, phi=None
+            ):  # the current encoder's, stopped (DESIGN: stored phi go stale)
+                if phi is None:
+                    phi = self.agent.encode(agent_state.params, b.obs)
+                phi_next = self.agent.encode(agent_state.params, b.next_obs)
+                return jax.lax.stop_gradient(phi), jax.lax.stop_gradient(phi_next)
+
+            fixed = None
+            if a.reuse_minibatch:  # with the actor steps' phi_s where they have it (same encoder)
+                fixed = latents(one, None if inputs is None else inputs.phi)
+
             def model_step(model_state, x):
                 b = batch(x[1])
-                # Latents from the current encoder, gradients stopped (DESIGN: stored phi go stale).
-                phi = jax.lax.stop_gradient(self.agent.encode(agent_state.params, b.obs))
-                phi_next = jax.lax.stop_gradient(self.agent.encode(agent_state.params, b.next_obs))
+                phi, phi_next = fixed if fixed is not None else latents(b)
                 return update_model(model_state, phi, scale * b.action, phi_next, b.reward_ext)
 
             model_state, model_losses = jax.lax.scan(model_step, state.model, steps["model"])

@@ -167,6 +167,27 @@ def test_critic_only_and_actor_only_steps_touch_only_their_parameters():
     assert tree_equal(after_actor.critic_opt_state, state.critic_opt_state)
 
 
+@pytest.mark.parametrize(
+    ("actor", "over"),
+    [("cacla", {"cacla_advantage": "td_error"}), ("cacla", {}), ("ddpg", {})],
+)
+def test_what_a_phase_computes_once_is_what_each_step_computes(actor, over):
+    """update(_critic)'s y = critic_target and update_actor's inputs = actor_inputs (the trainer
+    computes them once a phase on one minibatch) give the steps' own results; and a given y is
+    the one used (a wrong one changes the critic's loss)."""
+    agent, _ = agent_for(actor, **over)
+    state, b = state_with_distinct_targets(agent), synthetic_batch()
+    y = agent.critic_target(state, b)
+    for update in (agent.update, agent.update_critic):
+        assert tree_equal(update(state, b, KEY, y), update(state, b, KEY))
+    wrong = update(state, b, KEY, y + 1.0)[1]["critic_loss"]
+    assert abs(float(wrong) - float(update(state, b, KEY)[1]["critic_loss"])) > 0.5
+    inputs = agent.actor_inputs(state, b)
+    assert (inputs.y is not None) == (over.get("cacla_advantage") == "td_error")
+    assert (inputs.phi_next is not None) == (actor == "cacla" and not over)
+    assert tree_equal(agent.update_actor(state, b, KEY, inputs), agent.update_actor(state, b, KEY))
+
+
 def test_cacla_td_error_advantage_over_positives_by_hand():
     """The authors' CACLA: A_hat = y - Q(s, a) (target nets' y, the stored action), the loss
     averaged over the positive samples only."""

@@ -230,10 +230,13 @@ def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     assert max(diffs) > 1e-7
 
 
-def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_targets():
+@pytest.mark.parametrize("targets", ["per_phase", "per_gradient_step"])
+def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_targets(targets):
     """The authors' phase by hand: ONE minibatch; U critic steps, A actor steps, model steps on
-    it; one target update."""
-    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"})
+    it; one target update. Each step by hand computes everything it reads, so the trainer's
+    once-a-phase y and latents must equal them; with targets moving at every critic step, y
+    does change between the steps (computed once, it would be wrong)."""
+    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"}, agent={"target_update": targets})
     a = cfg.agent
     prog, state = _state_after_one_episode(cfg)
     key = jax.random.PRNGKey(3)
@@ -247,7 +250,8 @@ def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_ta
         s, m_c = agent.update_critic(s, batch, key)
     for _ in range(a.actor_updates):
         s, m_a = agent.update_actor(s, batch, key)
-    s = agent.update_targets(s, a.tau)
+    if targets == "per_phase":
+        s = agent.update_targets(s, a.tau)
     _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
     assert int(new.agent.steps) == int(state.agent.steps) + a.updates_per_step
     # The model's steps: latents of the same minibatch from the encoder the critic steps left.

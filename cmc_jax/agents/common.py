@@ -109,9 +109,15 @@ class Agent:
         (Algorithm 1 line 19; `gaussian_explore` by default)
     q(params, phi [B, L], a [B, A]) -> Q(phi, a) [B]
     decode(params, phi [B, L]) -> g(phi) [B, *obs_shape] (pixels only)
-    update(state, batch: Transition, key) -> (state, {"critic_loss", "actor_loss", "rec_loss"})
-    update_critic(state, batch, key) -> (state, {"critic_loss", "rec_loss"})
-    update_actor(state, batch, key) -> (state, {"actor_loss"})
+    update(state, batch: Transition, key[, y]) -> (state, {"critic_loss", "actor_loss",
+        "rec_loss"}), on the critic's target y where given
+    update_critic(state, batch, key[, y]) -> (state, {"critic_loss", "rec_loss"})
+    update_actor(state, batch, key[, inputs]) -> (state, {"actor_loss"}), on `inputs` where
+        given (a phase's actor-only steps on one minibatch compute them once)
+    actor_inputs(state, batch[, phi, y]) -> ActorBatch, what the actor's rule reads of a minibatch
+    critic_target(state, batch) -> y, the critic's target at state's target networks
+    (The optional arguments let a phase of steps on one minibatch compute what does not change
+    between its steps once: XLA:GPU does not hoist them out of the steps' loop, BENCHMARKS.md.)
     update_targets(state[, tau]) -> state, theta' <- tau theta + (1 - tau) theta' (tau:
         the state's own by default)
 
@@ -128,13 +134,11 @@ class Agent:
     explore: Callable[[Params, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
     q: Callable[[Params, jax.Array, jax.Array], jax.Array]
     decode: Callable[[Params, jax.Array], jax.Array]
-    update: Callable[[AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]]
-    update_critic: Callable[
-        [AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]
-    ]
-    update_actor: Callable[
-        [AgentState, Transition, jax.Array], tuple[AgentState, dict[str, jax.Array]]
-    ]
+    update: Callable[..., tuple[AgentState, dict[str, jax.Array]]]
+    update_critic: Callable[..., tuple[AgentState, dict[str, jax.Array]]]
+    update_actor: Callable[..., tuple[AgentState, dict[str, jax.Array]]]
+    actor_inputs: Callable[..., ActorBatch]
+    critic_target: Callable[[AgentState, Transition], jax.Array]
     update_targets: Callable[..., AgentState]
 
 
@@ -262,11 +266,13 @@ def build_agent(
         )
 
     def combined_loss(
-        learner: Params, target: Params, batch: Transition
+        learner: Params, target: Params, batch: Transition, y: jax.Array | None = None
     ) -> tuple[jax.Array, dict[str, jax.Array]]:
-        """L_combined (eq. 9) and its parts; also returns phi_s and y for the actor step."""
+        """L_combined (eq. 9) and its parts; also returns phi_s and y for the actor step. `y`,
+        the critic's target, is computed from `target` unless given."""
         phi = encode(learner, batch.obs)
-        y = td_target_of(target, batch)
+        if y is None:
+            y = td_target_of(target, batch)
         l_critic = critic_loss(q(learner, phi, batch.action), y)
         if nets.decoder is None:
             l_rec = jnp.zeros((), jnp.float32)
@@ -275,15 +281,25 @@ def build_agent(
         total = cfg.lambda_rec * l_rec + cfg.lambda_critic * l_critic
         return total, {"critic_loss": l_critic, "rec_loss": l_rec, "phi": phi, "y": y}
 
-    def critic_grads(state: AgentState, batch: Transition):
+    def critic_grads(state: AgentState, batch: Transition, y: jax.Array | None = None):
         chex.assert_rank([batch.reward, batch.discount, batch.action], [1, 1, 2])
         (_, aux), grads = jax.value_and_grad(combined_loss, has_aux=True)(
-            _learner(state.params), state.target_params, batch
+            _learner(state.params), state.target_params, batch, y
         )
         return grads, aux
 
-    def actor_grads(state: AgentState, batch: Transition, phi=None, y=None):
-        """theta^mu's loss and gradient at state.params; phi_s and y are reused when given."""
+    def critic_target(state: AgentState, batch: Transition) -> jax.Array:
+        """y = r + gamma d Q'(s', mu'(s')) at state's target networks (the same at every step of
+        a phase on one minibatch whose targets move after it, so the trainer computes it once)."""
+        return td_target_of(state.target_params, batch)
+
+    def actor_inputs(
+        state: AgentState, batch: Transition, phi: jax.Array | None = None, y=None
+    ) -> ActorBatch:
+        """What the actor's rule reads of `batch` at state's params (phi_s and y reused when
+        given), all stopped. The same at every actor-only step of a phase on one minibatch (the
+        steps move theta^mu only), so the trainer computes it once there (`update_actor`'s
+        `inputs`)."""
         params = state.params
         if phi is None:
             phi = encode(params, batch.obs)
@@ -292,7 +308,7 @@ def build_agent(
         phi_next = None
         if rule.needs_next_latent:
             phi_next = jax.lax.stop_gradient(encode(params, batch.next_obs))
-        actor_batch = ActorBatch(
+        return ActorBatch(
             phi=jax.lax.stop_gradient(phi),
             action=batch.action,
             reward=batch.reward,
@@ -301,7 +317,11 @@ def build_agent(
             y=None if y is None else jax.lax.stop_gradient(y),
             rule=state.actor_rule,
         )
-        return jax.value_and_grad(rule.loss)(params.actor, params.critic, actor_batch)
+
+    def actor_grads(state: AgentState, inputs: ActorBatch):
+        """theta^mu's loss and gradient at state.params."""
+        params = state.params
+        return jax.value_and_grad(rule.loss)(params.actor, params.critic, inputs)
 
     def apply_critic(state: AgentState, grads) -> AgentState:
         learner = _learner(state.params)
@@ -328,29 +348,37 @@ def build_agent(
 
     # The updates' keys are unused: these losses are deterministic given the minibatch.
     def update(
-        state: AgentState, batch: Transition, key: jax.Array
+        state: AgentState, batch: Transition, key: jax.Array, y: jax.Array | None = None
     ) -> tuple[AgentState, dict[str, jax.Array]]:
-        """One step of L_combined and the actor's rule, both at the step's starting params."""
+        """One step of L_combined and the actor's rule, both at the step's starting params (on
+        the critic's target `y` where the caller has it: critic_target(state, batch))."""
         del key
-        c_grads, aux = critic_grads(state, batch)
-        actor_loss, a_grads = actor_grads(state, batch, aux["phi"], aux["y"])
+        c_grads, aux = critic_grads(state, batch, y)
+        actor_loss, a_grads = actor_grads(state, actor_inputs(state, batch, aux["phi"], aux["y"]))
         new_state = finish(apply_actor(apply_critic(state, c_grads), a_grads))
         metrics = collections.OrderedDict(
             critic_loss=aux["critic_loss"], actor_loss=actor_loss, rec_loss=aux["rec_loss"]
         )
         return new_state, metrics
 
-    def update_critic(state: AgentState, batch: Transition, key: jax.Array):
-        """One step of L_combined alone (critic and autoencoder)."""
+    def update_critic(
+        state: AgentState, batch: Transition, key: jax.Array, y: jax.Array | None = None
+    ):
+        """One step of L_combined alone (critic and autoencoder), on `y` where given."""
         del key
-        c_grads, aux = critic_grads(state, batch)
+        c_grads, aux = critic_grads(state, batch, y)
         new_state = finish(apply_critic(state, c_grads))
         return new_state, {"critic_loss": aux["critic_loss"], "rec_loss": aux["rec_loss"]}
 
-    def update_actor(state: AgentState, batch: Transition, key: jax.Array):
-        """One step of the actor's rule alone (phi_s from the current encoder, stopped)."""
+    def update_actor(
+        state: AgentState, batch: Transition, key: jax.Array, inputs: ActorBatch | None = None
+    ):
+        """One step of the actor's rule alone (phi_s from the current encoder, stopped), on
+        `inputs` = actor_inputs(state, batch) where the caller has them."""
         del key
-        actor_loss, a_grads = actor_grads(state, batch)
+        if inputs is None:
+            inputs = actor_inputs(state, batch)
+        actor_loss, a_grads = actor_grads(state, inputs)
         return apply_actor(state, a_grads), {"actor_loss": actor_loss}
 
     return Agent(
@@ -364,5 +392,7 @@ def build_agent(
         update=jax.jit(update),
         update_critic=jax.jit(update_critic),
         update_actor=jax.jit(update_actor),
+        actor_inputs=jax.jit(actor_inputs),
+        critic_target=jax.jit(critic_target),
         update_targets=jax.jit(update_targets),
     )
