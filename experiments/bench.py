@@ -24,6 +24,9 @@ Sections (see BENCHMARKS.md for the latest table):
             render thread count and Warp's ray tracer, encoder, action choice with the planner's
             loops and unrolled, replay write), then whole with each lever; grasp on Warp's
             physics too where warp-lang imports (GPU)
+  phaseparts the authors' learning phase taken apart (critic, actor-only and model steps on one
+            minibatch; one run's phase and 20 runs' one after another), each against the phase
+            that encoded the minibatch again at every actor and model step
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -771,6 +774,155 @@ def bench_stepparts(
     return out
 
 
+def _repeat(fn: Callable, carry, n: int):
+    """carry after n calls of fn(carry) in a lax.scan (a phase's steps, as the trainer runs)."""
+    return jax.lax.scan(lambda c, _: (fn(c), None), carry, None, length=n)[0]
+
+
+def _phase_latents_each_step(program: train.Program) -> Callable:
+    """The authors' learning phase as it ran before 2026-12-23 (the baseline of bench_phaseparts'
+    A/B): each step encodes the phase's one minibatch again (the critic steps' y, the actor-only
+    and model steps' 2 encoder passes) instead of reading what was computed once. The same
+    phase otherwise (tests/test_train.py checks the trainer's against a by-hand phase)."""
+    agent, cfg = program.agent, program.cfg
+    a, c = cfg.agent, cfg.cmc
+    update_model = latent_model.make_model_update(program.latent_model, c)
+
+    def phase(state, key):
+        batch = replay.sample(state.replay, jax.random.split(key, 4)[3], a.batch_size)
+
+        s = _repeat(
+            lambda s: agent.update_critic(s, batch, key)[0], state.agent, a.updates_per_step
+        )
+        s = _repeat(lambda s: agent.update_actor(s, batch, key)[0], s, a.actor_updates)
+        s = agent.update_targets(s)
+
+        def model_step(m):
+            phi = agent.encode(s.params, batch.obs)
+            phi_next = agent.encode(s.params, batch.next_obs)
+            return update_model(
+                m, phi, program.action_scale * batch.action, phi_next, batch.reward_ext
+            )[0]
+
+        return s, _repeat(model_step, state.model, c.model_updates_per_step)
+
+    return phase
+
+
+def bench_phaseparts(
+    preset: str = "authors",
+    task: str = "reach",
+    runs_n: int = 20,
+    batch_size: int | None = None,
+    parts: bool = True,
+) -> list[dict]:
+    """The learning phase of the `authors` reading (learn_every='episode': one minibatch, critic
+    steps, actor-only steps, model steps, targets) taken apart, with the runner's conv defaults
+    (AUTO_CONVS) and the preset's one algo (CACLA+CMC): one run's phase, its three scans alone,
+    and the phases of `runs_n` runs one after another (lax.map, as seed_axis 'split' runs them),
+    each against the phase that encoded the minibatch again at every actor and model step
+    (_phase_latents_each_step). ms a phase (of one run, or of all runs), with floors.
+    `batch_size`: the preset's unless given (the CPU's rows: a smaller one); `parts` False: the
+    `runs_n` rows only."""
+    over = {**AUTO_CONVS, "replay_capacity": 2000}
+    over.update({} if batch_size is None else {"batch_size": batch_size})
+    cfg = train_row_config(preset, task, over, 50, "pixels")
+    if (
+        cfg.agent.learn_every != "episode"
+        or not cfg.agent.reuse_minibatch
+        or cfg.agent.actor_updates is None
+    ):
+        raise ValueError(
+            f"{preset!r}: the phase of one minibatch and actor-only steps is the authors' reading"
+        )
+    program = train.make_program(cfg)
+    state = jax.jit(program.act_episode)(program.init(jax.random.PRNGKey(0)))[0]  # 50 transitions
+    agent, a, c = program.agent, cfg.agent, cfg.cmc
+    dtype, pack = networks.conv_settings(a, program.obs_spec.shape[-3:-1])
+    key = jax.random.PRNGKey(1)
+    batch = replay.sample(state.replay, key, a.batch_size)
+    update_model = latent_model.make_model_update(program.latent_model, c)
+    out = []
+
+    def row(part, fn, args, runs=1):
+        comp, t, compiled = timed(fn, *args, repeats=5)
+        r = {
+            "preset": preset,
+            "task": task,
+            "runs": runs,
+            "part": part,
+            "compute_dtype": dtype,
+            "conv_pack": pack,
+            "batch_size": a.batch_size,
+            "ms_per_phase": 1e3 * t,
+            "compile_s": comp,
+            **floors.row_floor(compiled, fn, args, t, LIMITS, dtype),
+        }
+        log("phaseparts", part, f"{r['ms_per_phase']:.3f} ms a phase of {runs} run(s)")
+        out.append(record("phaseparts", r))
+        return r
+
+    def new_phase(st, k):
+        return program.learn_phase(st, k)[:2]
+
+    old_phase = _phase_latents_each_step(program)
+    if parts:  # the minibatch is an argument (a closed-over one is a constant XLA may fold)
+        row("phase", new_phase, (state, key))
+        row("phase, latents each step (before)", old_phase, (state, key))
+
+        def critic_steps(s, b, each=False):
+            y = None if each else agent.critic_target(s, b)
+            return _repeat(lambda x: agent.update_critic(x, b, key, y)[0], s, a.updates_per_step)
+
+        after = jax.jit(critic_steps)(state.agent, batch)
+
+        def actor_steps(s, b, each):
+            inputs = None if each else agent.actor_inputs(s, b)
+            return _repeat(lambda x: agent.update_actor(x, b, key, inputs)[0], s, a.actor_updates)
+
+        def model_steps(m, params, b, each):
+            def latents():
+                return agent.encode(params, b.obs), agent.encode(params, b.next_obs)
+
+            fixed = None if each else latents()
+
+            def step(m):
+                phi, phi_next = latents() if each else fixed
+                action = program.action_scale * b.action
+                return update_model(m, phi, action, phi_next, b.reward_ext)[0]
+
+            return _repeat(step, m, c.model_updates_per_step)
+
+        for each, what in ((False, ""), (True, ", latents each step (before)")):
+            row(
+                f"{a.updates_per_step} critic steps{what}",
+                lambda s, b, each=each: critic_steps(s, b, each),
+                (state.agent, batch),
+            )
+            row(
+                f"{a.actor_updates} actor steps{what}",
+                lambda s, b, each=each: actor_steps(s, b, each),
+                (after, batch),
+            )
+            row(
+                f"{c.model_updates_per_step} model steps{what}",
+                lambda m, p, b, each=each: model_steps(m, p, b, each),
+                (state.model, after.params, batch),
+            )
+    if runs_n > 1:
+        many = jax.tree.map(lambda x: jnp.broadcast_to(x, (runs_n, *x.shape)), state)
+        keys = jax.random.split(key, runs_n)
+        for name, fn in (("phase", new_phase), ("phase, latents each step (before)", old_phase)):
+            row(
+                name,
+                lambda st, ks, fn=fn: jax.lax.map(lambda x: fn(*x), (st, ks)),
+                (many, keys),
+                runs_n,
+            )
+    save()
+    return out
+
+
 PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1}
 AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto"}
 TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
@@ -867,7 +1019,7 @@ def main(argv=None):
         "--sections",
         default="updates,planner,train,env",
         help="comma-separated, of: updates planner train env physics breakdown pack readings "
-        "table stepparts loops",
+        "table stepparts phaseparts loops",
     )
     p.add_argument(
         "--cells",
@@ -963,6 +1115,11 @@ def main(argv=None):
                     bench_stepparts("authors", "grasp", 20, 50, (1, 4), "warp", whole=not a.quick)
             else:  # llvmpipe draws a frame in ~5 ms on the 2-core CPU: 2 tiny runs there
                 bench_stepparts("ci", "reach", 2, 5, (1, 2), whole=not a.quick)
+        elif section == "phaseparts":  # the authors' learning phase of 20 runs (issue 21)
+            if gpu:
+                bench_phaseparts("authors", "reach", 20)
+            else:  # the stride-1 84x84 phase at batch 256 takes minutes on the 2-core CPU
+                bench_phaseparts("authors", "reach", 2, batch_size=16)
         elif section == "table":
             # Warp's CPU kernels are a debugging path (150x slower): its cells on a GPU only
             warp_ok = gpu and importlib.util.find_spec("warp") is not None

@@ -90,6 +90,10 @@
 #     loops and conds, a process each: one authors pixel episode, the fast bf16 update and (with
 #     Warp installed) the 20-run acting step on Warp's frames ->
 #     xlaflags_{1,2,3}.json (bench.RESULT, xla_flags named in each)
+#   experiments/gpu_session.sh phaseparts OUT [SECONDS]   the authors' learning phase (reach pixels,
+#     the GPU's conv defaults) taken apart: one run's phase and its critic, actor and model steps,
+#     20 runs' phases one after another, each against the phase that encoded its minibatch at
+#     every step; then the 20-run rows with loops and conds captured -> phaseparts_{1,2}.json
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -393,7 +397,7 @@ with_flags() {  # $1: seconds for all; $2: the JSON's name; $3: python rows (ben
 bench.OUT_PATH = sys.argv[1]
 bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
 bench.set_limits()
-$rows" "$out/${name}_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|episode|fast|Traceback|[A-Za-z]*Error)' | tail -5
+$rows" "$out/${name}_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|episode|fast|phase|Traceback|[A-Za-z]*Error)' | tail -12
   done
 }
 LOOPS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,WHILE,CONDITIONAL
@@ -418,6 +422,15 @@ for r in bench.bench_train([('authors', 'reach', {'replay_capacity': 20000}, 50,
 for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
     print('fast bf16 update ms', round(r['whole_update_ms'], 3))
 " "" "--xla_gpu_enable_command_buffer=" "$LOOPS"
+}
+phaseparts() {  # $1: seconds for both; bench's phaseparts rows (the authors' learning phase of
+  # reach pixels taken apart, GPU conv defaults) under XLA's default flags, then its 20-run rows
+  # with command buffers that capture loops and conds -> phaseparts_{1,2}.json
+  card
+  with_flags "$1" phaseparts "
+for r in bench.bench_phaseparts('authors', 'reach', 20, parts=not bench.RESULT['xla_flags']):
+    print('phase', r['part'], r['runs'], round(r['ms_per_phase'], 3), round(r['x_floor'], 2), flush=True)
+" "" "$LOOPS"
 }
 step20() {  # $1: seconds; issue 21's per-step path of 20 runs against 1: acting alone (no updates)
   # under vmap, authors pixels, reach and grasp (grasp on Warp too where warp-lang is installed:
@@ -514,6 +527,7 @@ determinism) determinism "${3:-400}" ;;
 rendab) rendab "${3:-250}" ;;
 levers) levers "${3:-500}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
+phaseparts) phaseparts "${3:-480}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
