@@ -12,6 +12,9 @@ Adding an agent (say SAC):
      - `update(state, batch, key)` (and `update_critic`, `update_actor` for the authors'
        phases), with the key for its losses' samples; its metrics, an OrderedDict, are its
        columns of metrics.csv in their order (the trainer reads them by `jax.eval_shape`).
+     - for phases on one minibatch (AgentConfig.reuse_minibatch), `critic_target` and
+       `actor_inputs`, what the steps read of it that does not change between them, which the
+       trainer computes once and passes to the updates (their optional last argument).
   2. one registry entry here, `"sac": sac.make_agent` in `_RULES` (with its import), and the
      name among AgentConfig.actor's choices (config.py: the CLI's and the sweeps' list; a test
      checks that the two agree).
