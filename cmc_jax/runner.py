@@ -118,19 +118,30 @@ def config_diff(saved: Any, given: Any, prefix: str = "") -> list[tuple[str, Any
     return [] if saved == given else [(prefix.rstrip("."), saved, given)]
 
 
-def _auto_means_saved(field: str, saved: Any, given: Any) -> bool:
-    """A run saved with a bool plan_unroll (before 'auto' was the default) and resumed with
-    'auto', which resolves to that bool here: the same program, so the same run."""
-    return field == "cmc.plan_unroll" and given == "auto" and planner.resolve_unroll(given) == saved
+def _auto_means_saved(field: str, saved: Any, given: Any, given_cfg: Config) -> bool:
+    """A given 'auto' where the run saved the value it resolves to on this device: the same
+    program, so the same run. Studies and reproductions rebuild their config from the preset, so
+    a run begun before 'auto' became a field's default (a bool plan_unroll; float32 convs,
+    conv_pack 1) meets 'auto' on its resume. Where 'auto' resolves otherwise (a run of a CPU
+    resumed on a GPU) the resume is refused, as any change is."""
+    if given != "auto":
+        return False
+    if field == "cmc.plan_unroll":
+        return planner.resolve_unroll(given) == saved
+    if field in ("agent.compute_dtype", "agent.conv_pack"):
+        dtype, pack = networks.conv_settings(given_cfg.agent, image_shape(given_cfg.env))
+        return {"agent.compute_dtype": dtype, "agent.conv_pack": pack}[field] == saved
+    return False
 
 
 def check_resume(saved: Config, given: Config, cfg_path: str) -> None:
     """Refuse a resume that would change the run: outside RESUMABLE_FIELDS, `given` must be the
-    config the run started with (the one in cfg_path)."""
+    config the run started with (the one in cfg_path), but for an 'auto' that resolves here to
+    the saved value (`_auto_means_saved`)."""
     changed = [
         d
         for d in config_diff(saved, given)
-        if d[0] not in RESUMABLE_FIELDS and not _auto_means_saved(*d)
+        if d[0] not in RESUMABLE_FIELDS and not _auto_means_saved(*d, given)
     ]
     if changed:
         what = "; ".join(f"{f} is {a!r} in {cfg_path} but {b!r} was given" for f, a, b in changed)

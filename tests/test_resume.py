@@ -19,7 +19,7 @@ import jax
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import runner, runs, train
+from cmc_jax import networks, runner, runs, train
 from cmc_jax.checkpoint import Checkpointer
 from cmc_jax.cmc import planner
 from experiments import run
@@ -218,6 +218,21 @@ def test_a_run_saved_before_plan_unroll_auto_resumes_where_auto_means_its_value(
         runner.check_resume(C.replace(given, cmc={"plan_unroll": not here}), given, "config.json")
     with pytest.raises(runner.RunError, match=r"cmc\.plan_unroll is 'auto' .* but False"):
         runner.check_resume(given, C.replace(given, cmc={"plan_unroll": False}), "config.json")
+
+
+def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values():
+    # The same for the convs: 9 committed runs saved float32 and conv_pack 1, which 'auto'
+    # resolves to on this CPU; the other values are another program here, refused.
+    given = C.ci()
+    assert (given.agent.compute_dtype, given.agent.conv_pack) == ("auto", "auto")
+    dtype, pack = networks.conv_settings(given.agent, C.image_shape(given.env))
+    same = C.replace(given, agent={"compute_dtype": dtype, "conv_pack": pack})
+    runner.check_resume(same, given, "config.json")
+    other_dtype = "bfloat16" if dtype == "float32" else "float32"
+    with pytest.raises(runner.RunError, match=r"agent\.compute_dtype is .* but 'auto' was given"):
+        runner.check_resume(C.replace(same, agent={"compute_dtype": other_dtype}), given, "c")
+    with pytest.raises(runner.RunError, match=r"agent\.conv_pack is 4 .* but 'auto' was given"):
+        runner.check_resume(C.replace(same, agent={"conv_pack": 4}), given, "c")
 
 
 @dataclasses.dataclass(frozen=True)
