@@ -640,6 +640,17 @@ ACTING = {"updates_per_step": 0, "actor_updates": 0, "cmc.model_updates_per_step
 """bench_train overrides of a program that acts and never learns (issue 21's per-step path)."""
 
 
+def _timed_part(
+    section: str, fields: dict, fn: Callable, args: tuple, unit: str, per: int, dtype="float32"
+) -> dict:
+    """A row of a taken-apart section: `fields`, fn's median time on args in ms per `per` (its
+    `unit`), its compile time and floor; recorded under `section`."""
+    compile_s, t, compiled = timed(fn, *args, repeats=5)
+    floor = floors.row_floor(compiled, fn, args, t, LIMITS, dtype)
+    row = {**fields, unit: 1e3 * t / per, "compile_s": compile_s, **floor}
+    return record(section, row)
+
+
 def _over_steps(body: Callable, steps: int) -> Callable:
     """carry -> carry after `steps` calls of body(carry, t) in a lax.scan: a part of a step timed
     the way the episode runs it (t varies the input, so nothing is hoisted out of the loop)."""
@@ -677,20 +688,10 @@ def bench_stepparts(
     out = []
 
     def row(part, fn, args, **extra):
-        c, t, compiled = timed(fn, *args, repeats=5)
-        r = {
-            "preset": preset,
-            "task": task,
-            "impl": impl,
-            "runs": runs_n,
-            "part": part,
-            **extra,
-            "ms_per_step": 1e3 * t / steps,
-            "compile_s": c,
-            **floors.row_floor(compiled, fn, args, t, LIMITS),
-        }
+        fields = {"preset": preset, "task": task, "impl": impl, "runs": runs_n, "part": part}
+        r = _timed_part("stepparts", {**fields, **extra}, fn, args, "ms_per_step", steps)
         log("stepparts", part, extra or "", f"{r['ms_per_step']:.3f} ms a step of {runs_n} runs")
-        out.append(record("stepparts", r))
+        out.append(r)
         return r
 
     keys = jax.random.split(jax.random.PRNGKey(0), runs_n)
@@ -845,21 +846,11 @@ def bench_phaseparts(
     out = []
 
     def row(part, fn, args, runs=1):
-        comp, t, compiled = timed(fn, *args, repeats=5)
-        r = {
-            "preset": preset,
-            "task": task,
-            "runs": runs,
-            "part": part,
-            "compute_dtype": dtype,
-            "conv_pack": pack,
-            "batch_size": a.batch_size,
-            "ms_per_phase": 1e3 * t,
-            "compile_s": comp,
-            **floors.row_floor(compiled, fn, args, t, LIMITS, dtype),
-        }
+        fields = {"preset": preset, "task": task, "runs": runs, "part": part}
+        fields.update(compute_dtype=dtype, conv_pack=pack, batch_size=a.batch_size)
+        r = _timed_part("phaseparts", fields, fn, args, "ms_per_phase", 1, dtype)
         log("phaseparts", part, f"{r['ms_per_phase']:.3f} ms a phase of {runs} run(s)")
-        out.append(record("phaseparts", r))
+        out.append(r)
         return r
 
     def new_phase(st, k):
