@@ -421,13 +421,13 @@ class Program:
             update_model = model.make_model_update(self.latent_model, c)
             scale = self.action_scale
 
-            def latents(
-                b, phi=None
-            ):  # the current encoder's, stopped (DESIGN: stored phi go stale)
-                if phi is None:
-                    phi = self.agent.encode(agent_state.params, b.obs)
-                phi_next = self.agent.encode(agent_state.params, b.next_obs)
-                return jax.lax.stop_gradient(phi), jax.lax.stop_gradient(phi_next)
+            def latents(b, phi=None):
+                """phi_s (unless given), phi_s' by the current encoder, stopped (DESIGN: stored
+                phi go stale). Apart, not as one batch of 2n: on the 2-core CPU one batch of 256
+                encoded 3x slower than two of 128 (BENCHMARKS.md; bench's `updates` times both)."""
+                encode = functools.partial(self.agent.encode, agent_state.params)
+                phi = encode(b.obs) if phi is None else phi
+                return jax.lax.stop_gradient(phi), jax.lax.stop_gradient(encode(b.next_obs))
 
             fixed = None
             if a.reuse_minibatch:  # with the actor steps' phi_s where they have it (same encoder)

@@ -320,28 +320,38 @@ def bench_updates(
         upd = latent_model.make_model_update(lm, cfg.cmc)
         nm = cfg.cmc.model_updates_per_step or 1
 
-        def model_steps(ms, state, batch, nm=nm, upd=upd, agent=agent):
-            # As in training: encode s and s' with the current encoder, then update the model.
-            # Each iteration rolls the batch: the same batch every time would let XLA hoist
-            # the (loop-invariant) encoding out of the loop and time only the model.
+        def model_steps(ms, state, batch, together, nm=nm, upd=upd, agent=agent):
+            # As in training: encode s and s' with the current encoder (apart, as train.py
+            # does, or as one batch of 2n: issue 21's A/B; on the 2-core CPU one batch was 3x
+            # slower at n = 128), then update the model. Each iteration rolls the batch: the
+            # same batch every time would let XLA hoist the (loop-invariant) encoding out of
+            # the loop and time only the model.
             def body(ms, i):
                 obs, nxt = (jnp.roll(x, i, axis=0) for x in (batch.obs, batch.next_obs))
-                phi = agent.encode(state.params, obs)
-                phi_n = agent.encode(state.params, nxt)
+                if together:
+                    phi, phi_n = jnp.split(
+                        agent.encode(state.params, jnp.concatenate([obs, nxt])), 2
+                    )
+                else:
+                    phi, phi_n = agent.encode(state.params, obs), agent.encode(state.params, nxt)
                 return upd(ms, phi, batch.action, phi_n, batch.reward_ext)
 
             return jax.lax.scan(body, ms, jnp.arange(nm))
 
-        c, t, _ = timed(model_steps, ms, state, batch)
-        row = {
-            "preset": name,
-            "what": "model update (incl. encoding s, s')",
-            "batch": batch_size,
-            "updates_per_s": nm / t,
-            "ms_per_update": 1e3 * t / nm,
-            "compile_s": c,
-        }
-        out.append(record("updates", row))
+        for together in (True, False):
+            fn, args = functools.partial(model_steps, together=together), (ms, state, batch)
+            c, t, compiled = timed(fn, *args)
+            row = {
+                "preset": name,
+                "what": "model update (incl. encoding s, s')",
+                "encode_s_s_next": "one batch" if together else "apart (train.py)",
+                "batch": batch_size,
+                "updates_per_s": nm / t,
+                "ms_per_update": 1e3 * t / nm,
+                "compile_s": c,
+                **floors.row_floor(compiled, fn, args, t, LIMITS),
+            }
+            out.append(record("updates", row))
         if with_peer:
             peer = bench_peer(cfg, obs_shape, n, ac_ms["float32"])
             out.append(record("updates", {"preset": name, **peer}))

@@ -264,6 +264,30 @@ def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_ta
     assert float(losses["actor_loss"]) > 0 and float(losses["model_loss"]) > 0
 
 
+def test_a_phase_of_joint_steps_on_one_minibatch_is_those_steps_by_hand():
+    """The paper's joint actor-critic steps on ONE minibatch (reuse_minibatch without
+    actor-only steps): y and the model's latents computed once for all of them must give the
+    steps' own results."""
+    cfg = C.replace(C.ci(), env={"obs": "state"}, agent={"reuse_minibatch": True})
+    a = cfg.agent
+    assert a.actor_updates is None and a.target_update == "per_phase"
+    prog, state = _state_after_one_episode(cfg)
+    key = jax.random.PRNGKey(4)
+    new, _ = jax.jit(prog._learn)(state, key)
+    batch = replay.sample(state.replay, jax.random.split(key, 4)[3], a.batch_size)
+    agent, s = prog.agent, state.agent
+    for _ in range(a.updates_per_step):
+        s, _ = agent.update(s, batch, key)
+    s = agent.update_targets(s, a.tau)
+    _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
+    update_model = model.make_model_update(prog.latent_model, cfg.cmc)
+    m = state.model
+    for _ in range(cfg.cmc.model_updates_per_step):
+        phi, phi_next = agent.encode(s.params, batch.obs), agent.encode(s.params, batch.next_obs)
+        m, _ = update_model(m, phi, prog.action_scale * batch.action, phi_next, batch.reward_ext)
+    _leaves_close(new.model, m, rtol=1e-5, atol=1e-6)
+
+
 def test_authors_schedule_learns_once_per_episode_from_the_first_one_on():
     """No warm-up: the phase after episode 1 already trains; the steps inside an episode do not
     (the model that rates them is the one of the episode's start, as in their code)."""
