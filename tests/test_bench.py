@@ -5,11 +5,9 @@ import re
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 import pytest
 
 from cmc_jax import config as C
-from cmc_jax import train
 from experiments import bench
 from experiments.bench import flops_of
 
@@ -226,20 +224,3 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
         assert (preset, task, steps, obs, seeds_list) == ("ci", "reach", 2, "pixels", (2,))
         assert over["replay_capacity"] == 20_000 and all(over[k] == 0 for k in bench.ACTING)
     assert [r["ms_per_step"] for r in rows[6:]] == [250.0] * (4 + 2 * warp)  # 0.5 s / 2 steps
-
-
-def test_the_phase_baseline_is_the_trainers_phase_encoding_at_every_step():
-    """bench_phaseparts' "before" rows time _phase_latents_each_step against the trainer's
-    phase: the A/B holds only if both compute the same phase (to float rounding)."""
-    cfg = C.replace(C.tiny(C.authors()), env={"obs": "state"})
-    program = train.make_program(cfg)
-    state = jax.jit(program.act_episode)(program.init(jax.random.PRNGKey(0)))[0]
-    key = jax.random.PRNGKey(5)
-    ours = jax.jit(lambda s, k: program.learn_phase(s, k)[:2])(state, key)
-    before = jax.jit(bench._phase_latents_each_step(program))(state, key)
-    for x, y in zip(jax.tree.leaves(ours), jax.tree.leaves(before), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-5, atol=1e-6)
-    assert not np.allclose(
-        ours[0].params.actor["params"]["Dense_0"]["kernel"],
-        state.agent.params.actor["params"]["Dense_0"]["kernel"],
-    )

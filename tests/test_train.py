@@ -15,6 +15,7 @@ import pytest
 from cmc_jax import config as C
 from cmc_jax import replay, runner, runs, train
 from cmc_jax.cmc import model
+from experiments import bench
 
 
 def _cfg(algo="cacla+cmc", episodes=2, **env):
@@ -262,6 +263,9 @@ def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_ta
         m, _ = update_model(m, phi, prog.action_scale * batch.action, phi_next, batch.reward_ext)
     _leaves_close(new.model, m, rtol=1e-5, atol=1e-6)
     assert float(losses["actor_loss"]) > 0 and float(losses["model_loss"]) > 0
+    if targets == "per_phase":  # bench phaseparts' "before" rows time the same phase
+        before = jax.jit(bench._phase_latents_each_step(prog))(state, key)
+        _leaves_close((new.agent, new.model), before, rtol=1e-5, atol=1e-6)
 
 
 def test_a_phase_of_joint_steps_on_one_minibatch_is_those_steps_by_hand():
