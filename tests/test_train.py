@@ -231,6 +231,19 @@ def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     assert max(diffs) > 1e-7
 
 
+def _model_steps_by_hand(prog, m, params, batch):
+    """The phase's model steps on one minibatch, each encoding it with `params` (the encoder
+    the actor-critic steps left)."""
+    update_model = model.make_model_update(prog.latent_model, prog.cfg.cmc)
+    for _ in range(prog.cfg.cmc.model_updates_per_step):
+        phi, phi_next = (
+            prog.agent.encode(params, batch.obs),
+            prog.agent.encode(params, batch.next_obs),
+        )
+        m, _ = update_model(m, phi, prog.action_scale * batch.action, phi_next, batch.reward_ext)
+    return m
+
+
 @pytest.mark.parametrize("targets", ["per_phase", "per_gradient_step"])
 def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_targets(targets):
     """The authors' phase by hand: ONE minibatch; U critic steps, A actor steps, model steps on
@@ -256,12 +269,7 @@ def test_authors_phase_is_critic_steps_then_actor_steps_on_one_minibatch_then_ta
     _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
     assert int(new.agent.steps) == int(state.agent.steps) + a.updates_per_step
     # The model's steps: latents of the same minibatch from the encoder the critic steps left.
-    update_model = model.make_model_update(prog.latent_model, cfg.cmc)
-    m = state.model
-    for _ in range(cfg.cmc.model_updates_per_step):
-        phi, phi_next = agent.encode(s.params, batch.obs), agent.encode(s.params, batch.next_obs)
-        m, _ = update_model(m, phi, prog.action_scale * batch.action, phi_next, batch.reward_ext)
-    _leaves_close(new.model, m, rtol=1e-5, atol=1e-6)
+    _leaves_close(new.model, _model_steps_by_hand(prog, state.model, s.params, batch), 1e-5, 1e-6)
     assert float(losses["actor_loss"]) > 0 and float(losses["model_loss"]) > 0
     if targets == "per_phase":  # bench phaseparts' "before" rows time the same phase
         before = jax.jit(bench._phase_latents_each_step(prog))(state, key)
@@ -284,12 +292,7 @@ def test_a_phase_of_joint_steps_on_one_minibatch_is_those_steps_by_hand():
         s, _ = agent.update(s, batch, key)
     s = agent.update_targets(s, a.tau)
     _leaves_close(new.agent, s, rtol=1e-5, atol=1e-6)
-    update_model = model.make_model_update(prog.latent_model, cfg.cmc)
-    m = state.model
-    for _ in range(cfg.cmc.model_updates_per_step):
-        phi, phi_next = agent.encode(s.params, batch.obs), agent.encode(s.params, batch.next_obs)
-        m, _ = update_model(m, phi, prog.action_scale * batch.action, phi_next, batch.reward_ext)
-    _leaves_close(new.model, m, rtol=1e-5, atol=1e-6)
+    _leaves_close(new.model, _model_steps_by_hand(prog, state.model, s.params, batch), 1e-5, 1e-6)
 
 
 def test_authors_schedule_learns_once_per_episode_from_the_first_one_on():
