@@ -405,9 +405,9 @@ class Program:
             lambda s, x: ac_update(s, batch(x[1]), _update_key(x[0]), y), state.agent, steps["ac"]
         )
         losses = _means(ac_metrics, self.agent_metric_names)
-        if a.reuse_minibatch and not joint:
-            inputs = self.agent.actor_inputs(agent_state, one, None, y)
         if not joint:
+            if a.reuse_minibatch:
+                inputs = self.agent.actor_inputs(agent_state, one, None, y)
             agent_state, actor_metrics = jax.lax.scan(
                 lambda s, x: self.agent.update_actor(s, batch(x[1]), _update_key(x[0]), inputs),
                 agent_state,

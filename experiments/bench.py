@@ -790,32 +790,53 @@ def _repeat(fn: Callable, carry, n: int):
     return jax.lax.scan(lambda c, _: (fn(c), None), carry, None, length=n)[0]
 
 
+@dataclasses.dataclass(frozen=True)
+class _PhaseSteps:
+    """The authors' phase's three scans on one minibatch `b`, each either computing what it
+    reads of `b` once (as the trainer does since 2026-12-23) or, with `each`, at every step (as
+    it did before: the critic steps' y, the actor-only and model steps' 2 encoder passes)."""
+
+    program: train.Program
+    key: jax.Array
+
+    def critic(self, s, b, each=False):
+        agent, n = self.program.agent, self.program.cfg.agent.updates_per_step
+        y = None if each else agent.critic_target(s, b)
+        return _repeat(lambda x: agent.update_critic(x, b, self.key, y)[0], s, n)
+
+    def actor(self, s, b, each=False):
+        agent, n = self.program.agent, self.program.cfg.agent.actor_updates
+        inputs = None if each else agent.actor_inputs(s, b)
+        return _repeat(lambda x: agent.update_actor(x, b, self.key, inputs)[0], s, n)
+
+    def model(self, m, params, b, each=False):
+        p = self.program
+        update_model = latent_model.make_model_update(p.latent_model, p.cfg.cmc)
+
+        def latents():
+            return p.agent.encode(params, b.obs), p.agent.encode(params, b.next_obs)
+
+        fixed = None if each else latents()
+
+        def step(m):
+            phi, phi_next = latents() if each else fixed
+            return update_model(m, phi, p.action_scale * b.action, phi_next, b.reward_ext)[0]
+
+        return _repeat(step, m, p.cfg.cmc.model_updates_per_step)
+
+
 def _phase_latents_each_step(program: train.Program) -> Callable:
     """The authors' learning phase as it ran before 2026-12-23 (the baseline of bench_phaseparts'
-    A/B): each step encodes the phase's one minibatch again (the critic steps' y, the actor-only
-    and model steps' 2 encoder passes) instead of reading what was computed once. The same
-    phase otherwise (tests/test_train.py checks the trainer's against a by-hand phase)."""
-    agent, cfg = program.agent, program.cfg
-    a, c = cfg.agent, cfg.cmc
-    update_model = latent_model.make_model_update(program.latent_model, c)
+    A/B): each step encodes the phase's one minibatch again (_PhaseSteps with `each`) instead of
+    reading what was computed once. The same phase otherwise (tests/test_train.py checks the
+    trainer's against a by-hand phase, and this one against the trainer's)."""
 
     def phase(state, key):
+        a, steps = program.cfg.agent, _PhaseSteps(program, key)
         batch = replay.sample(state.replay, jax.random.split(key, 4)[3], a.batch_size)
-
-        s = _repeat(
-            lambda s: agent.update_critic(s, batch, key)[0], state.agent, a.updates_per_step
-        )
-        s = _repeat(lambda s: agent.update_actor(s, batch, key)[0], s, a.actor_updates)
-        s = agent.update_targets(s)
-
-        def model_step(m):
-            phi = agent.encode(s.params, batch.obs)
-            phi_next = agent.encode(s.params, batch.next_obs)
-            return update_model(
-                m, phi, program.action_scale * batch.action, phi_next, batch.reward_ext
-            )[0]
-
-        return s, _repeat(model_step, state.model, c.model_updates_per_step)
+        s = steps.actor(steps.critic(state.agent, batch, True), batch, True)
+        s = program.agent.update_targets(s)
+        return s, steps.model(state.model, s.params, batch, True)
 
     return phase
 
@@ -848,11 +869,10 @@ def bench_phaseparts(
         )
     program = train.make_program(cfg)
     state = jax.jit(program.act_episode)(program.init(jax.random.PRNGKey(0)))[0]  # 50 transitions
-    agent, a, c = program.agent, cfg.agent, cfg.cmc
+    a, c = cfg.agent, cfg.cmc
     dtype, pack = networks.conv_settings(a, program.obs_spec.shape[-3:-1])
     key = jax.random.PRNGKey(1)
     batch = replay.sample(state.replay, key, a.batch_size)
-    update_model = latent_model.make_model_update(program.latent_model, c)
     out = []
 
     def row(part, fn, args, runs=1):
@@ -871,43 +891,22 @@ def bench_phaseparts(
         row("phase", new_phase, (state, key))
         row("phase, latents each step (before)", old_phase, (state, key))
 
-        def critic_steps(s, b, each=False):
-            y = None if each else agent.critic_target(s, b)
-            return _repeat(lambda x: agent.update_critic(x, b, key, y)[0], s, a.updates_per_step)
-
-        after = jax.jit(critic_steps)(state.agent, batch)
-
-        def actor_steps(s, b, each):
-            inputs = None if each else agent.actor_inputs(s, b)
-            return _repeat(lambda x: agent.update_actor(x, b, key, inputs)[0], s, a.actor_updates)
-
-        def model_steps(m, params, b, each):
-            def latents():
-                return agent.encode(params, b.obs), agent.encode(params, b.next_obs)
-
-            fixed = None if each else latents()
-
-            def step(m):
-                phi, phi_next = latents() if each else fixed
-                action = program.action_scale * b.action
-                return update_model(m, phi, action, phi_next, b.reward_ext)[0]
-
-            return _repeat(step, m, c.model_updates_per_step)
-
+        steps = _PhaseSteps(program, key)
+        after = jax.jit(steps.critic)(state.agent, batch)
         for each, what in ((False, ""), (True, ", latents each step (before)")):
             row(
                 f"{a.updates_per_step} critic steps{what}",
-                lambda s, b, each=each: critic_steps(s, b, each),
+                lambda s, b, each=each: steps.critic(s, b, each),
                 (state.agent, batch),
             )
             row(
                 f"{a.actor_updates} actor steps{what}",
-                lambda s, b, each=each: actor_steps(s, b, each),
+                lambda s, b, each=each: steps.actor(s, b, each),
                 (after, batch),
             )
             row(
                 f"{c.model_updates_per_step} model steps{what}",
-                lambda m, p, b, each=each: model_steps(m, p, b, each),
+                lambda m, p, b, each=each: steps.model(m, p, b, each),
                 (state.model, after.params, batch),
             )
     if runs_n > 1:
