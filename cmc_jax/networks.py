@@ -430,3 +430,41 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
 def param_count(params: chex.ArrayTree) -> int:
     """Number of scalars in a parameter pytree."""
     return sum(math.prod(x.shape) for x in jax.tree.leaves(params))
+
+
+def conv_s2d(x: jax.Array, kernel: jax.Array, stride: int, pads: tuple[int, int], dtype):
+    """A k x k NHWC conv of stride s with (before, after) padding `pads` on both axes, computed as
+    a stride-1 VALID conv of the padded map packed by space_to_depth(., s) with a kernel of
+    ceil(k / s) taps [k', k', s^2 C, F] (tap (m, n), phase (a, b) holds kernel[s m + a, s n + b],
+    zeros past k): the same function, the input's channels s^2 times more (a 3-channel image
+    becomes 12). The padded map is cut or zero-extended to s (out - 1 + k') rows, which is every
+    row the conv reads."""
+    k, s = kernel.shape[0], stride
+    lo, hi = pads
+    kp = -(-k // s)
+    sizes = [(d + lo + hi - k) // s + 1 for d in x.shape[1:3]]
+    cfg = [(0, 0, 0)] + [
+        (lo, s * (o - 1 + kp) - d - lo, 0) for o, d in zip(sizes, x.shape[1:3], strict=True)
+    ]
+    x = jax.lax.pad(x.astype(dtype), jnp.zeros((), dtype), cfg + [(0, 0, 0)])
+    w = jnp.pad(kernel, ((0, s * kp - k), (0, s * kp - k), (0, 0), (0, 0)))
+    c, f = kernel.shape[2], kernel.shape[3]
+    w = w.reshape(kp, s, kp, s, c, f).transpose(0, 2, 1, 3, 4, 5).reshape(kp, kp, s * s * c, f)
+    return _stride1_conv(space_to_depth(x, s), w, (0, 0), dtype)
+
+
+def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads: tuple[int, int], dtype):
+    """The same conv as `conv_s2d` computed as one matmul: the k^2 shifted, strided views of the
+    padded map side by side (im2col, [B, H', W', k^2 C], order (u, v, c)) times the kernel
+    reshaped to [k^2 C, F]."""
+    k, s = kernel.shape[0], stride
+    lo, hi = pads
+    x = jnp.pad(x.astype(dtype), ((0, 0), (lo, hi), (lo, hi), (0, 0)))
+    ho, wo = ((d - k) // s + 1 for d in x.shape[1:3])
+    cols = [
+        x[:, u : u + s * (ho - 1) + 1 : s, v : v + s * (wo - 1) + 1 : s, :]
+        for u in range(k)
+        for v in range(k)
+    ]
+    w = kernel.reshape(-1, kernel.shape[-1]).astype(dtype)
+    return jnp.concatenate(cols, axis=-1) @ w

@@ -27,6 +27,9 @@ Sections (see BENCHMARKS.md for the latest table):
   phaseparts the authors' learning phase taken apart (critic, actor-only and model steps on one
             minibatch; one run's phase and 20 runs' one after another), each against the phase
             that encoded the minibatch again at every actor and model step
+  convlayers each conv of the fast autoencoder alone, forward and backward: XLA's conv against
+            space-to-depth (strided convs), im2col matmuls, the output conv packed
+  profile   the fast and authors updates' device time per kernel and HLO op (jax.profiler)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -43,6 +46,7 @@ import functools
 import importlib.util
 import itertools
 import json
+import math
 import os
 import platform
 import statistics
@@ -459,6 +463,119 @@ def bench_breakdown(
                 with open(path, "w") as f:
                     f.write(compiled.as_text())
         out.append(record("breakdown", row))
+    return out
+
+
+def _fast_conv_layers(batch: int, size: int = 84) -> list[tuple]:
+    """(name, input shape, kernel shape, stride, pads, kind) of each conv of the `fast`
+    autoencoder on size x size images: the encoder's three stride-2 convs (SAME's pads), the
+    decoder's three 'repeat' convs as the one low-resolution conv each runs (subpixel_kernel:
+    32 -> 128 channels, then depth-to-space) and its output conv at full resolution."""
+    sizes = networks.conv_output_sizes(size, (2, 2, 2))  # 84, 42, 21, 11
+    rows = []
+    for i, (h, c) in enumerate(zip(sizes[:3], (3, 32, 32), strict=True)):
+        total = max((sizes[i + 1] - 1) * 2 + 3 - h, 0)
+        rows.append(
+            (
+                f"encoder_{i}",
+                (batch, h, h, c),
+                (3, 3, c, 32),
+                2,
+                (total // 2, total - total // 2),
+                "strided",
+            )
+        )
+    for i, h in enumerate((11, 21, 42)):
+        rows.append((f"decoder_{i}", (batch, h, h, 32), (3, 3, 32, 128), 1, (1, 1), "subpixel"))
+    rows.append(("output", (batch, size, size, 32), (3, 3, 32, 3), 1, (1, 1), "output"))
+    return rows
+
+
+def _conv_call(conv, s, pads, x, w):
+    return conv(x, w, s, pads)
+
+
+def _conv_loss(fwd, x, w, ct):
+    """<fwd(x, w), ct>: a loss whose cotangent is ct, so the backward pass does a conv's work."""
+    return jnp.sum((fwd(x, w) * ct).astype(jnp.float32))
+
+
+def bench_convlayers(batch: int = 256, dtype: str = "bfloat16") -> list[dict]:
+    """Each conv of the `fast` autoencoder alone (_fast_conv_layers), forward and forward +
+    backward (the gradients of x and the kernel under a random cotangent), computed by XLA's
+    conv ('xla', what the networks run), as a stride-1 conv of the map packed by space-to-depth
+    ('s2d', strided convs: networks.conv_s2d), as one im2col matmul ('patches':
+    networks.conv_patches), and the output conv on the last decoder conv's packed output
+    ('packed': packed_kernel, then depth-to-space of 3 channels, where today depth-to-space
+    of 32 channels comes first). Where the update's convs lose their time (issue 21 point 3)."""
+    dt = jnp.dtype(dtype)
+
+    def xla(x, w, s, pads):
+        return jax.lax.conv_general_dilated(
+            x.astype(dt),
+            w.astype(dt),
+            (s, s),
+            (pads, pads),
+            dimension_numbers=("NHWC", "HWIO", "NHWC"),
+        )
+
+    def packed_output(x, w, s, pads):  # x: the full-resolution map; timed on its packed form
+        wp, pp = networks.packed_kernel(w, 2)
+        return networks.depth_to_space(networks._stride1_conv(x, wp, pp, dt), 2)
+
+    out = []
+    for name, xs, ws, s, pads, kind in _fast_conv_layers(batch):
+        kx, kw, kc = jax.random.split(jax.random.PRNGKey(0), 3)
+        x = jax.random.normal(kx, xs, jnp.float32).astype(dt)
+        w = jax.random.normal(kw, ws, jnp.float32) / math.sqrt(ws[0] * ws[1] * ws[2])
+        impls = {"xla": xla, "patches": lambda x, w, s, p: networks.conv_patches(x, w, s, p, dt)}
+        if kind == "strided":
+            impls["s2d"] = lambda x, w, s, p: networks.conv_s2d(x, w, s, p, dt)
+        for impl, fn in impls.items():
+            args = (x, w)
+            if kind == "output" and impl == "xla":
+                fns = {"xla": fn, "packed": packed_output}
+            else:
+                fns = {impl: fn}
+            for label, conv in fns.items():
+                a = (networks.space_to_depth(x, 2), w) if label == "packed" else args
+                fwd = functools.partial(_conv_call, conv, s, pads)
+                ct = jax.random.normal(kc, jax.eval_shape(fwd, *a).shape, jnp.float32).astype(dt)
+                fwd_bwd = jax.grad(functools.partial(_conv_loss, fwd), argnums=(0, 1))
+                for part, f, fa in (("forward", fwd, a), ("fwd_bwd", fwd_bwd, (*a, ct))):
+                    fields = {"layer": name, "x": list(a[0].shape), "kernel": list(ws)}
+                    fields.update(stride=s, impl=label, part=part, dtype=dtype, batch=batch)
+                    out.append(_timed_part("convlayers", fields, f, fa, "ms", 1, dtype))
+    return out
+
+
+def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
+    """Where the GPU's time goes inside the updates issue 21 is about: jax.profiler's trace of
+    `calls` calls, the device time a call summed per kernel and per HLO op
+    (floors.kernel_profile), of the `fast` update (bf16, GPU conv defaults), its encoder forward
+    and its decoder forward + backward, and of the `authors` update (bf16, packed by 2)."""
+    out = []
+    for name, over in (("fast", {"compute_dtype": "bfloat16"}), ("authors", AUTO_CONVS)):
+        _, _, agent, state, b = _pixel_agent(name, batch_size=batch, **over)
+        p = state.params
+        parts = {"whole_update": (agent.update, (state, b, jax.random.PRNGKey(0)))}
+        if name == "fast":
+            phi = agent.encode(p, b.obs)
+            parts["encoder_forward"] = (agent.encode, (p, b.obs))
+            parts["decoder_fwd_bwd"] = (functools.partial(_decoder_grad, agent), (p, phi))
+        for part, (fn, args) in parts.items():
+            compiled = jax.jit(fn).lower(*args).compile()
+            ms = 1e3 * floors.median_time(compiled, *args, repeats=10)
+            try:
+                prof = floors.kernel_profile(compiled, *args, calls=calls)
+            except Exception as e:  # a profiler the image lacks must not cost the GPU run
+                prof = {"error": f"{type(e).__name__}: {e}"}
+            row = {"preset": name, "part": part, "batch": batch, "ms": ms, "profile": prof}
+            for line, r in prof.items() if "error" not in prof else ():
+                log("profile", name, part, line, round(r["us"], 1), "us", r["events"], "events")
+                for kname, us, n in r["top"][:12]:
+                    log("   ", round(us, 1), n, kname[:110])
+            out.append(record("profile", row))
     return out
 
 
@@ -1019,7 +1136,7 @@ def main(argv=None):
         "--sections",
         default="updates,planner,train,env",
         help="comma-separated, of: updates planner train env physics breakdown pack readings "
-        "table stepparts phaseparts loops",
+        "table stepparts phaseparts loops convlayers profile",
     )
     p.add_argument(
         "--cells",
@@ -1071,6 +1188,10 @@ def main(argv=None):
             dtypes = ("float32", "bfloat16") if gpu else ("float32",)
             presets, b = ("authors", "paper"), 256 if gpu else 32
             bench_breakdown(presets, dtypes, ("repeat",), batch_size=b, packs=(1, 2, 4))
+        elif section == "convlayers":  # the fast autoencoder's convs alone (batch 16 on a CPU)
+            bench_convlayers(256 if gpu else 16, "bfloat16" if gpu else "float32")
+        elif section == "profile":  # the updates' device time per kernel (jax.profiler)
+            bench_profile(256 if gpu else 16, calls=10 if gpu else 2)
         elif section == "planner":
             bench_planner((1, 5, 256))
         elif section == "loops":

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 import statistics
 import time
@@ -427,3 +428,52 @@ def row_floor(
         **f,
         "x_floor": seconds / f["floor_s"],
     }
+
+
+def kernel_profile(fn, *args, calls: int = 10, top: int = 25, trace_dir: str | None = None):
+    """Where `calls` calls of fn (compiled) on args spend their device time: jax.profiler's trace
+    of them, summed per event name on each device thread (on a GPU: CUDA kernels on their
+    stream, and the HLO ops XLA's "XLA Ops" line attributes them to). Returns {thread: {"us":
+    total microseconds a call, "events": events a call, "top": [[name, us a call, count a
+    call], ...]}} for the device's threads (the host's when there is no device process: a
+    CPU), `top` names each, dearest first. The trace is Perfetto's JSON, read without
+    TensorBoard."""
+    import collections
+    import glob
+    import gzip
+    import json
+    import tempfile
+
+    jax.block_until_ready(fn(*args))
+    root = trace_dir or tempfile.mkdtemp(prefix="cmc_profile_")
+    with jax.profiler.trace(root, create_perfetto_trace=True):
+        for _ in range(calls):
+            jax.block_until_ready(fn(*args))
+    paths = sorted(glob.glob(f"{root}/**/*.trace.json.gz", recursive=True), key=os.path.getmtime)
+    if not paths:
+        raise RuntimeError(f"jax.profiler wrote no Perfetto trace under {root}")
+    with gzip.open(paths[-1]) as f:
+        data = json.load(f)
+    events = data["traceEvents"] if isinstance(data, dict) else data
+    procs, threads = {}, {}
+    for e in events:
+        if e.get("ph") == "M" and e.get("name") == "process_name":
+            procs[e["pid"]] = e["args"]["name"]
+        elif e.get("ph") == "M" and e.get("name") == "thread_name":
+            threads[(e["pid"], e["tid"])] = e["args"]["name"]
+    device = {p for p, n in procs.items() if "/device:" in n}
+    keep = device or set(procs)
+    us, count = collections.Counter(), collections.Counter()
+    for e in events:
+        if e.get("ph") == "X" and e.get("pid") in keep:
+            line = f"{procs[e['pid']]} {threads.get((e['pid'], e.get('tid')), e.get('tid'))}"
+            us[(line, e["name"])] += float(e.get("dur", 0.0))
+            count[(line, e["name"])] += 1
+    out: dict = {}
+    for (line, name), t in us.most_common():
+        row = out.setdefault(line, {"us": 0.0, "events": 0.0, "top": []})
+        row["us"] += t / calls
+        row["events"] += count[(line, name)] / calls
+        if len(row["top"]) < top:
+            row["top"].append([name, t / calls, count[(line, name)] / calls])
+    return out

@@ -161,3 +161,20 @@ def test_the_bandwidth_probe_moves_the_bytes_it_divides_by():
         assert float(fn(x)[0]) == pytest.approx(
             functools.reduce(lambda u, _: u * 0.5 + 1.0, range(passes), 1.0)
         )
+
+
+def test_the_profile_sums_each_event_of_the_calls_it_traced(tmp_path):
+    """kernel_profile reads jax.profiler's Perfetto trace: 3 calls of a program on a CPU give
+    the XLA ops' events once a call each, their time a call, dearest first."""
+    f = jax.jit(lambda x: jnp.tanh(x @ x).sum())
+    x = jnp.ones((128, 128))
+    prof = floors.kernel_profile(f, x, calls=3, top=50, trace_dir=str(tmp_path))
+    assert prof and all(r["us"] > 0 and r["top"] for r in prof.values())
+    runs = [
+        e for r in prof.values() for e in r["top"] if e[0].endswith("ExecuteHelperOnSingleDevice")
+    ]
+    assert [n for _, _, n in runs] == [1.0]  # one execution a call: the 3 calls were counted
+    for r in prof.values():
+        times = [us for _, us, _ in r["top"]]
+        assert times == sorted(times, reverse=True)
+        assert r["us"] >= sum(times) - 1e-6

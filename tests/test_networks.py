@@ -109,6 +109,39 @@ def test_packed_conv_is_the_plain_conv(k, p, hw):
         np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
+@pytest.mark.parametrize(
+    "k,s,pads,hw",
+    [
+        (3, 2, (0, 1), (12, 10)),
+        (3, 2, (1, 1), (11, 11)),
+        (5, 2, (2, 2), (9, 8)),
+        (3, 3, (1, 1), (8, 7)),
+    ]
+    + [(4, 2, (1, 2), (13, 6)), (3, 1, (1, 1), (6, 5))],
+)
+def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
+    """conv_s2d (a stride-1 conv of the map packed by s, ceil(k / s) taps) and conv_patches (one
+    im2col matmul) are lax's strided conv: values and the gradients of the input and the kernel,
+    with SAME's pads of fast's encoder ((0, 1) at 84 -> 42, (1, 1) at 21 -> 11) and others."""
+    x = jax.random.normal(KEY, (2, *hw, 3))
+    w = jax.random.normal(jax.random.PRNGKey(1), (k, k, 3, 4))
+
+    def xla(x, w):
+        dn = ("NHWC", "HWIO", "NHWC")
+        return jax.lax.conv_general_dilated(x, w, (s, s), (pads, pads), dimension_numbers=dn)
+
+    def loss(f):
+        return lambda x, w: jnp.sum(jnp.sin(f(x, w)))
+
+    ref, ref_g = xla(x, w), jax.grad(loss(xla), argnums=(0, 1))(x, w)
+    for conv in (networks.conv_s2d, networks.conv_patches):
+        f = lambda x, w, conv=conv: conv(x, w, s, pads, jnp.float32)
+        assert f(x, w).shape == ref.shape
+        np.testing.assert_allclose(f(x, w), ref, rtol=1e-5, atol=1e-4)
+        for a, b in zip(jax.grad(loss(f), argnums=(0, 1))(x, w), ref_g, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+
+
 def test_conv_pack_refuses_maps_it_cannot_pack():
     paper = config.paper()
     with pytest.raises(ConfigError, match="divide"):
