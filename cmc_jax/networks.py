@@ -79,6 +79,8 @@ class ConvEncoder(nn.Module):
     pack: int = 1
     """> 1: the stride-1 convs run on maps packed by space_to_depth (PackedConv), unpacked
     before the dense layer: the same network (AgentConfig.conv_pack)."""
+    form: str = "xla"
+    """How the unpacked convs are computed (CONV_FORMS; FormConv): the same network."""
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -91,6 +93,10 @@ class ConvEncoder(nn.Module):
         for i, (f, s) in enumerate(zip(self.features, self.strides, strict=True)):
             if p > 1:  # named as nn.Conv's own would be: the parameters of the plain network
                 x = nn.relu(PackedConv(f, self.kernel_size, p, self.dtype, name=f"Conv_{i}")(x))
+            elif self.form != "xla":
+                x = nn.relu(
+                    FormConv(f, self.kernel_size, s, self.dtype, self.form, name=f"Conv_{i}")(x)
+                )
             else:
                 x = nn.relu(nn.Conv(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x))
         if p > 1:
@@ -180,11 +186,16 @@ def packed_kernel(kernel: jax.Array, pack: int) -> tuple[jax.Array, tuple[int, i
 def _stride1_conv(x: jax.Array, w: jax.Array, pads: tuple[int, int], dtype) -> jax.Array:
     """A stride-1 NHWC conv with an HWIO kernel, the same (before, after) padding on both axes,
     computed in `dtype`: what PackedConv and UpsampleConv both run with their own kernels."""
+    return _conv(x, w, (pads, pads), dtype)
+
+
+def _conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax.Array:
+    """lax's NHWC conv with an HWIO kernel and `pads` ((before, after) per axis), in `dtype`."""
     return jax.lax.conv_general_dilated(
         x.astype(dtype),
         w.astype(dtype),
-        window_strides=(1, 1),
-        padding=(pads, pads),
+        window_strides=(stride, stride),
+        padding=tuple(pads),
         dimension_numbers=("NHWC", "HWIO", "NHWC"),
     )
 
@@ -264,6 +275,11 @@ class UpsampleConv(nn.Module):
     stride: int
     dtype: jnp.dtype = jnp.float32
     materialize: bool = False
+    form: str = "xla"
+    """How its conv is computed (CONV_FORMS): the same function."""
+    packed_out: bool = False
+    """Return the map packed by space_to_depth(., stride) (the conv's output before
+    depth-to-space, the bias repeated per phase): for a next conv that runs packed."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -279,7 +295,9 @@ class UpsampleConv(nn.Module):
             if s > 1:
                 x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
             w, pads = kernel, ((k - 1) // 2, k - 1 - (k - 1) // 2)  # SAME
-        y = _stride1_conv(x, w, pads, self.dtype)
+        y = conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form)
+        if subpixel and self.packed_out:
+            return y + jnp.tile(bias, s * s).astype(self.dtype)
         if subpixel:
             y = depth_to_space(y, s)
         return y + bias.astype(self.dtype)
@@ -309,6 +327,13 @@ class ConvDecoder(nn.Module):
     pack: int = 1
     """> 1: the convs (all stride 1) run on the map packed by space_to_depth (PackedConv),
     unpacked after the last: the same network (AgentConfig.conv_pack)."""
+    form: str = "xla"
+    """'repeat' only: how its convs are computed (CONV_FORMS; UpsampleConv): the same network."""
+    pack_output: bool = False
+    """'repeat' only: where the last hidden conv upsamples by s to the image's size, keep its
+    output packed by s (the low-resolution conv's own output) and run the output conv there
+    (PackedConv), unpacking only its 3 channels: the same network, without depth-to-space of
+    the full-resolution hidden map."""
 
     @nn.compact
     def __call__(self, phi: jax.Array) -> jax.Array:
@@ -326,22 +351,44 @@ class ConvDecoder(nn.Module):
         if p > 1:
             check_pack(p, strides, (h, w))
             x = space_to_depth(x, p)
+        last = len(out_features) - 1
+        packed_by = 1  # > 1: x is the map packed by it (pack_output)
         for j, (f, s) in enumerate(zip(out_features, strides, strict=True)):
+            name = f"Conv_{j}"  # as nn.Conv's own would be: the parameters of a plain conv
             if p > 1:  # every stride is 1 here: 'repeat' and 'transpose' are one network
-                x = PackedConv(f, self.kernel_size, p, self.dtype, name=f"Conv_{j}")(x)
+                x = PackedConv(f, self.kernel_size, p, self.dtype, name=name)(x)
+            elif packed_by > 1:  # the output conv on the packed map (pack_output)
+                x = PackedConv(f, self.kernel_size, packed_by, self.dtype, name=name)(x)
             elif self.upsample == "repeat":
-                # Named as nn.Conv's own would be, so the parameters are those of a plain conv.
+                packed_out = (
+                    self.pack_output
+                    and not self.materialize
+                    and j == last - 1
+                    and s > 1
+                    and strides[last] == 1
+                    and (h, w) == (s * x.shape[1], s * x.shape[2])
+                )
                 x = UpsampleConv(
-                    f, self.kernel_size, s, self.dtype, self.materialize, name=f"Conv_{j}"
+                    f,
+                    self.kernel_size,
+                    s,
+                    self.dtype,
+                    self.materialize,
+                    self.form,
+                    packed_out,
+                    name=name,
                 )(x)
+                packed_by = s if packed_out else 1
             elif s == 1:
                 x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
             else:
                 x = nn.ConvTranspose(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x)
-            if s != 1:
+            if s != 1 and packed_by == 1:
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
-            if j < len(out_features) - 1:
+            if j < last:
                 x = nn.relu(x)
+        if packed_by > 1:
+            x = depth_to_space(x, packed_by)
         if p > 1:
             x = depth_to_space(x, p)
         if self.output == "sigmoid":
@@ -432,34 +479,32 @@ def param_count(params: chex.ArrayTree) -> int:
     return sum(math.prod(x.shape) for x in jax.tree.leaves(params))
 
 
-def conv_s2d(x: jax.Array, kernel: jax.Array, stride: int, pads: tuple[int, int], dtype):
-    """A k x k NHWC conv of stride s with (before, after) padding `pads` on both axes, computed as
-    a stride-1 VALID conv of the padded map packed by space_to_depth(., s) with a kernel of
-    ceil(k / s) taps [k', k', s^2 C, F] (tap (m, n), phase (a, b) holds kernel[s m + a, s n + b],
-    zeros past k): the same function, the input's channels s^2 times more (a 3-channel image
-    becomes 12). The padded map is cut or zero-extended to s (out - 1 + k') rows, which is every
-    row the conv reads."""
+def conv_s2d(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> jax.Array:
+    """A k x k NHWC conv of stride s with `pads` ((before, after) of the rows, then of the
+    columns), computed as a stride-1 VALID conv of the padded map packed by
+    space_to_depth(., s) with a kernel of ceil(k / s) taps [k', k', s^2 C, F] (tap (m, n), phase
+    (a, b) holds kernel[s m + a, s n + b], zeros past k): the same function, the input's
+    channels s^2 times more (a 3-channel image becomes 12). The padded map is cut or
+    zero-extended to s (out - 1 + k') rows and columns, which is every one the conv reads."""
     k, s = kernel.shape[0], stride
-    lo, hi = pads
     kp = -(-k // s)
-    sizes = [(d + lo + hi - k) // s + 1 for d in x.shape[1:3]]
-    cfg = [(0, 0, 0)] + [
-        (lo, s * (o - 1 + kp) - d - lo, 0) for o, d in zip(sizes, x.shape[1:3], strict=True)
-    ]
+    cfg = [(0, 0, 0)]
+    for d, (lo, hi) in zip(x.shape[1:3], pads, strict=True):
+        out = (d + lo + hi - k) // s + 1
+        cfg.append((lo, s * (out - 1 + kp) - d - lo, 0))
     x = jax.lax.pad(x.astype(dtype), jnp.zeros((), dtype), cfg + [(0, 0, 0)])
     w = jnp.pad(kernel, ((0, s * kp - k), (0, s * kp - k), (0, 0), (0, 0)))
     c, f = kernel.shape[2], kernel.shape[3]
     w = w.reshape(kp, s, kp, s, c, f).transpose(0, 2, 1, 3, 4, 5).reshape(kp, kp, s * s * c, f)
-    return _stride1_conv(space_to_depth(x, s), w, (0, 0), dtype)
+    return _conv(space_to_depth(x, s), w, ((0, 0), (0, 0)), dtype)
 
 
-def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads: tuple[int, int], dtype):
+def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> jax.Array:
     """The same conv as `conv_s2d` computed as one matmul: the k^2 shifted, strided views of the
     padded map side by side (im2col, [B, H', W', k^2 C], order (u, v, c)) times the kernel
     reshaped to [k^2 C, F]."""
     k, s = kernel.shape[0], stride
-    lo, hi = pads
-    x = jnp.pad(x.astype(dtype), ((0, 0), (lo, hi), (lo, hi), (0, 0)))
+    x = jnp.pad(x.astype(dtype), ((0, 0), *pads, (0, 0)))
     ho, wo = ((d - k) // s + 1 for d in x.shape[1:3])
     cols = [
         x[:, u : u + s * (ho - 1) + 1 : s, v : v + s * (wo - 1) + 1 : s, :]
@@ -468,3 +513,49 @@ def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads: tuple[int, 
     ]
     w = kernel.reshape(-1, kernel.shape[-1]).astype(dtype)
     return jnp.concatenate(cols, axis=-1) @ w
+
+
+def same_pads(size: int, k: int, s: int) -> tuple[int, int]:
+    """(before, after) zero padding of a SAME conv of k taps and stride s over `size` pixels
+    (lax's and nn.Conv's rule: ceil(size / s) outputs, the odd pixel of padding after)."""
+    total = max((-(-size // s) - 1) * s + k - size, 0)
+    return total // 2, total - total // 2
+
+
+CONV_FORMS = ("xla", "s2d", "im2col")
+"""How a conv is computed (the same function each): 'xla' (lax's conv: cuDNN on a GPU), 's2d'
+(strided convs: a stride-1 conv of the map packed by space-to-depth, conv_s2d) or 'im2col' (one
+matmul of the shifted views, conv_patches)."""
+
+
+def conv_in_form(x, kernel, stride: int, pads, dtype, form: str) -> jax.Array:
+    """The NHWC conv of `kernel` [k, k, C, F] with `stride` and `pads` (per axis), in `form`."""
+    if form == "im2col":
+        return conv_patches(x, kernel, stride, pads, dtype)
+    if form == "s2d" and stride > 1:
+        return conv_s2d(x, kernel, stride, pads, dtype)
+    if form not in CONV_FORMS:
+        raise ConfigError(f"conv form must be one of {CONV_FORMS}, got {form!r}")
+    return _conv(x, kernel, pads, dtype, stride)
+
+
+class FormConv(nn.Module):
+    """nn.Conv(features, (k, k), strides=(s, s), padding='SAME', dtype) computed in `form`
+    (conv_in_form): the same parameters (kernel [k, k, C, F], bias [F], nn.Conv's initialisers)
+    and function, for the encoder's A/B of its strided convs."""
+
+    features: int
+    kernel_size: int
+    stride: int
+    dtype: jnp.dtype = jnp.float32
+    form: str = "xla"
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        k, s = self.kernel_size, self.stride
+        kernel = self.param(
+            "kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features)
+        )
+        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        pads = tuple(same_pads(d, k, s) for d in x.shape[1:3])
+        return conv_in_form(x, kernel, s, pads, self.dtype, self.form) + bias.astype(self.dtype)

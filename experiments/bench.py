@@ -29,6 +29,8 @@ Sections (see BENCHMARKS.md for the latest table):
             that encoded the minibatch again at every actor and model step
   convlayers each conv of the fast autoencoder alone, forward and backward: XLA's conv against
             space-to-depth (strided convs), im2col matmuls, the output conv packed
+  forms     the fast update with its convs as XLA's, space-to-depth or im2col convs, and the
+            output conv on the packed map (the same network each)
   profile   the fast and authors updates' device time per kernel and HLO op (jax.profiler)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
@@ -398,20 +400,67 @@ MATERIALIZED = "repeat_materialized"
 
 
 @contextlib.contextmanager
-def _materialized_repeat():
-    """Agents built inside get 'repeat' decoders that build the upsampled map before each conv
-    (networks.UpsampleConv's materialize): the same network, for the A/B against depth-to-space."""
+def _network_forms(encoder: dict | None = None, decoder: dict | None = None):
+    """Agents built inside get their encoder and decoder cloned with these attributes (the same
+    network computed another way: the decoder's materialize, pack_output, form, the encoder's
+    form), for A/Bs of one network's forms."""
     original = agents_common.make_networks
 
     def make(*args, **kw):
         nets = original(*args, **kw)
-        return dataclasses.replace(nets, decoder=nets.decoder.clone(materialize=True))
+        return dataclasses.replace(
+            nets,
+            encoder=nets.encoder.clone(**(encoder or {})),
+            decoder=nets.decoder.clone(**(decoder or {})),
+        )
 
     agents_common.make_networks = make
     try:
         yield
     finally:
         agents_common.make_networks = original
+
+
+def _materialized_repeat():
+    """Agents built inside get 'repeat' decoders that build the upsampled map before each conv
+    (networks.UpsampleConv's materialize): the same network, for the A/B against depth-to-space."""
+    return _network_forms(decoder={"materialize": True})
+
+
+FORMS = {  # bench_forms' rows: (encoder attributes, decoder attributes) of the fast autoencoder
+    "xla": ({}, {}),
+    "encoder s2d": ({"form": "s2d"}, {}),
+    "encoder im2col": ({"form": "im2col"}, {}),
+    "decoder pack_output": ({}, {"pack_output": True}),
+    "decoder im2col": ({}, {"form": "im2col"}),
+    "decoder im2col + pack_output": ({}, {"form": "im2col", "pack_output": True}),
+    "encoder s2d, decoder pack_output": ({"form": "s2d"}, {"pack_output": True}),
+}
+
+
+def bench_forms(forms=tuple(FORMS), batch_size: int = 256, dtype: str = "bfloat16") -> list[dict]:
+    """The `fast` update (and its encoder forward, decoder forward + backward) with the
+    autoencoder's convs in each form of FORMS: the same network, the same parameters
+    (tests/test_networks.py), computed as XLA's convs, space-to-depth or im2col convs, or with
+    the output conv on the last hidden conv's packed map."""
+    out = []
+    for label in forms:
+        enc, dec = FORMS[label]
+        with _network_forms(enc, dec):
+            _, _, agent, state, batch = _pixel_agent(
+                "fast", batch_size=batch_size, compute_dtype=dtype
+            )
+        p = state.params
+        phi = agent.encode(p, batch.obs)
+        parts = {
+            "encoder_forward": (agent.encode, (p, batch.obs)),
+            "decoder_fwd_bwd": (functools.partial(_decoder_grad, agent), (p, phi)),
+            "whole_update": (agent.update, (state, batch, jax.random.PRNGKey(0))),
+        }
+        for part, (fn, args) in parts.items():
+            fields = {"form": label, "part": part, "batch": batch_size, "dtype": dtype}
+            out.append(_timed_part("forms", fields, fn, args, "ms", 1, dtype))
+    return out
 
 
 def bench_breakdown(
@@ -1136,7 +1185,7 @@ def main(argv=None):
         "--sections",
         default="updates,planner,train,env",
         help="comma-separated, of: updates planner train env physics breakdown pack readings "
-        "table stepparts phaseparts loops convlayers profile",
+        "table stepparts phaseparts loops convlayers forms profile",
     )
     p.add_argument(
         "--cells",
@@ -1190,6 +1239,8 @@ def main(argv=None):
             bench_breakdown(presets, dtypes, ("repeat",), batch_size=b, packs=(1, 2, 4))
         elif section == "convlayers":  # the fast autoencoder's convs alone (batch 16 on a CPU)
             bench_convlayers(256 if gpu else 16, "bfloat16" if gpu else "float32")
+        elif section == "forms":  # the fast autoencoder's conv forms (batch 16 on a CPU)
+            bench_forms(batch_size=256 if gpu else 16, dtype="bfloat16" if gpu else "float32")
         elif section == "profile":  # the updates' device time per kernel (jax.profiler)
             bench_profile(256 if gpu else 16, calls=10 if gpu else 2)
         elif section == "planner":

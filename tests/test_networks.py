@@ -135,11 +135,47 @@ def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
 
     ref, ref_g = xla(x, w), jax.grad(loss(xla), argnums=(0, 1))(x, w)
     for conv in (networks.conv_s2d, networks.conv_patches):
-        f = lambda x, w, conv=conv: conv(x, w, s, pads, jnp.float32)
+        f = lambda x, w, conv=conv: conv(x, w, s, (pads, pads), jnp.float32)
         assert f(x, w).shape == ref.shape
         np.testing.assert_allclose(f(x, w), ref, rtol=1e-5, atol=1e-4)
         for a, b in zip(jax.grad(loss(f), argnums=(0, 1))(x, w), ref_g, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("hw", [(16, 12), (21, 13)])
+def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw):
+    """The encoder's strided convs as space-to-depth or im2col convs, the decoder's convs as
+    im2col, and its output conv run on the last conv's packed output (pack_output; at 21 x 13
+    the last upsampling crops, so it stays off there) give the xla autoencoder's phi, image and
+    gradients from the same parameters."""
+    enc = ConvEncoder((4, 5, 6), (2, 2, 2), 3, 7)
+    dec = ConvDecoder((*hw, 3), (4, 5, 6), (2, 2, 2), (5, 4, 4), 3, upsample="repeat")
+    obs = jax.random.randint(KEY, (2, *hw, 3), 0, 256).astype(jnp.uint8)
+    pe = jax.tree.map(lambda q: q + 0.05, enc.init(KEY, obs))  # nonzero biases
+    phi = enc.apply(pe, obs)
+    pd = jax.tree.map(lambda q: q + 0.05, dec.init(KEY, phi))
+
+    def out(e, d):
+        def run(pe, pd):
+            loss = lambda pe, pd: jnp.sum(jnp.sin(d.apply(pd, e.apply(pe, obs))))
+            return e.apply(pe, obs), d.apply(pd, phi), jax.grad(loss, argnums=(0, 1))(pe, pd)
+
+        return jax.jit(run)(pe, pd)
+
+    ref = out(enc, dec)
+    forms = [(enc.clone(form="s2d"), dec.clone(pack_output=True))]
+    if hw[0] % 2 == 0:
+        forms += [
+            (enc.clone(form="im2col"), dec.clone(form="im2col")),
+            (enc, dec.clone(form="im2col", pack_output=True)),
+        ]
+    for e, d in forms:
+        shapes = jax.tree.map(jnp.shape, (jax.eval_shape(e.init, KEY, obs), pe))
+        assert shapes[0] == shapes[1]
+        shapes = jax.tree.map(jnp.shape, (jax.eval_shape(d.init, KEY, phi), pd))
+        assert shapes[0] == shapes[1]
+        for a, b in zip(jax.tree.leaves(out(e, d)), jax.tree.leaves(ref), strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(jnp.abs(b).max()))
 
 
 def test_conv_pack_refuses_maps_it_cannot_pack():
