@@ -429,17 +429,21 @@ def _materialized_repeat():
 
 FORMS = {  # bench_forms' rows: (encoder attributes, decoder attributes) of the fast autoencoder
     "xla": ({}, {}),
+    "decoder pack_output": ({}, {"pack_output": True}),
+    "all im2col": ({"form": "im2col"}, {"form": "im2col", "pack_output": True}),
+    "decoder im2col + pack_output": ({}, {"form": "im2col", "pack_output": True}),
     "encoder s2d": ({"form": "s2d"}, {}),
     "encoder im2col": ({"form": "im2col"}, {}),
-    "decoder pack_output": ({}, {"pack_output": True}),
     "decoder im2col": ({}, {"form": "im2col"}),
-    "decoder im2col + pack_output": ({}, {"form": "im2col", "pack_output": True}),
     "encoder s2d, decoder pack_output": ({"form": "s2d"}, {"pack_output": True}),
 }
 
 
-def bench_forms(forms=tuple(FORMS), batch_size: int = 256, dtype: str = "bfloat16") -> list[dict]:
-    """The `fast` update (and its encoder forward, decoder forward + backward) with the
+def bench_forms(
+    forms=tuple(FORMS), batch_size: int = 256, dtype: str = "bfloat16", runs: int = 5
+) -> list[dict]:
+    """The `fast` update (and its encoder forward, decoder forward + backward; `runs` updates
+    under vmap) with the
     autoencoder's convs in each form of FORMS: the same network, the same parameters
     (tests/test_networks.py), computed as XLA's convs, space-to-depth or im2col convs, or with
     the output conv on the last hidden conv's packed map."""
@@ -452,14 +456,23 @@ def bench_forms(forms=tuple(FORMS), batch_size: int = 256, dtype: str = "bfloat1
             )
         p = state.params
         phi = agent.encode(p, batch.obs)
+        keys = jax.random.split(jax.random.PRNGKey(0), runs)
+        stack = lambda t: jax.tree.map(lambda v: jnp.stack([v] * runs), t)  # noqa: E731
         parts = {
-            "encoder_forward": (agent.encode, (p, batch.obs)),
-            "decoder_fwd_bwd": (functools.partial(_decoder_grad, agent), (p, phi)),
-            "whole_update": (agent.update, (state, batch, jax.random.PRNGKey(0))),
+            "encoder_forward": (agent.encode, (p, batch.obs), 1),
+            "decoder_fwd_bwd": (functools.partial(_decoder_grad, agent), (p, phi), 1),
+            "whole_update": (agent.update, (state, batch, keys[0]), 1),
+            # `runs` runs' updates under vmap, as a seed_axis 'vmap' sweep runs them: XLA's
+            # convs become grouped convs there, an im2col form batched matmuls
+            f"whole_update_vmap{runs}": (
+                jax.vmap(agent.update),
+                (stack(state), stack(batch), keys),
+                runs,
+            ),
         }
-        for part, (fn, args) in parts.items():
+        for part, (fn, args, per) in parts.items():
             fields = {"form": label, "part": part, "batch": batch_size, "dtype": dtype}
-            out.append(_timed_part("forms", fields, fn, args, "ms", 1, dtype))
+            out.append(_timed_part("forms", fields, fn, args, "ms_per_run", per, dtype))
     return out
 
 
