@@ -408,6 +408,8 @@ def _network_forms(encoder: dict | None = None, decoder: dict | None = None):
 
     def make(*args, **kw):
         nets = original(*args, **kw)
+        if not isinstance(nets.encoder, networks.ConvEncoder):  # state runs: no convs
+            return nets
         return dataclasses.replace(
             nets,
             encoder=nets.encoder.clone(**(encoder or {})),
@@ -1213,6 +1215,13 @@ def main(argv=None):
         help="table: the runner's conv defaults (auto: bf16, packed by 2 on a GPU) or plain "
         "fp32 unpacked convs (the README table's plain column)",
     )
+    p.add_argument(
+        "--forms",
+        choices=tuple(FORMS),
+        default="xla",
+        help="every section's agents compute their autoencoder in this form of FORMS (the same "
+        "network): e.g. --forms 'all im2col' --sections train",
+    )
     a = p.parse_args(argv)
     OUT_PATH = a.out
     gpu = a.suite == "gpu"
@@ -1223,9 +1232,16 @@ def main(argv=None):
         names = ", ".join(":".join(c[:3]) for c in TABLE_CELLS)
         raise SystemExit(f"--cells {a.cells!r} matches no cell; the cells: {names}")
     RESULT.update({"suite": a.suite, "quick": a.quick, "machine": device_info()})
+    RESULT["network_forms"] = a.forms
     log(RESULT["machine"])
     peak, peak_name = set_limits()
     save()
+    with _network_forms(*FORMS[a.forms]):
+        _run_sections(a, sections, gpu, peak, peak_name)
+    log("wrote", a.out)
+
+
+def _run_sections(a, sections, gpu, peak, peak_name) -> None:
     for section in sections:
         t_section = time.perf_counter()
         if section == "updates":
@@ -1345,7 +1361,6 @@ def main(argv=None):
             raise SystemExit(f"unknown section {section!r}")
         RESULT.setdefault("section_s", {})[section] = time.perf_counter() - t_section
         save()
-    log("wrote", a.out)
 
 
 if __name__ == "__main__":
