@@ -94,6 +94,10 @@
 #     the GPU's conv defaults) taken apart: one run's phase and its critic, actor and model steps,
 #     20 runs' phases one after another, each against the phase that encoded its minibatch at
 #     every step; then the 20-run rows with loops and conds captured -> phaseparts_{1,2}.json
+#   experiments/gpu_session.sh forms OUT [SECONDS]   the fast update with its autoencoder in each
+#     form of bench.FORMS (XLA's convs, space-to-depth, im2col, the output conv on the packed
+#     map; alone and 5 runs under vmap), then jax.profiler's device time per kernel of the fast
+#     and authors updates and each fast conv alone -> forms.json, profile.json
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -423,6 +427,28 @@ for r in bench.bench_breakdown(('fast',), ('bfloat16',), ('repeat',)):
     print('fast bf16 update ms', round(r['whole_update_ms'], 3))
 " "" "--xla_gpu_enable_command_buffer=" "$LOOPS"
 }
+forms() {  # $1: seconds for all; the fast update with its autoencoder in each form of bench.FORMS
+  # (alone and 5 under vmap), then the updates' device time per kernel and the fast convs alone in
+  # each form -> forms.json, profile.json (a summary of each printed)
+  card
+  local s="import json, sys; d = json.load(open(sys.argv[1]))"
+  timeout $(($1 * 3 / 5)) python -m experiments.bench --suite gpu --sections forms \
+    --out "$out/forms.json" > "$out/forms.log" 2>&1
+  python -c "$s
+for r in d.get('forms', []):
+    print(r['form'], '|', r['part'], round(r['ms_per_run'], 3), round(r.get('x_floor', 0), 2), r.get('kernels'))" "$out/forms.json"
+  timeout $(($1 * 2 / 5)) python -m experiments.bench --suite gpu --sections profile,convlayers \
+    --out "$out/profile.json" > "$out/profile.log" 2>&1
+  python -c "$s
+for r in d.get('convlayers', []):
+    print(r['layer'], r['impl'], r['part'], round(r['ms'], 3), round(r.get('x_floor', 0), 1))
+for r in d.get('profile', []):
+    print(r['preset'], r['part'], round(r['ms'], 3))
+    prof = r['profile']
+    for line, v in (prof.items() if 'error' not in prof else [('error', prof)]):
+        top = [(n[:60], round(us, 1)) for n, us, _ in v['top'][:6]] if line != 'error' else v
+        print('  ', line, round(v.get('us', 0)), v.get('events'), top)" "$out/profile.json"
+}
 phaseparts() {  # $1: seconds for both; bench's phaseparts rows (the authors' learning phase of
   # reach pixels taken apart, GPU conv defaults) under XLA's default flags, then its 20-run rows
   # with command buffers that capture loops and conds -> phaseparts_{1,2}.json
@@ -528,6 +554,7 @@ rendab) rendab "${3:-250}" ;;
 levers) levers "${3:-500}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
 phaseparts) phaseparts "${3:-480}" ;;
+forms) forms "${3:-420}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
