@@ -247,6 +247,19 @@ class AgentConfig:
     the authors' update at batch 256 from 9.7 to 7.2 ms in fp32 and from 9.3 to 4.5 in bf16
     (the paper's: 14.1 to 10.5, 9.7 to 6.5; 4 was within 3% of 2 for the authors' and slower
     for the paper's); on the 2-core CPU it is 2.4x slower (BENCHMARKS.md, "conv_pack")."""
+    conv_s2d: bool | Literal["auto"] = "auto"
+    """True: a strided autoencoder's 3-channel convs run on maps packed by space-to-depth: each
+    strided conv of the encoder as a stride-1 conv of its input packed by the stride
+    (networks.conv_s2d; the first conv reads 12 channels, not the image's 3), and the 'repeat'
+    decoder's output conv on its last conv's own packed output (ConvDecoder.pack_output: the
+    full-resolution hidden map is never unpacked, only the 3-channel image). The same network,
+    the same parameters; the same values to float rounding (tests/test_networks.py). 'auto'
+    (default): on a GPU, off elsewhere (networks.s2d_setting). H200, 2026-12-23, the same run
+    (BENCHMARKS.md): the fast decoder's forward and backward at batch 256 in bf16 2.42 -> 1.88
+    ms (1.29x), the whole fast update 4.20 -> 4.03 ms (1.04x, within one call's noise), a
+    5-seed `fast` reach pixel episode with fp32 convs 0.777 -> 0.688 s (1.13x; with bf16 not yet
+    timed). Stride-1 convs (the `paper` and `authors` presets) have nothing to pack here:
+    conv_pack packs those."""
     compute_dtype: Literal["auto", "float32", "bfloat16"] = "auto"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast).
@@ -262,6 +275,10 @@ class AgentConfig:
         _check(
             self.conv_pack == "auto" or (type(self.conv_pack) is int and self.conv_pack >= 1),
             f"conv_pack must be 'auto' or an int >= 1, got {self.conv_pack!r}",
+        )
+        _check(
+            type(self.conv_s2d) is bool or self.conv_s2d == "auto",
+            f"conv_s2d must be True, False or 'auto', got {self.conv_s2d!r}",
         )
         _check(0.0 <= self.gamma <= 1.0, f"gamma must be in [0, 1], got {self.gamma}")
         _check(0.0 < self.tau <= 1.0, f"tau must be in (0, 1], got {self.tau}")

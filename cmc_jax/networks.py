@@ -239,6 +239,16 @@ def conv_settings(
     return dtype, pack
 
 
+def s2d_setting(cfg: AgentConfig, backend: str | None = None) -> bool:
+    """AgentConfig.conv_s2d on `backend` (default: JAX's), 'auto' resolved: on a GPU, where it
+    measured faster (the space-to-depth forms of a strided autoencoder's 3-channel convs), off
+    elsewhere (on the 2-core CPU the first conv as space-to-depth took 2.8 ms against 1.0 alone,
+    the fast update within the noise, BENCHMARKS.md)."""
+    if cfg.conv_s2d == "auto":
+        return (backend or jax.default_backend()) == "gpu"
+    return bool(cfg.conv_s2d)
+
+
 def pack_problem(pack: int, strides: Sequence[int], hw: Sequence[int]) -> str | None:
     """Why maps cannot be packed by `pack` (stride-1 convs, p dividing H and W), or None."""
     if pack < 1:
@@ -442,8 +452,15 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
         dtype_name, pack = conv_settings(cfg, obs_shape[:2])
         dtype = jnp.dtype(dtype_name)
         check_pack(pack, cfg.conv_strides, obs_shape[:2])
+        s2d = s2d_setting(cfg)
         encoder = ConvEncoder(
-            cfg.conv_features, cfg.conv_strides, cfg.kernel_size, cfg.latent_dim, dtype, pack
+            cfg.conv_features,
+            cfg.conv_strides,
+            cfg.kernel_size,
+            cfg.latent_dim,
+            dtype,
+            pack,
+            form="s2d" if s2d else "xla",
         )
         decoder = ConvDecoder(
             image_shape=obs_shape,
@@ -455,6 +472,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             upsample=cfg.decoder_upsample,
             output=cfg.decoder_output,
             pack=pack,
+            pack_output=s2d,
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)

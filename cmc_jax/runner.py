@@ -51,7 +51,8 @@ def config_to_dict(cfg: Config) -> dict:
 # default: such a run is read back (resumed, labelled, plotted) as what it was.
 LEGACY_DEFAULTS = {
     # conv_pack came with 1 as its default (the plain convs), before 'auto'
-    "agent": {"target_update": "per_gradient_step", "conv_pack": 1},
+    # conv_s2d came with 'auto' (2026-12-23): the runs before computed without it
+    "agent": {"target_update": "per_gradient_step", "conv_pack": 1, "conv_s2d": False},
     "cmc": {"plan_units": "normalised", "r_int_forget": 1.0},
 }
 
@@ -122,12 +123,14 @@ def _auto_means_saved(field: str, saved: Any, given: Any, given_cfg: Config) -> 
     """A given 'auto' where the run saved the value it resolves to on this device: the same
     program, so the same run. Studies and reproductions rebuild their config from the preset, so
     a run begun before 'auto' became a field's default (a bool plan_unroll; float32 convs,
-    conv_pack 1) meets 'auto' on its resume. Where 'auto' resolves otherwise (a run of a CPU
-    resumed on a GPU) the resume is refused, as any change is."""
+    conv_pack 1; no conv_s2d) meets 'auto' on its resume. Where 'auto' resolves otherwise (a run
+    of a CPU resumed on a GPU) the resume is refused, as any change is."""
     if given != "auto":
         return False
     if field == "cmc.plan_unroll":
         return planner.resolve_unroll(given) == saved
+    if field == "agent.conv_s2d":
+        return networks.s2d_setting(given_cfg.agent) == saved
     if field in ("agent.compute_dtype", "agent.conv_pack"):
         dtype, pack = networks.conv_settings(given_cfg.agent, image_shape(given_cfg.env))
         return {"agent.compute_dtype": dtype, "agent.conv_pack": pack}[field] == saved
@@ -451,6 +454,8 @@ def run(
     # what 'auto' resolved to (no resume check: the plan differs from the loops' only at float
     # rounding, as a CPU's arithmetic differs from a GPU's; the convs' 'auto' changes the network)
     info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
+    if convs:  # the same: the space-to-depth forms are the same network to float rounding
+        info["conv_s2d"] = networks.s2d_setting(cfg.agent, device.platform)
     dirs = []
     for name, vcfg in variants:
         vdir = os.path.join(out, name) if name else out

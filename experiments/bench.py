@@ -538,18 +538,9 @@ def _fast_conv_layers(batch: int, size: int = 84) -> list[tuple]:
     sizes = networks.conv_output_sizes(size, (2, 2, 2))  # 84, 42, 21, 11
     rows = []
     for i, (h, c) in enumerate(zip(sizes[:3], (3, 32, 32), strict=True)):
-        total = max((sizes[i + 1] - 1) * 2 + 3 - h, 0)
-        rows.append(
-            (
-                f"encoder_{i}",
-                (batch, h, h, c),
-                (3, 3, c, 32),
-                2,
-                (total // 2, total - total // 2),
-                "strided",
-            )
-        )
-    for i, h in enumerate((11, 21, 42)):
+        pads = networks.same_pads(h, 3, 2)
+        rows.append((f"encoder_{i}", (batch, h, h, c), (3, 3, c, 32), 2, pads, "strided"))
+    for i, h in enumerate(sizes[3:0:-1]):
         rows.append((f"decoder_{i}", (batch, h, h, 32), (3, 3, 32, 128), 1, (1, 1), "subpixel"))
     rows.append(("output", (batch, size, size, 32), (3, 3, 32, 3), 1, (1, 1), "output"))
     return rows
@@ -564,52 +555,48 @@ def _conv_loss(fwd, x, w, ct):
     return jnp.sum((fwd(x, w) * ct).astype(jnp.float32))
 
 
-def bench_convlayers(batch: int = 256, dtype: str = "bfloat16") -> list[dict]:
-    """Each conv of the `fast` autoencoder alone (_fast_conv_layers), forward and forward +
-    backward (the gradients of x and the kernel under a random cotangent), computed by XLA's
-    conv ('xla', what the networks run), as a stride-1 conv of the map packed by space-to-depth
-    ('s2d', strided convs: networks.conv_s2d), as one im2col matmul ('patches':
-    networks.conv_patches), and the output conv on the last decoder conv's packed output
-    ('packed': packed_kernel, then depth-to-space of 3 channels, where today depth-to-space
-    of 32 channels comes first). Where the update's convs lose their time (issue 21 point 3)."""
+def bench_convlayers(
+    batch: int = 256, dtype: str = "bfloat16", size: int = 84, layers=None
+) -> list[dict]:
+    """Each conv of the `fast` autoencoder on size x size images alone (_fast_conv_layers; only
+    those named in `layers`, if given), forward and forward + backward (the gradients of x and
+    the kernel under a random cotangent), in each form of networks.conv_in_form ('xla', what the
+    networks run by default; 's2d' for the strided ones; 'im2col'), and the output conv on the
+    last decoder conv's packed output ('packed': packed_kernel, then depth-to-space of 3
+    channels, where depth-to-space of 32 channels comes first in 'xla'). Where the update's
+    convs lose their time (issue 21 point 3)."""
     dt = jnp.dtype(dtype)
 
-    def xla(x, w, s, pads):
-        return jax.lax.conv_general_dilated(
-            x.astype(dt),
-            w.astype(dt),
-            (s, s),
-            (pads, pads),
-            dimension_numbers=("NHWC", "HWIO", "NHWC"),
-        )
+    def in_form(form):
+        def conv(x, w, s, pads):
+            return networks.conv_in_form(x, w, s, (pads, pads), dt, form)
 
-    def packed_output(x, w, s, pads):  # x: the full-resolution map; timed on its packed form
+        return conv
+
+    def packed_output(x, w, s, pads):  # x: the full-resolution map, given packed by 2
         wp, pp = networks.packed_kernel(w, 2)
         return networks.depth_to_space(networks._stride1_conv(x, wp, pp, dt), 2)
 
     out = []
-    for name, xs, ws, s, pads, kind in _fast_conv_layers(batch):
+    for name, xs, ws, s, pads, kind in _fast_conv_layers(batch, size):
+        if layers is not None and name not in layers:
+            continue
         kx, kw, kc = jax.random.split(jax.random.PRNGKey(0), 3)
         x = jax.random.normal(kx, xs, jnp.float32).astype(dt)
         w = jax.random.normal(kw, ws, jnp.float32) / math.sqrt(ws[0] * ws[1] * ws[2])
-        impls = {"xla": xla, "patches": lambda x, w, s, p: networks.conv_patches(x, w, s, p, dt)}
-        if kind == "strided":
-            impls["s2d"] = lambda x, w, s, p: networks.conv_s2d(x, w, s, p, dt)
-        for impl, fn in impls.items():
-            args = (x, w)
-            if kind == "output" and impl == "xla":
-                fns = {"xla": fn, "packed": packed_output}
-            else:
-                fns = {impl: fn}
-            for label, conv in fns.items():
-                a = (networks.space_to_depth(x, 2), w) if label == "packed" else args
-                fwd = functools.partial(_conv_call, conv, s, pads)
-                ct = jax.random.normal(kc, jax.eval_shape(fwd, *a).shape, jnp.float32).astype(dt)
-                fwd_bwd = jax.grad(functools.partial(_conv_loss, fwd), argnums=(0, 1))
-                for part, f, fa in (("forward", fwd, a), ("fwd_bwd", fwd_bwd, (*a, ct))):
-                    fields = {"layer": name, "x": list(a[0].shape), "kernel": list(ws)}
-                    fields.update(stride=s, impl=label, part=part, dtype=dtype, batch=batch)
-                    out.append(_timed_part("convlayers", fields, f, fa, "ms", 1, dtype))
+        forms = ["xla", "im2col"] + ["s2d"] * (kind == "strided")
+        fns = {f: in_form(f) for f in forms}
+        if kind == "output":
+            fns["packed"] = packed_output
+        for label, conv in fns.items():
+            a = (networks.space_to_depth(x, 2), w) if label == "packed" else (x, w)
+            fwd = functools.partial(_conv_call, conv, s, pads)
+            ct = jax.random.normal(kc, jax.eval_shape(fwd, *a).shape, jnp.float32).astype(dt)
+            fwd_bwd = jax.grad(functools.partial(_conv_loss, fwd), argnums=(0, 1))
+            for part, f, fa in (("forward", fwd, a), ("fwd_bwd", fwd_bwd, (*a, ct))):
+                fields = {"layer": name, "x": list(a[0].shape), "kernel": list(ws)}
+                fields.update(stride=s, impl=label, part=part, dtype=dtype, batch=batch)
+                out.append(_timed_part("convlayers", fields, f, fa, "ms", 1, dtype))
     return out
 
 
@@ -800,6 +787,7 @@ def bench_train(
                 **over,
                 "compute_dtype": dtype,  # 'auto' resolved (the ask stays in the row's key)
                 "conv_pack": pack,
+                "conv_s2d": cfg.env.obs == "pixels" and networks.s2d_setting(cfg.agent),
                 "seeds": seeds,
                 "mixed": mixed,
                 "seed_axis": axis,
@@ -1104,8 +1092,8 @@ def bench_phaseparts(
     return out
 
 
-PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1}
-AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto"}
+PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1, "conv_s2d": False}
+AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto", "conv_s2d": "auto"}
 TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
     ("authors", "reach", "state", 50, 2, {}),
     ("paper", "reach", "state", 50, 2, {}),

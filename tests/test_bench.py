@@ -224,3 +224,20 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
         assert (preset, task, steps, obs, seeds_list) == ("ci", "reach", 2, "pixels", (2,))
         assert over["replay_capacity"] == 20_000 and all(over[k] == 0 for k in bench.ACTING)
     assert [r["ms_per_step"] for r in rows[6:]] == [250.0] * (4 + 2 * warp)  # 0.5 s / 2 steps
+
+
+def test_convlayers_traces_every_form_of_each_kind_of_conv(monkeypatch):
+    """Every row of bench's convlayers (a fast conv in each form) traces: a shape or padding
+    error fails here, not on the card (the H200 lost the section to one on 2026-12-23). Traced,
+    neither compiled nor timed."""
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    monkeypatch.setattr(bench, "RESULT", {})
+    monkeypatch.setattr(bench, "LIMITS", None)
+    monkeypatch.setattr(
+        bench, "timed", lambda fn, *a, repeats=5: (0.0, 1e-3, jax.make_jaxpr(fn)(*a))
+    )
+    layers = ("encoder_2", "decoder_0", "output")  # odd-sized pads, subpixel, packed output
+    rows = bench.bench_convlayers(batch=1, dtype="float32", size=16, layers=layers)
+    got = {(r["layer"], r["impl"], r["part"]) for r in rows}
+    assert len(got) == len(rows) == 2 * (3 + 2 + 3)
+    assert ("encoder_2", "s2d", "fwd_bwd") in got and ("output", "packed", "forward") in got

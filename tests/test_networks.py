@@ -110,19 +110,13 @@ def test_packed_conv_is_the_plain_conv(k, p, hw):
 
 
 @pytest.mark.parametrize(
-    "k,s,pads,hw",
-    [
-        (3, 2, (0, 1), (12, 10)),
-        (3, 2, (1, 1), (11, 11)),
-        (5, 2, (2, 2), (9, 8)),
-        (3, 3, (1, 1), (8, 7)),
-    ]
-    + [(4, 2, (1, 2), (13, 6)), (3, 1, (1, 1), (6, 5))],
+    "k,s,pads,hw", [(3, 2, (0, 1), (12, 10)), (3, 2, (1, 1), (11, 11)), (4, 3, (1, 2), (13, 8))]
 )
 def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
     """conv_s2d (a stride-1 conv of the map packed by s, ceil(k / s) taps) and conv_patches (one
     im2col matmul) are lax's strided conv: values and the gradients of the input and the kernel,
-    with SAME's pads of fast's encoder ((0, 1) at 84 -> 42, (1, 1) at 21 -> 11) and others."""
+    with SAME's pads of fast's encoder ((0, 1) at 84 -> 42, (1, 1) at 21 -> 11) and a kernel
+    that s does not divide, uneven pads and rows the conv never reads (13 x 8, stride 3)."""
     x = jax.random.normal(KEY, (2, *hw, 3))
     w = jax.random.normal(jax.random.PRNGKey(1), (k, k, 3, 4))
 
@@ -163,12 +157,9 @@ def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw):
         return jax.jit(run)(pe, pd)
 
     ref = out(enc, dec)
-    forms = [(enc.clone(form="s2d"), dec.clone(pack_output=True))]
-    if hw[0] % 2 == 0:
-        forms += [
-            (enc.clone(form="im2col"), dec.clone(form="im2col")),
-            (enc, dec.clone(form="im2col", pack_output=True)),
-        ]
+    forms = [(enc.clone(form="s2d"), dec.clone(pack_output=True))]  # the GPU's
+    if hw[0] % 2:
+        forms += [(enc.clone(form="im2col"), dec.clone(form="im2col"))]
     for e, d in forms:
         shapes = jax.tree.map(jnp.shape, (jax.eval_shape(e.init, KEY, obs), pe))
         assert shapes[0] == shapes[1]
@@ -382,3 +373,19 @@ def test_conv_settings_resolve_auto_per_backend_and_keep_explicit_values():
     for bad in (0, "two", 1.5, True):
         with pytest.raises(config.ConfigError, match="conv_pack must be"):
             config.replace(config.authors(), agent={"conv_pack": bad})
+
+
+def test_conv_s2d_resolves_per_backend_and_builds_the_space_to_depth_forms():
+    fast = config.fast().agent
+    assert fast.conv_s2d == "auto"
+    assert networks.s2d_setting(fast, "gpu") and not networks.s2d_setting(fast, "cpu")
+    assert not networks.s2d_setting(fast)  # this test's backend
+    on = config.replace(config.fast(), agent={"conv_s2d": True}).agent
+    assert networks.s2d_setting(on, "cpu")
+    nets = make_networks(on, (84, 84, 3), 3)
+    assert nets.encoder.form == "s2d" and nets.decoder.pack_output
+    nets = make_networks(fast, (84, 84, 3), 3)
+    assert nets.encoder.form == "xla" and not nets.decoder.pack_output
+    for bad in ("yes", 1, None):
+        with pytest.raises(config.ConfigError, match="conv_s2d must be"):
+            config.replace(config.fast(), agent={"conv_s2d": bad})

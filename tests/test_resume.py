@@ -233,6 +233,18 @@ def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values()
         runner.check_resume(C.replace(same, agent={"compute_dtype": other_dtype}), given, "c")
     with pytest.raises(runner.RunError, match=r"agent\.conv_pack is 4 .* but 'auto' was given"):
         runner.check_resume(C.replace(same, agent={"conv_pack": 4}), given, "c")
+    # conv_s2d: a config.json from before the field reads back as False (computed without it),
+    # which 'auto' means on this CPU; True is refused here
+    saved = runner.config_from_dict(
+        {
+            k: {f: v for f, v in d.items() if f != "conv_s2d"}
+            for k, d in runner.config_to_dict(same).items()
+        }
+    )
+    assert saved.agent.conv_s2d is False
+    runner.check_resume(saved, given, "c")
+    with pytest.raises(runner.RunError, match=r"agent\.conv_s2d is True .* but 'auto' was given"):
+        runner.check_resume(C.replace(same, agent={"conv_s2d": True}), given, "c")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -367,7 +379,7 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
     with open(os.path.join(split, "run_info.json")) as f:
         info = json.load(f)
     assert info["convs"] == {"compute_dtype": "float32", "conv_pack": 1}
-    assert info["plan_unroll"] is False
+    assert info["plan_unroll"] is False and info["conv_s2d"] is False
 
 
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):
