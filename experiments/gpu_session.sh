@@ -98,6 +98,9 @@
 #     form of bench.FORMS (XLA's convs, space-to-depth, im2col, the output conv on the packed
 #     map; alone and 5 runs under vmap), then jax.profiler's device time per kernel of the fast
 #     and authors updates and each fast conv alone -> forms.json, profile.json
+#   experiments/gpu_session.sh s2d OUT [SECONDS]   agent.conv_s2d on and off at the GPU defaults:
+#     5 fast reach pixel seeds and the fast reach pixel table cell (Warp frames too after the
+#     `warppart` commands) -> s2d.json
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -367,6 +370,28 @@ for lever in (on, off):
               r['seed_axis'], flush=True)
 " "$out/levers.json" 2>&1 | grep -E '^(levers|Traceback|[A-Za-z]*Error)' | tail -12
 }
+s2d() {  # $1: seconds; agent.conv_s2d on and off, the GPU defaults otherwise (bf16 convs; OpenGL
+  # frames, and Warp's too after the `warppart` commands): 5 fast reach pixel seeds (the axis
+  # `auto` picks, 10-step episodes) and the fast reach pixel table cell of 20 runs -> s2d.json
+  card
+  [ ! -d runs/warp_parts ] || install_warp
+  timeout "$1" python -c "import sys, importlib.util; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info())
+bench.set_limits()
+frames = [{}] + [{'env.renderer': 'warp'}] * bool(importlib.util.find_spec('warp'))
+for f in frames:
+    for on in (True, False):
+        row = ('fast', 'reach', {**bench.AUTO_CONVS, **f, 'conv_s2d': on}, 10, 'pixels')
+        for r in bench.bench_train([row], (5,), 2, ('auto',), 'auto'):
+            print('s2d fast 5 seeds', f, on, round(r['s_per_episode'], 3), 's an episode of 10',
+                  r['seed_axis'], flush=True)
+for on in (True, False):
+    for r in bench.bench_table([('fast', 'reach', 'pixels', 10, 1, {**frames[-1], 'conv_s2d': on})]):
+        print('s2d fast cell', frames[-1], on, round(r['s_per_episode'], 3), 's an episode of 10',
+              round(r['protocol_hours'], 2), 'h', flush=True)
+" "$out/s2d.json" 2>&1 | grep -E '^(s2d|Traceback|[A-Za-z]*Error)' | tail -12
+}
 determinism() {  # $1: seconds for all: is the same run the same run twice on the card, and what
   # do XLA's deterministic ops cost? experiments/determinism.py (4 copies x 5 seeds in one
   # program, 20 episodes) on authors reach and paper grasp (JAX physics; Warp too where the
@@ -555,6 +580,7 @@ levers) levers "${3:-500}" ;;
 xlaflags) xlaflags "${3:-450}" ;;
 phaseparts) phaseparts "${3:-480}" ;;
 forms) forms "${3:-420}" ;;
+s2d) s2d "${3:-400}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
