@@ -215,8 +215,7 @@ class PackedConv(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         k, p = self.kernel_size, self.pack
         c = x.shape[-1] // (p * p)
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (k, k, c, self.features))
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        kernel, bias = conv_params(self, k, c, self.features)
         w, pads = packed_kernel(kernel, p)
         y = _stride1_conv(x, w, pads, self.dtype)
         return y + jnp.tile(bias, p * p).astype(self.dtype)
@@ -269,6 +268,13 @@ def check_pack(pack: int, strides: Sequence[int], hw: Sequence[int]) -> None:
         raise ConfigError(problem)
 
 
+def conv_params(module: nn.Module, k: int, c: int, f: int) -> tuple[jax.Array, jax.Array]:
+    """A k x k conv's parameters as nn.Conv makes them (kernel [k, k, c, f] by LeCun normal,
+    bias [f] zeros), so that a conv computed another way keeps the plain network's parameters."""
+    kernel = module.param("kernel", nn.initializers.lecun_normal(), (k, k, c, f))
+    return kernel, module.param("bias", nn.initializers.zeros_init(), (f,))
+
+
 class UpsampleConv(nn.Module):
     """Nearest-neighbour upsampling by `stride`, then a k x k SAME conv: the decoder's 'repeat'.
 
@@ -294,10 +300,7 @@ class UpsampleConv(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         k, s = self.kernel_size, self.stride
-        kernel = self.param(
-            "kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features)
-        )
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        kernel, bias = conv_params(self, k, x.shape[-1], self.features)
         subpixel = s > 1 and not self.materialize
         if subpixel:
             w, pads = subpixel_kernel(kernel, s)
@@ -571,9 +574,6 @@ class FormConv(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         k, s = self.kernel_size, self.stride
-        kernel = self.param(
-            "kernel", nn.initializers.lecun_normal(), (k, k, x.shape[-1], self.features)
-        )
-        bias = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+        kernel, bias = conv_params(self, k, x.shape[-1], self.features)
         pads = tuple(same_pads(d, k, s) for d in x.shape[1:3])
         return conv_in_form(x, kernel, s, pads, self.dtype, self.form) + bias.astype(self.dtype)
