@@ -536,13 +536,6 @@ def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> j
     return jnp.concatenate(cols, axis=-1) @ w
 
 
-def same_pads(size: int, k: int, s: int) -> tuple[int, int]:
-    """(before, after) zero padding of a SAME conv of k taps and stride s over `size` pixels
-    (lax's and nn.Conv's rule: ceil(size / s) outputs, the odd pixel of padding after)."""
-    total = max((-(-size // s) - 1) * s + k - size, 0)
-    return total // 2, total - total // 2
-
-
 CONV_FORMS = ("xla", "s2d", "im2col")
 """How a conv is computed (the same function each): 'xla' (lax's conv: cuDNN on a GPU), 's2d'
 (strided convs: a stride-1 conv of the map packed by space-to-depth, conv_s2d) or 'im2col' (one
@@ -575,5 +568,5 @@ class FormConv(nn.Module):
     def __call__(self, x: jax.Array) -> jax.Array:
         k, s = self.kernel_size, self.stride
         kernel, bias = conv_params(self, k, x.shape[-1], self.features)
-        pads = tuple(same_pads(d, k, s) for d in x.shape[1:3])
+        pads = jax.lax.padtype_to_pads(x.shape[1:3], (k, k), (s, s), "SAME")  # nn.Conv's
         return conv_in_form(x, kernel, s, pads, self.dtype, self.form) + bias.astype(self.dtype)

@@ -31,7 +31,7 @@ Sections (see BENCHMARKS.md for the latest table):
             space-to-depth (strided convs), im2col matmuls, the output conv packed
   forms     the fast update with its convs as XLA's, space-to-depth or im2col convs, and the
             output conv on the packed map (the same network each)
-  profile   the fast and authors updates' device time per kernel and HLO op (jax.profiler)
+  profile   the fast and authors updates' device time per CUDA kernel (jax.profiler)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
   peer      the same pixel DDPG update in PyTorch on the same device (if torch is importable)
@@ -445,10 +445,9 @@ def bench_forms(
     forms=tuple(FORMS), batch_size: int = 256, dtype: str = "bfloat16", runs: int = 5
 ) -> list[dict]:
     """The `fast` update (and its encoder forward, decoder forward + backward; `runs` updates
-    under vmap) with the
-    autoencoder's convs in each form of FORMS: the same network, the same parameters
-    (tests/test_networks.py), computed as XLA's convs, space-to-depth or im2col convs, or with
-    the output conv on the last hidden conv's packed map."""
+    under vmap) with the autoencoder's convs in each form of FORMS: the same network, the same
+    parameters (tests/test_networks.py), computed as XLA's convs, space-to-depth or im2col
+    convs, or with the output conv on the last hidden conv's packed map."""
     out = []
     for label in forms:
         enc, dec = FORMS[label]
@@ -538,7 +537,7 @@ def _fast_conv_layers(batch: int, size: int = 84) -> list[tuple]:
     sizes = networks.conv_output_sizes(size, (2, 2, 2))  # 84, 42, 21, 11
     rows = []
     for i, (h, c) in enumerate(zip(sizes[:3], (3, 32, 32), strict=True)):
-        pads = networks.same_pads(h, 3, 2)
+        pads = tuple(jax.lax.padtype_to_pads((h,), (3,), (2,), "SAME")[0])
         rows.append((f"encoder_{i}", (batch, h, h, c), (3, 3, c, 32), 2, pads, "strided"))
     for i, h in enumerate(sizes[3:0:-1]):
         rows.append((f"decoder_{i}", (batch, h, h, 32), (3, 3, 32, 128), 1, (1, 1), "subpixel"))
@@ -602,9 +601,9 @@ def bench_convlayers(
 
 def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
     """Where the GPU's time goes inside the updates issue 21 is about: jax.profiler's trace of
-    `calls` calls, the device time a call summed per kernel and per HLO op
-    (floors.kernel_profile), of the `fast` update (bf16, GPU conv defaults), its encoder forward
-    and its decoder forward + backward, and of the `authors` update (bf16, packed by 2)."""
+    `calls` calls, the device time a call summed per CUDA kernel (floors.kernel_profile), of
+    the `fast` update (bf16, XLA's convs: conv_s2d off), its encoder forward and its decoder
+    forward + backward, and of the `authors` update (the GPU defaults: bf16, packed by 2)."""
     out = []
     for name, over in (("fast", {"compute_dtype": "bfloat16"}), ("authors", AUTO_CONVS)):
         _, _, agent, state, b = _pixel_agent(name, batch_size=batch, **over)
@@ -615,8 +614,8 @@ def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
             parts["encoder_forward"] = (agent.encode, (p, b.obs))
             parts["decoder_fwd_bwd"] = (functools.partial(_decoder_grad, agent), (p, phi))
         for part, (fn, args) in parts.items():
-            compiled = jax.jit(fn).lower(*args).compile()
-            ms = 1e3 * floors.median_time(compiled, *args, repeats=10)
+            _, t, compiled = timed(fn, *args, repeats=10)
+            ms = 1e3 * t
             try:
                 prof = floors.kernel_profile(compiled, *args, calls=calls)
             except Exception as e:  # a profiler the image lacks must not cost the GPU run

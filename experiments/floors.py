@@ -26,11 +26,16 @@ The rate, the bandwidth and the latency are measured in the same process as the 
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import glob
+import gzip
+import json
 import math
 import os
 import re
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from typing import Any
@@ -432,18 +437,12 @@ def row_floor(
 
 def kernel_profile(fn, *args, calls: int = 10, top: int = 25, trace_dir: str | None = None):
     """Where `calls` calls of fn (compiled) on args spend their device time: jax.profiler's trace
-    of them, summed per event name on each device thread (on a GPU: CUDA kernels on their
-    stream, and the HLO ops XLA's "XLA Ops" line attributes them to). Returns {thread: {"us":
+    of them, summed per event name on each device line of the trace (on the H200 of 2026-12-23
+    one: its compute stream, the CUDA kernels by name). Returns {thread: {"us":
     total microseconds a call, "events": events a call, "top": [[name, us a call, count a
     call], ...]}} for the device's threads (the host's when there is no device process: a
     CPU), `top` names each, dearest first. The trace is Perfetto's JSON, read without
     TensorBoard."""
-    import collections
-    import glob
-    import gzip
-    import json
-    import tempfile
-
     jax.block_until_ready(fn(*args))
     root = trace_dir or tempfile.mkdtemp(prefix="cmc_profile_")
     with jax.profiler.trace(root, create_perfetto_trace=True):
