@@ -269,14 +269,20 @@ def _pixel_agent(preset: str, **agent_over):
 
 
 def bench_updates(
-    presets, peak, dtype_name, with_peer, dtypes=("float32",), batch_size=256
+    presets, peak, dtype_name, with_peer, dtypes=("float32",), batch_size=256, s2d=False
 ) -> list[dict]:
+    """The actor-critic update as training pays it (a scan of the preset's updates a step), per
+    dtype in `dtypes`, plus (s2d, for a preset with strided convs) the last dtype again with
+    agent.conv_s2d on: the same network (its losses are compared with float32's as bf16's
+    are); then the model update with s and s' encoded as one batch and apart, and (with_peer)
+    the PyTorch peer."""
     out = []
     for name in presets:
         ac_ms, losses = {}, {}
-        for dtype in dtypes:
+        strided = max(C.preset(name).agent.conv_strides, default=1) > 1
+        for dtype, on in [(d, False) for d in dtypes] + [(dtypes[-1], True)] * (s2d and strided):
             cfg, obs_shape, agent, state, batch = _pixel_agent(
-                name, batch_size=batch_size, compute_dtype=dtype
+                name, batch_size=batch_size, compute_dtype=dtype, conv_s2d=on
             )
             n = cfg.agent.updates_per_step or 1
 
@@ -289,7 +295,7 @@ def bench_updates(
 
             c, t, compiled = timed(ac, state, batch)
             # The same n updates from the same start: how far bf16 moves the losses.
-            losses[dtype] = np.asarray(compiled(state, batch)[1])
+            losses[dtype, on] = np.asarray(compiled(state, batch)[1])
             # One update's FLOPs: XLA's cost analysis (flops_of) counts a scan's body once, so
             # flops_of(ac) / n was n times too few (fixed 2026-12-18; BENCHMARKS.md's MFU
             # figures came from bench_breakdown's loop-free count and are not affected).
@@ -298,6 +304,7 @@ def bench_updates(
                 "preset": name,
                 "what": "actor-critic update",
                 "compute_dtype": dtype,
+                "conv_s2d": on,
                 "batch": batch_size,
                 "updates_per_s": n / t,
                 "ms_per_update": 1e3 * t / n,
@@ -309,15 +316,18 @@ def bench_updates(
                 # the floor of the timed call: the scan of n updates
                 **floors.row_floor(compiled, ac, (state, batch), t, LIMITS, dtype),
             }
-            if dtype != "float32" and "float32" in losses:
-                ref = losses["float32"]
+            key = (dtype, on)
+            if key != ("float32", False) and ("float32", False) in losses:
+                ref = losses["float32", False]
                 row["max_rel_loss_diff_vs_float32"] = float(
-                    np.max(np.abs(losses[dtype] - ref) / np.maximum(np.abs(ref), 1e-8))
+                    np.max(np.abs(losses[key] - ref) / np.maximum(np.abs(ref), 1e-8))
                 )
-                row["speedup_vs_float32"] = ac_ms["float32"] / row["ms_per_update"]
-            ac_ms[dtype] = row["ms_per_update"]
+                row["speedup_vs_float32"] = ac_ms["float32", False] / row["ms_per_update"]
+            if on:
+                row["speedup_vs_xla_convs"] = ac_ms[dtype, False] / row["ms_per_update"]
+            ac_ms[key] = row["ms_per_update"]
             out.append(record("updates", row))
-            if dtype == "float32":  # the model update and the peer are timed in float32
+            if key == ("float32", False):  # the model update and the peer are timed in float32
                 fp32 = cfg, agent, state
         cfg, agent, state = fp32
 
@@ -359,7 +369,7 @@ def bench_updates(
             }
             out.append(record("updates", row))
         if with_peer:
-            peer = bench_peer(cfg, obs_shape, n, ac_ms["float32"])
+            peer = bench_peer(cfg, obs_shape, n, ac_ms["float32", False])
             out.append(record("updates", {"preset": name, **peer}))
     return out
 
@@ -602,12 +612,16 @@ def bench_convlayers(
 def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
     """Where the GPU's time goes inside the updates issue 21 is about: jax.profiler's trace of
     `calls` calls, the device time a call summed per CUDA kernel (floors.kernel_profile), of
-    the `fast` update (bf16, XLA's convs: conv_s2d off), its encoder forward and its decoder
-    forward + backward, and of the `authors` update (the GPU defaults: bf16, packed by 2)."""
+    the `fast` update (bf16) with XLA's convs and with conv_s2d, their encoder forward and
+    decoder forward + backward, and of the `authors` update (the GPU defaults: bf16, packed by
+    2, conv_s2d 'auto'). A row's `conv_s2d` says which form it timed."""
     out = []
-    for name, over in (("fast", {"compute_dtype": "bfloat16"}), ("authors", AUTO_CONVS)):
-        _, _, agent, state, b = _pixel_agent(name, batch_size=batch, **over)
+    bf16 = {"compute_dtype": "bfloat16"}
+    runs = (("fast", {**bf16, "conv_s2d": False}), ("fast", {**bf16, "conv_s2d": True}))
+    for name, over in (*runs, ("authors", AUTO_CONVS)):
+        cfg, _, agent, state, b = _pixel_agent(name, batch_size=batch, **over)
         p = state.params
+        s2d = networks.s2d_setting(cfg.agent)
         parts = {"whole_update": (agent.update, (state, b, jax.random.PRNGKey(0)))}
         if name == "fast":
             phi = agent.encode(p, b.obs)
@@ -620,9 +634,10 @@ def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
                 prof = floors.kernel_profile(compiled, *args, calls=calls)
             except Exception as e:  # a profiler the image lacks must not cost the GPU run
                 prof = {"error": f"{type(e).__name__}: {e}"}
-            row = {"preset": name, "part": part, "batch": batch, "ms": ms, "profile": prof}
+            row = {"preset": name, "conv_s2d": s2d, "part": part, "batch": batch, "ms": ms}
+            row["profile"] = prof
             for line, r in prof.items() if "error" not in prof else ():
-                log("profile", name, part, line, round(r["us"], 1), "us", r["events"], "events")
+                log("profile", name, s2d, part, line, round(r["us"], 1), "us", r["events"])
                 for kname, us, n in r["top"][:12]:
                     log("   ", round(us, 1), n, kname[:110])
             out.append(record("profile", row))
@@ -1234,7 +1249,7 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
         if section == "updates":
             if gpu or not a.quick:
                 dtypes = ("float32", "bfloat16") if gpu else ("float32",)
-                bench_updates(("fast", "paper"), peak, peak_name, with_peer=True, dtypes=dtypes)
+                bench_updates(("fast", "paper"), peak, peak_name, True, dtypes, s2d=gpu)
             else:  # a fast update at batch 256 takes ~10 s on the 2-core CPU: batch 16 there
                 bench_updates(("fast",), peak, peak_name, with_peer=False, batch_size=16)
         elif section == "breakdown":
