@@ -183,12 +183,6 @@ def packed_kernel(kernel: jax.Array, pack: int) -> tuple[jax.Array, tuple[int, i
     return w.reshape(kp, kp, p * p * c, p * p * f), (-m_min, m_max)
 
 
-def _stride1_conv(x: jax.Array, w: jax.Array, pads: tuple[int, int], dtype) -> jax.Array:
-    """A stride-1 NHWC conv with an HWIO kernel, the same (before, after) padding on both axes,
-    computed in `dtype`: what PackedConv and UpsampleConv both run with their own kernels."""
-    return _conv(x, w, (pads, pads), dtype)
-
-
 def _conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax.Array:
     """lax's NHWC conv with an HWIO kernel and `pads` ((before, after) per axis), in `dtype`."""
     return jax.lax.conv_general_dilated(
@@ -210,6 +204,8 @@ class PackedConv(nn.Module):
     kernel_size: int
     pack: int
     dtype: jnp.dtype = jnp.float32
+    form: str = "xla"
+    """How its stride-1 conv is computed (CONV_FORMS): the same function."""
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
@@ -217,7 +213,7 @@ class PackedConv(nn.Module):
         c = x.shape[-1] // (p * p)
         kernel, bias = conv_params(self, k, c, self.features)
         w, pads = packed_kernel(kernel, p)
-        y = _stride1_conv(x, w, pads, self.dtype)
+        y = conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form)
         return y + jnp.tile(bias, p * p).astype(self.dtype)
 
 
@@ -371,7 +367,9 @@ class ConvDecoder(nn.Module):
             if p > 1:  # every stride is 1 here: 'repeat' and 'transpose' are one network
                 x = PackedConv(f, self.kernel_size, p, self.dtype, name=name)(x)
             elif packed_by > 1:  # the output conv on the packed map (pack_output)
-                x = PackedConv(f, self.kernel_size, packed_by, self.dtype, name=name)(x)
+                # in XLA's conv but for 'pallas' (the im2col rows of BENCHMARKS.md ran it so)
+                form = "pallas" if self.form == "pallas" else "xla"
+                x = PackedConv(f, self.kernel_size, packed_by, self.dtype, form, name=name)(x)
             elif self.upsample == "repeat":
                 packed_out = (
                     self.pack_output
@@ -500,13 +498,14 @@ def param_count(params: chex.ArrayTree) -> int:
     return sum(math.prod(x.shape) for x in jax.tree.leaves(params))
 
 
-def conv_s2d(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> jax.Array:
+def conv_s2d(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype, inner=None) -> jax.Array:
     """A k x k NHWC conv of stride s with `pads` ((before, after) of the rows, then of the
     columns), computed as a stride-1 VALID conv of the padded map packed by
     space_to_depth(., s) with a kernel of ceil(k / s) taps [k', k', s^2 C, F] (tap (m, n), phase
     (a, b) holds kernel[s m + a, s n + b], zeros past k): the same function, the input's
     channels s^2 times more (a 3-channel image becomes 12). The padded map is cut or
-    zero-extended to s (out - 1 + k') rows and columns, which is every one the conv reads."""
+    zero-extended to s (out - 1 + k') rows and columns, which is every one the conv reads.
+    `inner` computes the stride-1 conv (default: lax's, `_conv`)."""
     k, s = kernel.shape[0], stride
     kp = -(-k // s)
     cfg = [(0, 0, 0)]
@@ -517,7 +516,7 @@ def conv_s2d(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> jax.A
     w = jnp.pad(kernel, ((0, s * kp - k), (0, s * kp - k), (0, 0), (0, 0)))
     c, f = kernel.shape[2], kernel.shape[3]
     w = w.reshape(kp, s, kp, s, c, f).transpose(0, 2, 1, 3, 4, 5).reshape(kp, kp, s * s * c, f)
-    return _conv(space_to_depth(x, s), w, ((0, 0), (0, 0)), dtype)
+    return (inner or _conv)(space_to_depth(x, s), w, ((0, 0), (0, 0)), dtype)
 
 
 def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> jax.Array:
@@ -536,10 +535,22 @@ def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> j
     return jnp.concatenate(cols, axis=-1) @ w
 
 
-CONV_FORMS = ("xla", "s2d", "im2col")
+CONV_FORMS = ("xla", "s2d", "im2col", "pallas")
 """How a conv is computed (the same function each): 'xla' (lax's conv: cuDNN on a GPU), 's2d'
-(strided convs: a stride-1 conv of the map packed by space-to-depth, conv_s2d) or 'im2col' (one
-matmul of the shifted views, conv_patches)."""
+(strided convs: a stride-1 conv of the map packed by space-to-depth, conv_s2d), 'im2col' (one
+matmul of the shifted views, conv_patches) or 'pallas' (stride-1 convs as Pallas kernels of
+shifted matmuls, pallas_conv; strided ones as conv_s2d's stride-1 conv in those kernels)."""
+
+
+def _pallas_conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax.Array:
+    """`_conv`'s stride-1 conv computed by pallas_conv.conv (imported here: Pallas only for the
+    runs that ask for it)."""
+    from cmc_jax import pallas_conv
+
+    if stride != 1:
+        raise ValueError("_pallas_conv is stride 1: strided convs go through conv_s2d")
+    pads = tuple((int(lo), int(hi)) for lo, hi in pads)
+    return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads)
 
 
 def conv_in_form(x, kernel, stride: int, pads, dtype, form: str) -> jax.Array:
@@ -548,6 +559,10 @@ def conv_in_form(x, kernel, stride: int, pads, dtype, form: str) -> jax.Array:
         return conv_patches(x, kernel, stride, pads, dtype)
     if form == "s2d" and stride > 1:
         return conv_s2d(x, kernel, stride, pads, dtype)
+    if form == "pallas":
+        if stride > 1:
+            return conv_s2d(x, kernel, stride, pads, dtype, inner=_pallas_conv)
+        return _pallas_conv(x, kernel, pads, dtype)
     if form not in CONV_FORMS:
         raise ConfigError(f"conv form must be one of {CONV_FORMS}, got {form!r}")
     return _conv(x, kernel, pads, dtype, stride)

@@ -448,6 +448,8 @@ FORMS = {  # bench_forms' rows: (encoder attributes, decoder attributes) of the 
     "encoder im2col": ({"form": "im2col"}, {}),
     "decoder im2col": ({}, {"form": "im2col"}),
     "encoder s2d, decoder pack_output": ({"form": "s2d"}, {"pack_output": True}),
+    # conv_s2d's forms with every conv a Pallas kernel (networks' 'pallas' form)
+    "all pallas + pack_output": ({"form": "pallas"}, {"form": "pallas", "pack_output": True}),
 }
 
 
@@ -582,9 +584,13 @@ def bench_convlayers(
 
         return conv
 
-    def packed_output(x, w, s, pads):  # x: the full-resolution map, given packed by 2
-        wp, pp = networks.packed_kernel(w, 2)
-        return networks.depth_to_space(networks._stride1_conv(x, wp, pp, dt), 2)
+    def packed_output(form):
+        def conv(x, w, s, pads):  # x: the full-resolution map, given packed by 2
+            wp, pp = networks.packed_kernel(w, 2)
+            y = networks.conv_in_form(x, wp, 1, (pp, pp), dt, form)
+            return networks.depth_to_space(y, 2)
+
+        return conv
 
     out = []
     for name, xs, ws, s, pads, kind in _fast_conv_layers(batch, size):
@@ -593,12 +599,13 @@ def bench_convlayers(
         kx, kw, kc = jax.random.split(jax.random.PRNGKey(0), 3)
         x = jax.random.normal(kx, xs, jnp.float32).astype(dt)
         w = jax.random.normal(kw, ws, jnp.float32) / math.sqrt(ws[0] * ws[1] * ws[2])
-        forms = ["xla", "im2col"] + ["s2d"] * (kind == "strided")
+        forms = ["xla", "im2col"] + ["s2d"] * (kind == "strided") + ["pallas"]
         fns = {f: in_form(f) for f in forms}
         if kind == "output":
-            fns["packed"] = packed_output
+            fns["packed"] = packed_output("xla")
+            fns["packed pallas"] = packed_output("pallas")
         for label, conv in fns.items():
-            a = (networks.space_to_depth(x, 2), w) if label == "packed" else (x, w)
+            a = (networks.space_to_depth(x, 2), w) if label.startswith("packed") else (x, w)
             fwd = functools.partial(_conv_call, conv, s, pads)
             ct = jax.random.normal(kc, jax.eval_shape(fwd, *a).shape, jnp.float32).astype(dt)
             fwd_bwd = jax.grad(functools.partial(_conv_loss, fwd), argnums=(0, 1))

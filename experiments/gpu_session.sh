@@ -101,6 +101,10 @@
 #   experiments/gpu_session.sh s2d OUT [SECONDS]   agent.conv_s2d on and off at the GPU defaults:
 #     5 fast reach pixel seeds and the fast reach pixel table cell (Warp frames too after the
 #     `warppart` commands) -> s2d.json
+#   experiments/gpu_session.sh pallas OUT [SECONDS]   the fast autoencoder's convs as Pallas
+#     (Triton) kernels (networks' conv form 'pallas', bench.FORMS 'all pallas + pack_output')
+#     against XLA's and conv_s2d's: each fast conv alone, the update as one call and 5 under
+#     vmap, then the updates inside their scan -> pallas_forms.json, pallas_updates.json
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -370,6 +374,25 @@ for lever in (on, off):
               r['seed_axis'], flush=True)
 " "$out/levers.json" 2>&1 | grep -E '^(levers|Traceback|[A-Za-z]*Error)' | tail -12
 }
+pallas() {  # $1: seconds for all; pallas_conv's kernels in the fast update (bf16, batch 256)
+  card
+  local lab='all pallas + pack_output'
+  timeout $(($1 * 11 / 20)) python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info())
+bench.set_limits()
+for r in bench.bench_forms(('xla', 'encoder s2d, decoder pack_output', '$lab')):
+    print('pallas forms', r['form'], '|', r['part'], round(r['ms_per_run'], 3), round(r.get('x_floor', 0), 2), flush=True)
+for r in bench.bench_convlayers():
+    print('pallas convlayers', r['layer'], r['impl'], r['part'], round(r['ms'], 3), round(r.get('x_floor', 0), 1), flush=True)
+" "$out/pallas_forms.json" 2>&1 | grep -E '^(pallas|Traceback|[A-Za-z]*Error)' | tail -40
+  timeout $(($1 * 9 / 20)) python -m experiments.bench --suite gpu --quick --forms "$lab" \
+    --sections updates --out "$out/pallas_updates.json" > "$out/pallas_updates.log" 2>&1
+  python -c "import json, sys
+for r in json.load(open(sys.argv[1])).get('updates', []):
+    print('pallas updates', r['preset'], r['what'][:24], r.get('compute_dtype'), round(r['ms_per_update'], 3), round(r.get('x_floor', 0), 2))" "$out/pallas_updates.json"
+  grep -E 'Traceback|Error' "$out/pallas_updates.log" | tail -3
+}
 s2d() {  # $1: seconds; agent.conv_s2d on and off, the GPU defaults otherwise (bf16 convs; OpenGL
   # frames, and Warp's too after the `warppart` commands): 5 fast reach pixel seeds (the axis
   # `auto` picks, 10-step episodes) and the fast reach pixel table cell of 20 runs -> s2d.json
@@ -581,6 +604,7 @@ xlaflags) xlaflags "${3:-450}" ;;
 phaseparts) phaseparts "${3:-480}" ;;
 forms) forms "${3:-420}" ;;
 s2d) s2d "${3:-400}" ;;
+pallas) pallas "${3:-500}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;

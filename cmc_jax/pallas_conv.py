@@ -1,0 +1,187 @@
+"""A stride-1 NHWC conv as Pallas kernels: the small-channel convs of issue 21's point 3.
+
+The conv of a map padded to [B, Hp, Wp, C] with a k_h x k_w kernel is, on the map flattened to
+rows r = (b, i, j), a sum over taps of shifted matmuls: y[r] = sum_t x[r + s_t] @ w_t with
+s_t = u Wp + v for tap t = (u, v). Computed at every row of the padded grid, the rows with
+i < Ho and j < Wo are the conv's output; the others (a wrapped read into the next row or image)
+are cut off, which costs Hp Wp / (Ho Wo) of the FLOPs (1.10 at 42x42 with a 3x3 SAME conv).
+So one kernel, `shifted_matmul`, is the forward pass, and the same kernel with the shifts
+reversed and each tap transposed is the input's gradient; `shifted_gram` sums x[r + s_t]^T dy[r]
+over rows for the kernel's. Each reads the input once from memory (the taps re-read it from
+cache), never builds im2col's k^2 copies, and accumulates in fp32.
+
+Channel counts are padded with zeros to a power of two of at least 16 (what a tensor-core dot
+takes), inside: the function and its gradients are those of the unpadded conv. On a CPU the
+kernels run in Pallas's interpreter, which is how the tests check them; on a GPU they lower to
+Triton. networks' conv form 'pallas' (CONV_FORMS) runs a network's convs this way."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+from jax.experimental import pallas as pl
+from jax.experimental.pallas import triton as pltriton
+
+BLOCK = 128
+"""Rows of the flattened map per program: a [BLOCK, F] fp32 accumulator per program."""
+GRAM_PROGRAMS = 128
+"""Programs of the kernel's gradient: each sums its share of the rows' blocks, then XLA sums
+the programs' partial [taps, C, F] (GRAM_PROGRAMS x taps x C x F fp32: 19 MB for 9 x 32 x 128)."""
+
+
+def _channels(c: int) -> int:
+    return max(16, 1 << (c - 1).bit_length())
+
+
+NUM_WARPS = 4
+
+
+def _interpret() -> bool:
+    return jax.default_backend() != "gpu"
+
+
+def _params():
+    """Triton's compiler parameters: they pick the Triton backend on a GPU (Mosaic GPU, the other,
+    would copy each input's block into shared memory, and these read rows at offsets)."""
+    return pltriton.CompilerParams(num_warps=NUM_WARPS, num_stages=2)
+
+
+def shifted_matmul(src, taps, shifts, n: int, block: int = BLOCK):
+    """out[r] = sum_t src[r + shifts[t]] @ taps[t] for r < n, in fp32, cast to src's dtype.
+
+    src [n + max(shifts), C] (n a multiple of `block`), taps [T, C, F], shifts T static ints."""
+    t_, c, f = taps.shape
+    if n % block or src.shape[0] < n + max(shifts) or len(shifts) != t_:
+        raise ValueError(f"shifted_matmul: src {src.shape}, n {n}, block {block}, {t_} taps")
+
+    def kernel(src_ref, w_ref, out_ref):
+        i = pl.program_id(0)
+        acc = jnp.zeros((block, f), jnp.float32)
+        for t, s in enumerate(shifts):
+            xs = src_ref[pl.ds(i * block + s, block), :]
+            acc += jnp.dot(xs, w_ref[t], preferred_element_type=jnp.float32)
+        out_ref[...] = acc.astype(out_ref.dtype)
+
+    return pl.pallas_call(
+        kernel,
+        out_shape=jax.ShapeDtypeStruct((n, f), src.dtype),
+        grid=(n // block,),
+        in_specs=[
+            pl.BlockSpec(src.shape, lambda i: (0, 0)),
+            pl.BlockSpec((t_, c, f), lambda i: (0, 0, 0)),
+        ],
+        out_specs=pl.BlockSpec((block, f), lambda i: (i, 0)),
+        interpret=_interpret(),
+        compiler_params=_params(),
+    )(src, taps)
+
+
+def shifted_gram(src, dy, taps: tuple[int, int, int], block: int = BLOCK, programs=GRAM_PROGRAMS):
+    """sum_r src[r + s_t]^T dy[r] for each tap t = (u, v) of a kh x kw kernel, s_t = u wp + v
+    (taps = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block * programs'
+    steps (`gram_rows`); src [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so
+    the programs of one share of rows run together and read its dy through the cache."""
+    n, f = dy.shape
+    c = src.shape[1]
+    kh, kw, wp = taps
+    nb = n // block
+    p = min(programs, nb)
+    steps = nb // p
+    if n % block or nb % p or src.shape[0] < n + (kh - 1) * wp + kw - 1:
+        raise ValueError(f"shifted_gram: src {src.shape}, dy {dy.shape}, block {block}")
+
+    def kernel(src_ref, dy_ref, out_ref):
+        i, t = pl.program_id(0), pl.program_id(1)
+        s = (t // kw) * wp + t % kw
+
+        def body(k, acc):
+            r = (i * steps + k) * block
+            xs = src_ref[pl.ds(r + s, block), :]
+            g = dy_ref[pl.ds(r, block), :]
+            return acc + jnp.dot(xs.T, g, preferred_element_type=jnp.float32)
+
+        out_ref[0, 0] = jax.lax.fori_loop(0, steps, body, jnp.zeros((c, f), jnp.float32))
+
+    partial = pl.pallas_call(
+        kernel,
+        out_shape=jax.ShapeDtypeStruct((p, kh * kw, c, f), jnp.float32),
+        grid=(p, kh * kw),
+        in_specs=[
+            pl.BlockSpec(src.shape, lambda i, t: (0, 0)),
+            pl.BlockSpec(dy.shape, lambda i, t: (0, 0)),
+        ],
+        out_specs=pl.BlockSpec((1, 1, c, f), lambda i, t: (i, t, 0, 0)),
+        interpret=_interpret(),
+        compiler_params=_params(),
+    )(src, dy)
+    return partial.sum(0)
+
+
+def gram_rows(n_grid: int, block: int = BLOCK, programs: int = GRAM_PROGRAMS) -> int:
+    """The rows both kernels run over: n_grid rounded up to whole blocks, and to whole steps of
+    `programs` programs where there are more blocks than programs."""
+    nb = -(-n_grid // block)
+    if nb > programs:
+        nb = -(-nb // programs) * programs
+    return nb * block
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+def conv(x: jax.Array, kernel: jax.Array, pads) -> jax.Array:
+    """lax.conv_general_dilated(x, kernel, (1, 1), pads) in NHWC / HWIO, x and kernel of one
+    dtype, computed by the Pallas kernels above. pads: ((lo, hi), (lo, hi)) of rows, columns."""
+    return _forward(x, kernel, pads)[0]
+
+
+def _geometry(x_shape, k_shape, pads):
+    b, h, w, c = x_shape
+    kh, kw, _, f = k_shape
+    (lh, hh), (lw, hw) = pads
+    hp, wp = h + lh + hh, w + lw + hw
+    ho, wo = hp - kh + 1, wp - kw + 1
+    if ho < 1 or wo < 1:
+        raise ValueError(f"conv: a {kh}x{kw} kernel on a {hp}x{wp} padded map")
+    n_grid = b * hp * wp
+    shifts = tuple(u * wp + v for u in range(kh) for v in range(kw))
+    return hp, wp, ho, wo, n_grid, gram_rows(n_grid), shifts, _channels(c), _channels(f)
+
+
+def _forward(x, kernel, pads):
+    b, h, w, c = x.shape
+    kh, kw, _, f = kernel.shape
+    hp, wp, ho, wo, n_grid, n, shifts, cp, fp = _geometry(x.shape, kernel.shape, pads)
+    (lh, hh), (lw, hw) = pads
+    xp = jnp.pad(x, ((0, 0), (lh, hh), (lw, hw), (0, cp - c)))
+    src = jnp.pad(xp.reshape(n_grid, cp), ((0, n - n_grid + max(shifts)), (0, 0)))
+    taps = jnp.pad(kernel, ((0, 0), (0, 0), (0, cp - c), (0, fp - f))).reshape(-1, cp, fp)
+    y = shifted_matmul(src, taps, shifts, n)[:n_grid].reshape(b, hp, wp, fp)
+    return y[:, :ho, :wo, :f], (src, taps)
+
+
+def _fwd(x, kernel, pads):
+    y, res = _forward(x, kernel, pads)
+    return y, (res, x.shape, kernel.shape)
+
+
+def _bwd(pads, res, dy):
+    (src, taps), x_shape, k_shape = res
+    b, h, w, c = x_shape
+    kh, kw, _, f = k_shape
+    hp, wp, ho, wo, n_grid, n, shifts, cp, fp = _geometry(x_shape, k_shape, pads)
+    (lh, _), (lw, _) = pads
+    # dy on the padded grid, zero where the forward pass's rows were cut off
+    g = jnp.pad(dy, ((0, 0), (0, hp - ho), (0, wp - wo), (0, fp - f))).reshape(n_grid, fp)
+    g = jnp.pad(g, ((0, n - n_grid), (0, 0)))
+    # dx_padded[q] = sum_t g[q - s_t] @ taps[t]^T: g shifted by max(s) - s_t from a front pad
+    top = max(shifts)
+    back = tuple(top - s for s in shifts)
+    dsrc = jnp.pad(g, ((top, 0), (0, 0)))
+    dxp = shifted_matmul(dsrc, taps.transpose(0, 2, 1), back, n)[:n_grid]
+    dx = dxp.reshape(b, hp, wp, cp)[:, lh : lh + h, lw : lw + w, :c]
+    dw = shifted_gram(src, g, (kh, kw, wp)).reshape(kh, kw, cp, fp)[:, :, :c, :f]
+    return dx.astype(src.dtype), dw.astype(taps.dtype)
+
+
+conv.defvjp(_fwd, _bwd)

@@ -1,0 +1,65 @@
+"""cmc_jax.pallas_conv: the Pallas kernels (in Pallas's interpreter on the CPU) against numpy
+sums and lax's conv."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cmc_jax import pallas_conv
+
+
+def test_the_shifted_kernels_are_their_sums_over_every_block_and_step():
+    """shifted_matmul's rows and shifted_gram's per-tap sums against numpy, with blocks of 8
+    rows and 2 programs of 4 steps each: an off-by-one in a block's start, a step or a tap's
+    shift changes some row or sum."""
+    kh, kw, wp, n, c, f = 2, 3, 5, 64, 16, 16
+    shifts = [u * wp + v for u in range(kh) for v in range(kw)]
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(n + max(shifts), c)).astype(np.float32)
+    taps = rng.normal(size=(kh * kw, c, f)).astype(np.float32)
+    dy = rng.normal(size=(n, f)).astype(np.float32)
+    got = pallas_conv.shifted_matmul(jnp.asarray(src), jnp.asarray(taps), tuple(shifts), n, 8)
+    want = sum(src[s : s + n] @ taps[t] for t, s in enumerate(shifts))
+    np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
+    gram = pallas_conv.shifted_gram(jnp.asarray(src), jnp.asarray(dy), (kh, kw, wp), 8, 2)
+    want = np.stack([src[s : s + n].T @ dy for s in shifts])
+    np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
+    assert pallas_conv.gram_rows(1000, 128, 4) == 1024 and pallas_conv.gram_rows(5, 8, 4) == 8
+    with pytest.raises(ValueError, match="shifted_matmul"):
+        pallas_conv.shifted_matmul(jnp.asarray(src), jnp.asarray(taps), tuple(shifts), 60, 8)
+
+
+@pytest.mark.parametrize(
+    "shape,kernel,pads",
+    [
+        ((2, 7, 6, 3), (3, 3, 3, 5), ((1, 1), (1, 1))),  # SAME, 3 -> 5 channels (padded to 16)
+        ((1, 5, 9, 12), (2, 2, 12, 32), ((0, 0), (0, 0))),  # conv_s2d's first conv: VALID
+        ((3, 4, 4, 20), (3, 2, 20, 3), ((1, 2), (0, 1))),  # uneven pads, a 3 x 2 kernel
+    ],
+)
+def test_pallas_conv_is_laxs_conv_with_its_gradients(shape, kernel, pads):
+    """pallas_conv.conv against lax.conv_general_dilated: the values and the gradients of the
+    input and the kernel under a random cotangent (its custom VJP: the reversed shifts for the
+    input, shifted_gram for the kernel)."""
+    kx, kk, kc = jax.random.split(jax.random.PRNGKey(0), 3)
+    x = jax.random.normal(kx, shape)
+    w = jax.random.normal(kk, kernel)
+
+    def lax_conv(x, w):
+        dn = ("NHWC", "HWIO", "NHWC")
+        return jax.lax.conv_general_dilated(x, w, (1, 1), pads, dimension_numbers=dn)
+
+    ref = lax_conv(x, w)
+    ct = jax.random.normal(kc, ref.shape)
+    got = pallas_conv.conv(x, w, pads)
+    assert got.shape == ref.shape
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-4)
+
+    def grads(f):
+        return jax.grad(lambda x, w: jnp.sum(f(x, w) * ct), argnums=(0, 1))(x, w)
+
+    pallas = grads(lambda x, w: pallas_conv.conv(x, w, pads))
+    for a, b in zip(pallas, grads(lax_conv), strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4 * float(jnp.abs(b).max()))
