@@ -25,17 +25,20 @@ from jax.experimental import pallas as pl
 from jax.experimental.pallas import triton as pltriton
 
 BLOCK = 128
-"""Rows of the flattened map per program: a [BLOCK, F] fp32 accumulator per program."""
+"""Rows of the flattened map per program: a [BLOCK, F] fp32 accumulator per program. This and
+the two below are read when a conv is traced, so a benchmark can sweep them (bench convlayers'
+'pallas' rows name the values they ran with)."""
 GRAM_PROGRAMS = 128
 """Programs of the kernel's gradient: each sums its share of the rows' blocks, then XLA sums
 the programs' partial [taps, C, F] (GRAM_PROGRAMS x taps x C x F fp32: 19 MB for 9 x 32 x 128)."""
 
 
+NUM_WARPS = 4
+"""Triton's warps per program."""
+
+
 def _channels(c: int) -> int:
     return max(16, 1 << (c - 1).bit_length())
-
-
-NUM_WARPS = 4
 
 
 def _interpret() -> bool:
@@ -48,10 +51,12 @@ def _params():
     return pltriton.CompilerParams(num_warps=NUM_WARPS, num_stages=2)
 
 
-def shifted_matmul(src, taps, shifts, n: int, block: int = BLOCK):
+def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):
     """out[r] = sum_t src[r + shifts[t]] @ taps[t] for r < n, in fp32, cast to src's dtype.
 
-    src [n + max(shifts), C] (n a multiple of `block`), taps [T, C, F], shifts T static ints."""
+    src [n + max(shifts), C] (n a multiple of `block`, default BLOCK), taps [T, C, F], shifts
+    T static ints."""
+    block = block or BLOCK
     t_, c, f = taps.shape
     if n % block or src.shape[0] < n + max(shifts) or len(shifts) != t_:
         raise ValueError(f"shifted_matmul: src {src.shape}, n {n}, block {block}, {t_} taps")
@@ -78,11 +83,13 @@ def shifted_matmul(src, taps, shifts, n: int, block: int = BLOCK):
     )(src, taps)
 
 
-def shifted_gram(src, dy, taps: tuple[int, int, int], block: int = BLOCK, programs=GRAM_PROGRAMS):
+def shifted_gram(src, dy, taps: tuple[int, int, int], block=None, programs=None):
     """sum_r src[r + s_t]^T dy[r] for each tap t = (u, v) of a kh x kw kernel, s_t = u wp + v
     (taps = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block * programs'
     steps (`gram_rows`); src [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so
-    the programs of one share of rows run together and read its dy through the cache."""
+    the programs of one share of rows run together and read its dy through the cache. block,
+    programs: BLOCK, GRAM_PROGRAMS by default."""
+    block, programs = block or BLOCK, programs or GRAM_PROGRAMS
     n, f = dy.shape
     c = src.shape[1]
     kh, kw, wp = taps
@@ -119,9 +126,10 @@ def shifted_gram(src, dy, taps: tuple[int, int, int], block: int = BLOCK, progra
     return partial.sum(0)
 
 
-def gram_rows(n_grid: int, block: int = BLOCK, programs: int = GRAM_PROGRAMS) -> int:
+def gram_rows(n_grid: int, block: int | None = None, programs: int | None = None) -> int:
     """The rows both kernels run over: n_grid rounded up to whole blocks, and to whole steps of
-    `programs` programs where there are more blocks than programs."""
+    `programs` programs where there are more blocks than programs (BLOCK, GRAM_PROGRAMS)."""
+    block, programs = block or BLOCK, programs or GRAM_PROGRAMS
     nb = -(-n_grid // block)
     if nb > programs:
         nb = -(-nb // programs) * programs

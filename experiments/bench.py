@@ -61,7 +61,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cmc_jax import agents, envs, networks, replay, runs, tasks, train
+from cmc_jax import agents, envs, networks, pallas_conv, replay, runs, tasks, train
 from cmc_jax import config as C
 from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
@@ -612,6 +612,8 @@ def bench_convlayers(
             for part, f, fa in (("forward", fwd, a), ("fwd_bwd", fwd_bwd, (*a, ct))):
                 fields = {"layer": name, "x": list(a[0].shape), "kernel": list(ws)}
                 fields.update(stride=s, impl=label, part=part, dtype=dtype, batch=batch)
+                if "pallas" in label:  # the kernels' tiling, which a sweep may have set
+                    fields.update(block=pallas_conv.BLOCK, num_warps=pallas_conv.NUM_WARPS)
                 out.append(_timed_part("convlayers", fields, f, fa, "ms", 1, dtype))
     return out
 

@@ -385,6 +385,11 @@ for r in bench.bench_forms(('xla', 'encoder s2d, decoder pack_output', '$lab')):
     print('pallas forms', r['form'], '|', r['part'], round(r['ms_per_run'], 3), round(r.get('x_floor', 0), 2), flush=True)
 for r in bench.bench_convlayers():
     print('pallas convlayers', r['layer'], r['impl'], r['part'], round(r['ms'], 3), round(r.get('x_floor', 0), 1), flush=True)
+from cmc_jax import pallas_conv as pc
+for pc.BLOCK, pc.NUM_WARPS in ((64, 4), (128, 8), (256, 8)):  # the kernels' tiling (128, 4 above)
+    for r in bench.bench_convlayers(layers=('decoder_2', 'output')):
+        if 'pallas' in r['impl']:
+            print('pallas tiling', pc.BLOCK, pc.NUM_WARPS, r['layer'], r['impl'], r['part'], round(r['ms'], 3), flush=True)
 " "$out/pallas_forms.json" 2>&1 | grep -E '^(pallas|Traceback|[A-Za-z]*Error)' | tail -40
   timeout $(($1 * 9 / 20)) python -m experiments.bench --suite gpu --quick --forms "$lab" \
     --sections updates --out "$out/pallas_updates.json" > "$out/pallas_updates.log" 2>&1
