@@ -367,8 +367,8 @@ class ConvDecoder(nn.Module):
             if p > 1:  # every stride is 1 here: 'repeat' and 'transpose' are one network
                 x = PackedConv(f, self.kernel_size, p, self.dtype, name=name)(x)
             elif packed_by > 1:  # the output conv on the packed map (pack_output)
-                # in XLA's conv but for 'pallas' (the im2col rows of BENCHMARKS.md ran it so)
-                form = "pallas" if self.form == "pallas" else "xla"
+                # in the decoder's form, but XLA's conv for im2col (as BENCHMARKS.md's rows ran)
+                form = "xla" if self.form == "im2col" else self.form
                 x = PackedConv(f, self.kernel_size, packed_by, self.dtype, form, name=name)(x)
             elif self.upsample == "repeat":
                 packed_out = (
@@ -535,11 +535,33 @@ def conv_patches(x: jax.Array, kernel: jax.Array, stride: int, pads, dtype) -> j
     return jnp.concatenate(cols, axis=-1) @ w
 
 
-CONV_FORMS = ("xla", "s2d", "im2col", "pallas")
+CONV_FORMS = ("xla", "s2d", "im2col", "pallas", "padded")
 """How a conv is computed (the same function each): 'xla' (lax's conv: cuDNN on a GPU), 's2d'
 (strided convs: a stride-1 conv of the map packed by space-to-depth, conv_s2d), 'im2col' (one
-matmul of the shifted views, conv_patches) or 'pallas' (stride-1 convs as Pallas kernels of
-shifted matmuls, pallas_conv; strided ones as conv_s2d's stride-1 conv in those kernels)."""
+matmul of the shifted views, conv_patches), 'pallas' (stride-1 convs as Pallas kernels of
+shifted matmuls, pallas_conv) or 'padded' (lax's conv with its channel counts padded with zeros
+to multiples of CHANNEL_MULTIPLE, padded_conv). 'pallas' and 'padded' run strided convs as
+conv_s2d does, with their own stride-1 conv."""
+
+CHANNEL_MULTIPLE = 8
+"""'padded': a channel multiple cuDNN's bf16 tensor-core kernels take, which it otherwise pads
+to itself in a pass of its own (nhwcAddPaddingKernel: 13 calls, 121 us of the authors update's
+2.4 ms of kernels on an H200, whose 3-channel maps are packed to 12; 9 calls in the fast one)."""
+
+
+def padded_conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax.Array:
+    """`_conv` with x's channels and w's input and output channels padded with zeros to
+    multiples of CHANNEL_MULTIPLE, the output cut back: the same function, where XLA can fuse the
+    pad into the op that writes x and the cut into the one that reads the output."""
+    m = CHANNEL_MULTIPLE
+    c, f = w.shape[2], w.shape[3]
+    dc, df = -c % m, -f % m
+    if dc:
+        x = jnp.pad(x, ((0, 0), (0, 0), (0, 0), (0, dc)))
+    if dc or df:
+        w = jnp.pad(w, ((0, 0), (0, 0), (0, dc), (0, df)))
+    y = _conv(x, w, pads, dtype, stride)
+    return y[..., :f] if df else y
 
 
 def _pallas_conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax.Array:
@@ -559,10 +581,11 @@ def conv_in_form(x, kernel, stride: int, pads, dtype, form: str) -> jax.Array:
         return conv_patches(x, kernel, stride, pads, dtype)
     if form == "s2d" and stride > 1:
         return conv_s2d(x, kernel, stride, pads, dtype)
-    if form == "pallas":
+    if form in ("pallas", "padded"):
+        inner = _pallas_conv if form == "pallas" else padded_conv
         if stride > 1:
-            return conv_s2d(x, kernel, stride, pads, dtype, inner=_pallas_conv)
-        return _pallas_conv(x, kernel, pads, dtype)
+            return conv_s2d(x, kernel, stride, pads, dtype, inner=inner)
+        return inner(x, kernel, pads, dtype)
     if form not in CONV_FORMS:
         raise ConfigError(f"conv form must be one of {CONV_FORMS}, got {form!r}")
     return _conv(x, kernel, pads, dtype, stride)

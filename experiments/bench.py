@@ -450,6 +450,8 @@ FORMS = {  # bench_forms' rows: (encoder attributes, decoder attributes) of the 
     "encoder s2d, decoder pack_output": ({"form": "s2d"}, {"pack_output": True}),
     # conv_s2d's forms with every conv a Pallas kernel (networks' 'pallas' form)
     "all pallas + pack_output": ({"form": "pallas"}, {"form": "pallas", "pack_output": True}),
+    # conv_s2d's forms with every conv's channels padded to 8 (networks' 'padded' form)
+    "conv_s2d, channels padded": ({"form": "padded"}, {"form": "padded", "pack_output": True}),
 }
 
 
@@ -599,11 +601,12 @@ def bench_convlayers(
         kx, kw, kc = jax.random.split(jax.random.PRNGKey(0), 3)
         x = jax.random.normal(kx, xs, jnp.float32).astype(dt)
         w = jax.random.normal(kw, ws, jnp.float32) / math.sqrt(ws[0] * ws[1] * ws[2])
-        forms = ["xla", "im2col"] + ["s2d"] * (kind == "strided") + ["pallas"]
+        forms = ["xla", "im2col"] + ["s2d"] * (kind == "strided") + ["pallas", "padded"]
         fns = {f: in_form(f) for f in forms}
         if kind == "output":
             fns["packed"] = packed_output("xla")
             fns["packed pallas"] = packed_output("pallas")
+            fns["packed padded"] = packed_output("padded")
         for label, conv in fns.items():
             a = (networks.space_to_depth(x, 2), w) if label.startswith("packed") else (x, w)
             fwd = functools.partial(_conv_call, conv, s, pads)

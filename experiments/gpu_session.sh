@@ -103,8 +103,10 @@
 #     `warppart` commands) -> s2d.json
 #   experiments/gpu_session.sh pallas OUT [SECONDS]   the fast autoencoder's convs as Pallas
 #     (Triton) kernels (networks' conv form 'pallas', bench.FORMS 'all pallas + pack_output')
-#     against XLA's and conv_s2d's: each fast conv alone, the update as one call and 5 under
-#     vmap, then the updates inside their scan -> pallas_forms.json, pallas_updates.json
+#     and conv_s2d with every conv's channels padded to 8 (the form 'padded') against XLA's and
+#     conv_s2d's: each fast conv alone, a sweep of the kernels' tiling, the update as one call
+#     and 5 under vmap, then the updates inside their scan, in each of the two new forms ->
+#     pallas_forms.json, pallas_updates_{1,2}.json
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -381,7 +383,7 @@ pallas() {  # $1: seconds for all; pallas_conv's kernels in the fast update (bf1
 bench.OUT_PATH = sys.argv[1]
 bench.RESULT.update(machine=bench.device_info())
 bench.set_limits()
-for r in bench.bench_forms(('xla', 'encoder s2d, decoder pack_output', '$lab')):
+for r in bench.bench_forms(('xla', 'encoder s2d, decoder pack_output', '$lab', 'conv_s2d, channels padded')):
     print('pallas forms', r['form'], '|', r['part'], round(r['ms_per_run'], 3), round(r.get('x_floor', 0), 2), flush=True)
 for r in bench.bench_convlayers():
     print('pallas convlayers', r['layer'], r['impl'], r['part'], round(r['ms'], 3), round(r.get('x_floor', 0), 1), flush=True)
@@ -391,12 +393,16 @@ for pc.BLOCK, pc.NUM_WARPS in ((64, 4), (128, 8), (256, 8)):  # the kernels' til
         if 'pallas' in r['impl']:
             print('pallas tiling', pc.BLOCK, pc.NUM_WARPS, r['layer'], r['impl'], r['part'], round(r['ms'], 3), flush=True)
 " "$out/pallas_forms.json" 2>&1 | grep -E '^(pallas|Traceback|[A-Za-z]*Error)' | tail -40
-  timeout $(($1 * 9 / 20)) python -m experiments.bench --suite gpu --quick --forms "$lab" \
-    --sections updates --out "$out/pallas_updates.json" > "$out/pallas_updates.log" 2>&1
-  python -c "import json, sys
+  local i=0 f
+  for f in "$lab" 'conv_s2d, channels padded'; do
+    i=$((i + 1))
+    timeout $(($1 * 9 / 40)) python -m experiments.bench --suite gpu --quick --forms "$f" \
+      --sections updates --out "$out/pallas_updates_$i.json" > "$out/pallas_updates_$i.log" 2>&1
+    python -c "import json, sys
 for r in json.load(open(sys.argv[1])).get('updates', []):
-    print('pallas updates', r['preset'], r['what'][:24], r.get('compute_dtype'), round(r['ms_per_update'], 3), round(r.get('x_floor', 0), 2))" "$out/pallas_updates.json"
-  grep -E 'Traceback|Error' "$out/pallas_updates.log" | tail -3
+    print('pallas updates', sys.argv[2], '|', r['preset'], r['what'][:24], r.get('compute_dtype'), round(r['ms_per_update'], 3), round(r.get('x_floor', 0), 2))" "$out/pallas_updates_$i.json" "$f"
+    grep -E 'Traceback|Error' "$out/pallas_updates_$i.log" | tail -3
+  done
 }
 s2d() {  # $1: seconds; agent.conv_s2d on and off, the GPU defaults otherwise (bf16 convs; OpenGL
   # frames, and Warp's too after the `warppart` commands): 5 fast reach pixel seeds (the axis

@@ -239,7 +239,7 @@ def test_convlayers_traces_every_form_of_each_kind_of_conv(monkeypatch):
     layers = ("encoder_2", "decoder_0", "output")  # odd-sized pads, subpixel, packed output
     rows = bench.bench_convlayers(batch=1, dtype="float32", size=16, layers=layers)
     got = {(r["layer"], r["impl"], r["part"]) for r in rows}
-    assert len(got) == len(rows) == 2 * (4 + 3 + 5)
+    assert len(got) == len(rows) == 2 * (5 + 4 + 7)
     assert ("encoder_2", "s2d", "fwd_bwd") in got and ("output", "packed", "forward") in got
     assert ("encoder_2", "pallas", "fwd_bwd") in got
     assert ("output", "packed pallas", "fwd_bwd") in got

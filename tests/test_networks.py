@@ -116,7 +116,8 @@ def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
     """conv_s2d (a stride-1 conv of the map packed by s, ceil(k / s) taps) and conv_patches (one
     im2col matmul) are lax's strided conv: values and the gradients of the input and the kernel,
     with SAME's pads of fast's encoder ((0, 1) at 84 -> 42, (1, 1) at 21 -> 11) and a kernel
-    that s does not divide, uneven pads and rows the conv never reads (13 x 8, stride 3)."""
+    that s does not divide, uneven pads and rows the conv never reads (13 x 8, stride 3); and
+    conv_s2d with its channels padded to 8 ('padded': 12 -> 16 in, 4 -> 8 out)."""
     x = jax.random.normal(KEY, (2, *hw, 3))
     w = jax.random.normal(jax.random.PRNGKey(1), (k, k, 3, 4))
 
@@ -128,7 +129,8 @@ def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
         return lambda x, w: jnp.sum(jnp.sin(f(x, w)))
 
     ref, ref_g = xla(x, w), jax.grad(loss(xla), argnums=(0, 1))(x, w)
-    for conv in (networks.conv_s2d, networks.conv_patches):
+    padded = lambda x, w, s, pads, dt: networks.conv_in_form(x, w, s, pads, dt, "padded")
+    for conv in (networks.conv_s2d, networks.conv_patches, padded):
         f = lambda x, w, conv=conv: conv(x, w, s, (pads, pads), jnp.float32)
         assert f(x, w).shape == ref.shape
         np.testing.assert_allclose(f(x, w), ref, rtol=1e-5, atol=1e-4)
@@ -139,7 +141,8 @@ def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
 @pytest.mark.parametrize("hw", [(16, 12), (21, 13)])
 def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw):
     """The encoder's strided convs as space-to-depth or im2col convs, the decoder's convs as
-    im2col, every conv as pallas_conv's kernels, and its output conv run on the last conv's
+    im2col, every conv as pallas_conv's kernels or with its channels padded to 8, and its
+    output conv run on the last conv's
     packed output (pack_output; at 21 x 13 the last upsampling crops, so it stays off there)
     give the xla autoencoder's phi, image and gradients from the same parameters."""
     enc = ConvEncoder((4, 5, 6), (2, 2, 2), 3, 7)
@@ -158,6 +161,7 @@ def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw):
 
     ref = out(enc, dec)
     forms = [(enc.clone(form="s2d"), dec.clone(pack_output=True))]  # the GPU's
+    forms += [(enc.clone(form="padded"), dec.clone(form="padded", pack_output=True))]
     if hw[0] % 2:
         forms += [(enc.clone(form="im2col"), dec.clone(form="im2col"))]
     else:  # every conv a Pallas kernel (its interpreter here), the output conv on a packed map
