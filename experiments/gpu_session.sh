@@ -107,6 +107,10 @@
 #     conv_s2d's: each fast conv alone, a sweep of the kernels' tiling, the update as one call
 #     and 5 under vmap, then the updates inside their scan, in each of the two new forms ->
 #     pallas_forms.json, pallas_updates_{1,2}.json
+#   experiments/gpu_session.sh acting OUT [SECONDS]   issue 21's per-step goal rows: the acting
+#     step of 20 authors pixel runs (updates off, Warp frames, vmap), reach and grasp (grasp on
+#     Warp physics), with the GPU defaults' convs (bf16, packed by 2: the goal's program) and
+#     with fp32 plain convs (the rows timed so far) -> acting.json (after `warppart`)
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -376,6 +380,21 @@ for lever in (on, off):
               r['seed_axis'], flush=True)
 " "$out/levers.json" 2>&1 | grep -E '^(levers|Traceback|[A-Za-z]*Error)' | tail -12
 }
+acting() {  # $1: seconds; the 20-run acting step at the GPU defaults' convs and at fp32 plain
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info())
+bench.set_limits()
+base = {**bench.ACTING, 'replay_capacity': 20000, 'env.renderer': 'warp'}
+for task, extra in (('reach', {}), ('grasp', {'env.impl': 'warp'})):
+    for convs, over in (('defaults', bench.AUTO_CONVS), ('fp32 plain', bench.PLAIN_CONVS)):
+        row = ('authors', task, {**base, **extra, **over}, 50, 'pixels')
+        for r in bench.bench_train([row], (20,), 3, ('vmap',), 'vmap'):
+            print('acting', task, convs, round(1e3 * r['s_per_episode'] / 50, 3), 'ms a step',
+                  r.get('kernels'), round(r.get('x_floor', 0), 2), flush=True)
+" "$out/acting.json" 2>&1 | grep -E '^(acting|Traceback|[A-Za-z]*Error)' | tail -8
+}
 pallas() {  # $1: seconds for all; pallas_conv's kernels in the fast update (bf16, batch 256)
   card
   local lab='all pallas + pack_output'
@@ -616,6 +635,7 @@ phaseparts) phaseparts "${3:-480}" ;;
 forms) forms "${3:-420}" ;;
 s2d) s2d "${3:-400}" ;;
 pallas) pallas "${3:-500}" ;;
+acting) acting "${3:-300}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
