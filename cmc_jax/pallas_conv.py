@@ -83,16 +83,16 @@ def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):
     )(src, taps)
 
 
-def shifted_gram(src, dy, taps: tuple[int, int, int], block=None, programs=None):
+def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=None):
     """sum_r src[r + s_t]^T dy[r] for each tap t = (u, v) of a kh x kw kernel, s_t = u wp + v
-    (taps = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block * programs'
+    (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block * programs'
     steps (`gram_rows`); src [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so
     the programs of one share of rows run together and read its dy through the cache. block,
     programs: BLOCK, GRAM_PROGRAMS by default."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
     n, f = dy.shape
     c = src.shape[1]
-    kh, kw, wp = taps
+    kh, kw, wp = window
     nb = n // block
     p = min(programs, nb)
     steps = nb // p

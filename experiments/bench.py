@@ -28,9 +28,11 @@ Sections (see BENCHMARKS.md for the latest table):
             minibatch; one run's phase and 20 runs' one after another), each against the phase
             that encoded the minibatch again at every actor and model step
   convlayers each conv of the fast autoencoder alone, forward and backward: XLA's conv against
-            space-to-depth (strided convs), im2col matmuls, the output conv packed
-  forms     the fast update with its convs as XLA's, space-to-depth or im2col convs, and the
-            output conv on the packed map (the same network each)
+            space-to-depth (strided convs), im2col matmuls, Pallas kernels, channels padded
+            to 8, the output conv packed
+  forms     the fast update with its convs in each form of FORMS (XLA's, space-to-depth,
+            im2col, Pallas, channels padded; the output conv on the packed map): the same
+            network each
   profile   the fast and authors updates' device time per CUDA kernel (jax.profiler)
   memory    replay bytes per transition; peak device memory of a 5-seed paper run (GPU)
   compile   compile time of the episode program
@@ -460,8 +462,9 @@ def bench_forms(
 ) -> list[dict]:
     """The `fast` update (and its encoder forward, decoder forward + backward; `runs` updates
     under vmap) with the autoencoder's convs in each form of FORMS: the same network, the same
-    parameters (tests/test_networks.py), computed as XLA's convs, space-to-depth or im2col
-    convs, or with the output conv on the last hidden conv's packed map."""
+    parameters (tests/test_networks.py), computed as XLA's convs, space-to-depth, im2col,
+    Pallas or channel-padded convs (networks.CONV_FORMS), or with the output conv on the last
+    hidden conv's packed map."""
     out = []
     for label in forms:
         enc, dec = FORMS[label]
@@ -574,10 +577,11 @@ def bench_convlayers(
     """Each conv of the `fast` autoencoder on size x size images alone (_fast_conv_layers; only
     those named in `layers`, if given), forward and forward + backward (the gradients of x and
     the kernel under a random cotangent), in each form of networks.conv_in_form ('xla', what the
-    networks run by default; 's2d' for the strided ones; 'im2col'), and the output conv on the
-    last decoder conv's packed output ('packed': packed_kernel, then depth-to-space of 3
-    channels, where depth-to-space of 32 channels comes first in 'xla'). Where the update's
-    convs lose their time (issue 21 point 3)."""
+    networks run by default; 's2d' for the strided ones; 'im2col', 'pallas', 'padded'), and the
+    output conv on the last decoder conv's packed output ('packed', 'packed pallas', 'packed
+    padded': packed_kernel in that form, then depth-to-space of 3 channels, where
+    depth-to-space of 32 channels comes first in 'xla'). Where the update's convs lose their
+    time (issue 21 point 3)."""
     dt = jnp.dtype(dtype)
 
     def in_form(form):
@@ -604,9 +608,8 @@ def bench_convlayers(
         forms = ["xla", "im2col"] + ["s2d"] * (kind == "strided") + ["pallas", "padded"]
         fns = {f: in_form(f) for f in forms}
         if kind == "output":
-            fns["packed"] = packed_output("xla")
-            fns["packed pallas"] = packed_output("pallas")
-            fns["packed padded"] = packed_output("padded")
+            for f in ("xla", "pallas", "padded"):
+                fns["packed" if f == "xla" else f"packed {f}"] = packed_output(f)
         for label, conv in fns.items():
             a = (networks.space_to_depth(x, 2), w) if label.startswith("packed") else (x, w)
             fwd = functools.partial(_conv_call, conv, s, pads)
