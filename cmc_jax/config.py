@@ -257,9 +257,10 @@ class AgentConfig:
     (default): on a GPU, off elsewhere (networks.s2d_setting). H200, 2026-12-23, the same run
     (BENCHMARKS.md): the fast decoder's forward and backward at batch 256 in bf16 2.42 -> 1.88
     ms (1.29x), the whole fast update 4.20 -> 4.03 ms (1.04x, within one call's noise), a
-    5-seed `fast` reach pixel episode with fp32 convs 0.777 -> 0.688 s (1.13x; with bf16 not yet
-    timed). Stride-1 convs (the `paper` and `authors` presets) have nothing to pack here:
-    conv_pack packs those."""
+    5-seed `fast` reach pixel episode with fp32 convs 0.777 -> 0.688 s (1.13x); at the GPU
+    defaults (bf16, 2026-12-24) 0.650 -> 0.582 s (1.12x; 1.09x on Warp's frames), the fast
+    update inside its scan 3.34 -> 2.77 ms (1.21x), a 20-run cell 1.01x. Stride-1 convs (the
+    `paper` and `authors` presets) have nothing to pack here: conv_pack packs those."""
     compute_dtype: Literal["auto", "float32", "bfloat16"] = "auto"
     """Arithmetic of the conv encoder f and decoder g: 'float32' or 'bfloat16' (parameters, the
     dense heads, every loss and Adam stay float32; only the convs' inputs and outputs are cast).
