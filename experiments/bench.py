@@ -763,7 +763,7 @@ def train_row_config(
 
 
 def bench_train(
-    programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap", mixed=False
+    programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap", mixed=False, profile=0
 ) -> list[dict]:
     """programs: (preset, task[, overrides[, episode length[, obs]]]); a shorter episode times
     the same per-step cost where a whole one would take minutes (the paper preset). Overrides
@@ -781,7 +781,10 @@ def bench_train(
     (under map), so with a preset's warm-up (fast: 10 episodes) they would time the env alone.
     `mixed`: the program of a sweep whose runs differ in actor rule, CMC and reward (both actor
     losses, the planner and both rewards computed, each run's chosen by select), as a setting's
-    4 algos x 5 seeds run; else the preset's one algo (CACLA+CMC) specialised."""
+    4 algos x 5 seeds run; else the preset's one algo (CACLA+CMC) specialised.
+    `profile`: that many more episodes under jax.profiler (floors.kernel_profile): the row's
+    `profile` holds the device lines' kernel time, busy time (their union) and span a step,
+    and their dearest kernels, so a row's time splits into kernels and the gaps between them."""
     out = []
     for name, task, *rest in programs:
         over = {**PLAIN_CONVS, "warmup_steps": 1, **(rest[0] if rest else {})}
@@ -839,8 +842,34 @@ def bench_train(
             stats = jax.devices()[0].memory_stats() or {}
             if "peak_bytes_in_use" in stats:
                 row["peak_device_gib"] = stats["peak_bytes_in_use"] / 2**30
+            if profile:
+                row["profile"] = _step_profile(fn_c, state, profile, T)
+                state = None  # donated to the profiled episodes
             out.append(record("train", row))
             del state
+    return out
+
+
+def _step_profile(episode, state, calls: int, steps: int) -> dict:
+    """floors.kernel_profile of `calls` episodes of a bench_train program (each donating its
+    state to the next), in ms a step: each device line's kernel time, busy time and span, and
+    its 12 dearest kernels; an error's text instead when the image has no profiler."""
+    try:
+        prof = floors.kernel_profile(episode, state, calls=calls, top=12, carry=True)
+    except Exception as e:  # a profiler the image lacks must not cost the GPU run
+        return {"error": f"{type(e).__name__}: {e}"}
+    out = {}
+    for line, r in prof.items():
+        out[line] = {
+            "kernel_ms_per_step": r["us"] / 1e3 / steps,
+            "busy_ms_per_step": r["busy_us"] / 1e3 / steps,
+            "span_ms_per_step": r["span_us"] / 1e3 / steps,
+            "events_per_step": r["events"] / steps,
+            "top_us_per_step": [[n, us / steps, k / steps] for n, us, k in r["top"]],
+        }
+        log("train profile", line, {k: round(v, 4) for k, v in out[line].items() if "top" not in k})
+        for n, us, k in out[line]["top_us_per_step"][:8]:
+            log("   ", round(us, 1), "us", round(k, 2), n[:100])
     return out
 
 

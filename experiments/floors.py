@@ -435,19 +435,31 @@ def row_floor(
     }
 
 
-def kernel_profile(fn, *args, calls: int = 10, top: int = 25, trace_dir: str | None = None):
+def kernel_profile(
+    fn, *args, calls: int = 10, top: int = 25, trace_dir: str | None = None, carry: bool = False
+):
     """Where `calls` calls of fn (compiled) on args spend their device time: jax.profiler's trace
     of them, summed per event name on each device line of the trace (on the H200 of 2026-12-23
-    one: its compute stream, the CUDA kernels by name). Returns {thread: {"us":
-    total microseconds a call, "events": events a call, "top": [[name, us a call, count a
-    call], ...]}} for the device's threads (the host's when there is no device process: a
-    CPU), `top` names each, dearest first. The trace is Perfetto's JSON, read without
-    TensorBoard."""
-    jax.block_until_ready(fn(*args))
+    one: its compute stream, the CUDA kernels by name). Returns {thread: {"us": total
+    microseconds a call, "events": events a call, "busy_us": the union of the line's events a
+    call (events that overlap counted once), "span_us": first start to last end over the calls,
+    a call, "top": [[name, us a call, count a call], ...]}} for the device's threads (the host's
+    when there is no device process: a CPU), `top` names each, dearest first. span - busy is the
+    time the line sat idle between the calls' first and last event (waiting on launches, the
+    host, or another line). `carry`: fn is a step that donates its first argument and returns
+    (its next value, anything): each call runs on the last call's output (an episode of
+    runs.episode_fn). The trace is Perfetto's JSON, read without TensorBoard."""
+
+    def call(args):
+        out = fn(*args)
+        jax.block_until_ready(out)
+        return (out[0], *args[1:]) if carry else args
+
+    args = call(args)
     root = trace_dir or tempfile.mkdtemp(prefix="cmc_profile_")
     with jax.profiler.trace(root, create_perfetto_trace=True):
         for _ in range(calls):
-            jax.block_until_ready(fn(*args))
+            args = call(args)
     paths = sorted(glob.glob(f"{root}/**/*.trace.json.gz", recursive=True), key=os.path.getmtime)
     if not paths:
         raise RuntimeError(f"jax.profiler wrote no Perfetto trace under {root}")
@@ -463,11 +475,14 @@ def kernel_profile(fn, *args, calls: int = 10, top: int = 25, trace_dir: str | N
     device = {p for p, n in procs.items() if "/device:" in n}
     keep = device or set(procs)
     us, count = collections.Counter(), collections.Counter()
+    spans = collections.defaultdict(list)
     for e in events:
         if e.get("ph") == "X" and e.get("pid") in keep:
             line = f"{procs[e['pid']]} {threads.get((e['pid'], e.get('tid')), e.get('tid'))}"
-            us[(line, e["name"])] += float(e.get("dur", 0.0))
+            dur = float(e.get("dur", 0.0))
+            us[(line, e["name"])] += dur
             count[(line, e["name"])] += 1
+            spans[line].append((float(e["ts"]), float(e["ts"]) + dur))
     out: dict = {}
     for (line, name), t in us.most_common():
         row = out.setdefault(line, {"us": 0.0, "events": 0.0, "top": []})
@@ -475,4 +490,12 @@ def kernel_profile(fn, *args, calls: int = 10, top: int = 25, trace_dir: str | N
         row["events"] += count[(line, name)] / calls
         if len(row["top"]) < top:
             row["top"].append([name, t / calls, count[(line, name)] / calls])
+    for line, row in out.items():
+        busy, end = 0.0, -math.inf
+        for a, b in sorted(spans[line]):
+            busy += max(0.0, b - max(a, end))
+            end = max(end, b)
+        first = min(a for a, _ in spans[line])
+        row["busy_us"] = busy / calls
+        row["span_us"] = (end - first) / calls
     return out

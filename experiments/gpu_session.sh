@@ -110,7 +110,9 @@
 #   experiments/gpu_session.sh acting OUT [SECONDS]   issue 21's per-step goal rows: the acting
 #     step of 20 authors pixel runs (updates off, Warp frames, vmap), reach and grasp (grasp on
 #     Warp physics), with the GPU defaults' convs (bf16, packed by 2: the goal's program) and
-#     with fp32 plain convs (the rows timed so far) -> acting.json (after `warppart`)
+#     with fp32 plain convs (the rows timed so far), each with 2 more episodes under jax.profiler
+#     (its device lines' kernel, busy and span time a step: kernels or gaps) -> acting.json
+#     (after `warppart`)
 #   experiments/gpu_session.sh bf16 OUT [SECONDS]   the same 5 seeds of authors reach pixels (dense,
 #     CACLA+CMC) in fp32 and in bf16 side by side for SECONDS -> bf16.tgz; on the CPU then
 #     `python -m experiments.plot` of the two runs says whether bf16 keeps the learning
@@ -390,10 +392,16 @@ base = {**bench.ACTING, 'replay_capacity': 20000, 'env.renderer': 'warp'}
 for task, extra in (('reach', {}), ('grasp', {'env.impl': 'warp'})):
     for convs, over in (('defaults', bench.AUTO_CONVS), ('fp32 plain', bench.PLAIN_CONVS)):
         row = ('authors', task, {**base, **extra, **over}, 50, 'pixels')
-        for r in bench.bench_train([row], (20,), 3, ('vmap',), 'vmap'):
+        for r in bench.bench_train([row], (20,), 3, ('vmap',), 'vmap', profile=2):
             print('acting', task, convs, round(1e3 * r['s_per_episode'] / 50, 3), 'ms a step',
                   r.get('kernels'), round(r.get('x_floor', 0), 2), flush=True)
-" "$out/acting.json" 2>&1 | grep -E '^(acting|Traceback|[A-Za-z]*Error)' | tail -8
+            for line, p in r['profile'].items():
+                if '/device:' in line or line == 'error':
+                    print('acting profile', line, p if line == 'error' else
+                          {k: round(v, 3) for k, v in p.items() if 'top' not in k}, flush=True)
+                    for n, us, k in ([] if line == 'error' else p['top_us_per_step'][:6]):
+                        print('acting   ', round(us, 1), 'us', round(k, 2), n[:90], flush=True)
+" "$out/acting.json" 2>&1 | grep -E '^(acting|Traceback|[A-Za-z]*Error)' | tail -60
 }
 pallas() {  # $1: seconds for all; pallas_conv's kernels in the fast update (bf16, batch 256)
   card

@@ -178,3 +178,24 @@ def test_the_profile_sums_each_event_of_the_calls_it_traced(tmp_path):
         times = [us for _, us, _ in r["top"]]
         assert times == sorted(times, reverse=True)
         assert r["us"] >= sum(times) - 1e-6
+        # the union of a line's events: at most their sum, within the span they lie in
+        assert 0 < r["busy_us"] <= r["us"] + 1e-6 and r["busy_us"] <= r["span_us"] + 1e-6
+
+
+def test_the_profile_of_a_donating_step_feeds_each_call_the_last_output(tmp_path):
+    """carry=True traces a step that donates its state (an episode of runs.episode_fn): each
+    call gets the last call's state, so the calls run (a reused donated buffer would raise),
+    and the step ran 1 + calls times."""
+    step = jax.jit(lambda s, d: (s + d, jnp.sum(s)), donate_argnums=0)
+    state = [jnp.zeros((64,))]
+
+    def tracked(s, d):
+        out = step(s, d)
+        state[0] = out[0]
+        return out
+
+    prof = floors.kernel_profile(
+        tracked, state[0], jnp.ones((64,)), calls=3, trace_dir=str(tmp_path), carry=True
+    )
+    assert prof
+    assert float(state[0][0]) == 4.0  # the warm-up call and the 3 traced ones
