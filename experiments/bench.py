@@ -1183,12 +1183,18 @@ def table_cells(patterns: str = "*", warp: bool = False) -> list[tuple]:
     return cells
 
 
-def bench_table(cells, runs_n: int = 20, convs: str = "auto") -> list[dict]:
+SETTING_RUNS = 20
+"""A setting's runs: its 4 algos x 5 seeds (the paper's protocol)."""
+
+
+def bench_table(cells, runs_n: int = SETTING_RUNS, convs: str = "auto") -> list[dict]:
     """Each cell as one mixed program of `runs_n` runs (a setting's 4 algos x 5 seeds: both actor
     rules, CMC on and off, by select) on the axis `auto` picks: seconds an episode of
     T steps, and `protocol_hours`, what the preset's protocol (its episodes of its episode length)
     costs at that rate: one row per cell of the README's preset table. `convs`: 'auto' (the
-    runner's defaults: bf16 and packed by 2 on a GPU) or 'plain' (fp32, unpacked)."""
+    runner's defaults: bf16 and packed by 2 on a GPU) or 'plain' (fp32, unpacked). `runs_n`
+    beyond a setting's 20 is several settings in one program (both rewards: a sweep over
+    env.reward and agent.algo); `hours_per_setting` is protocol_hours shared among them."""
     out = []
     conv_over = {"auto": AUTO_CONVS, "plain": PLAIN_CONVS}[convs]
     for preset, task, obs, T, n, over in cells:
@@ -1198,6 +1204,8 @@ def bench_table(cells, runs_n: int = 20, convs: str = "auto") -> list[dict]:
             steps = cfg.train.episodes * cfg.env.episode_length
             r["protocol_episodes"] = cfg.train.episodes
             r["protocol_hours"] = r["s_per_episode"] / T * steps / 3600
+            r["settings"] = runs_n / SETTING_RUNS
+            r["hours_per_setting"] = r["protocol_hours"] / r["settings"]
             log(
                 "table",
                 preset,

@@ -124,6 +124,9 @@
 #     per-step levers (env.renderer warp, cmc.plan_unroll) against the same cells without them,
 #     the GPU defaults otherwise: authors reach and grasp pixels (grasp on Warp physics), fast
 #     reach pixels, and a 5-seed fast reach pixel episode -> levers.json (after `warppart`)
+#   experiments/gpu_session.sh scale OUT [SECONDS]   several settings as one program: the authors
+#     reach and grasp pixel cells (Warp frames and physics) at 20, 40 and 80 runs, the hours a
+#     setting of each -> scale.json (after `warppart`)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -403,6 +406,25 @@ for task, extra in (('reach', {}), ('grasp', {'env.impl': 'warp'})):
                         print('acting   ', round(us, 1), 'us', round(k, 2), n[:90], flush=True)
 " "$out/acting.json" 2>&1 | grep -E '^(acting|Traceback|[A-Za-z]*Error)' | tail -60
 }
+scale() {  # $1: seconds; several settings as one program: the authors pixel cells at 20, 40 and
+  # 80 runs (both rewards are 40: a sweep over env.reward and agent.algo), Warp frames, the GPU
+  # defaults; grasp on Warp physics, reach with 10K-frame replays (80 x 25K would not fit)
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.OUT_PATH = sys.argv[1]
+bench.RESULT.update(machine=bench.device_info())
+bench.set_limits()
+on = {'env.renderer': 'warp', 'cmc.plan_unroll': True}
+cells = [('authors', 'grasp', 'pixels', 50, 2, {'replay_capacity': 25000, 'env.impl': 'warp', **on}),
+         ('authors', 'reach', 'pixels', 50, 2, {'replay_capacity': 10000, **on})]
+for c in cells:
+    for n in (20, 40, 80):
+        for r in bench.bench_table([c], runs_n=n):
+            print('scale', c[1], n, 'runs', round(r['s_per_episode'], 3), 's an episode of', c[3],
+                  round(r['protocol_hours'], 2), 'h,', round(r['hours_per_setting'], 2),
+                  'h a setting', r['seed_axis'], round(r.get('peak_device_gib', 0), 1), 'GiB', flush=True)
+" "$out/scale.json" 2>&1 | grep -E '^(scale|Traceback|[A-Za-z]*Error)' | tail -12
+}
 pallas() {  # $1: seconds for all; pallas_conv's kernels in the fast update (bf16, batch 256)
   card
   local lab='all pallas + pack_output'
@@ -644,6 +666,7 @@ forms) forms "${3:-420}" ;;
 s2d) s2d "${3:-400}" ;;
 pallas) pallas "${3:-500}" ;;
 acting) acting "${3:-300}" ;;
+scale) scale "${3:-500}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
