@@ -136,10 +136,18 @@ def gram_rows(n_grid: int, block: int | None = None, programs: int | None = None
     return nb * block
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
 def conv(x: jax.Array, kernel: jax.Array, pads) -> jax.Array:
     """lax.conv_general_dilated(x, kernel, (1, 1), pads) in NHWC / HWIO, x and kernel of one
     dtype, computed by the Pallas kernels above. pads: ((lo, hi), (lo, hi)) of rows, columns."""
+    pads = tuple((int(lo), int(hi)) for lo, hi in pads)
+    return _conv(x, kernel, pads, tuple(x.shape), tuple(kernel.shape))
+
+
+# The shapes are static arguments rather than residuals: a residual must be an array in some
+# jax versions, and the backward pass needs them as Python ints.
+@functools.partial(jax.custom_vjp, nondiff_argnums=(2, 3, 4))
+def _conv(x, kernel, pads, x_shape, k_shape):
+    del x_shape, k_shape
     return _forward(x, kernel, pads)[0]
 
 
@@ -168,13 +176,13 @@ def _forward(x, kernel, pads):
     return y[:, :ho, :wo, :f], (src, taps)
 
 
-def _fwd(x, kernel, pads):
-    y, res = _forward(x, kernel, pads)
-    return y, (res, x.shape, kernel.shape)
+def _fwd(x, kernel, pads, x_shape, k_shape):
+    del x_shape, k_shape
+    return _forward(x, kernel, pads)
 
 
-def _bwd(pads, res, dy):
-    (src, taps), x_shape, k_shape = res
+def _bwd(pads, x_shape, k_shape, res, dy):
+    src, taps = res
     b, h, w, c = x_shape
     kh, kw, _, f = k_shape
     hp, wp, ho, wo, n_grid, n, shifts, cp, fp = _geometry(x_shape, k_shape, pads)
@@ -192,4 +200,4 @@ def _bwd(pads, res, dy):
     return dx.astype(src.dtype), dw.astype(taps.dtype)
 
 
-conv.defvjp(_fwd, _bwd)
+_conv.defvjp(_fwd, _bwd)
