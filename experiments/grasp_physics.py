@@ -8,11 +8,18 @@ Each argument is a JSON dict of GraspEnv keywords (substeps, timestep, solver_it
 ls_iterations, impl); one JSON line per setting, also appended to --out if given. A setting that
 costs less must keep 32/32 scripted successes and no NaN worlds to be worth timing on a GPU
 (`bench --suite gpu --sections physics`).
+
+`--launches` counts instead what MuJoCo Warp launches in a step of each setting (impl 'warp'
+implied; `launches`): on a GPU that physics step is latency-bound (one world costs 87% of 20),
+so its kernel count, which the CPU can count, predicts its cost there.
+
+    python -m experiments.grasp_physics --launches '{}' '{"solver_iterations": 2}'
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import json
 import time
 
@@ -64,13 +71,62 @@ def table_row(settings: dict) -> dict:
     }
 
 
+def launches(settings: dict, worlds: int = 4, steps: int = 5) -> dict:
+    """What MuJoCo Warp launches in one env step of `settings` (impl 'warp'), uniform random
+    actions, `worlds` worlds, averaged over `steps` steps after one: wp.launch / wp.launch_tiled
+    calls by kernel. A launch of an empty grid (a feature the model lacks: flex, tendons,
+    equality constraints, sensors) is counted apart; Warp returns from those without
+    launching. The solver's loop runs until it converges (iterations caps it), so its kernels
+    a step are a mean, not a multiple of the substeps."""
+    import warp as wp  # the caller asked for Warp: import it only here
+
+    counts, empty = collections.Counter(), collections.Counter()
+
+    def counting(launch):
+        def wrapped(kernel, dim=None, *args, **kw):
+            size = int(np.prod(dim)) if isinstance(dim, tuple | list) else dim
+            (empty if size == 0 else counts)[getattr(kernel, "key", str(kernel))] += 1
+            if args:  # the grid and the inputs passed by position
+                return launch(kernel, dim, *args, **kw)
+            return launch(kernel, dim=dim, **kw)  # launch_tiled takes the grid by keyword only
+
+        return wrapped
+
+    env = grasp.GraspEnv(
+        reward="sparse", pixels=False, worlds=worlds, **{**settings, "impl": "warp"}
+    )
+    reset, step = jax.jit(env.vmap_reset), jax.jit(env.vmap_step)
+    state = reset(jax.random.split(jax.random.PRNGKey(1), worlds))
+    acts = jax.random.uniform(jax.random.PRNGKey(3), (steps + 1, worlds, 2), minval=-1)
+    saved = wp.launch, wp.launch_tiled
+    wp.launch, wp.launch_tiled = counting(wp.launch), counting(wp.launch_tiled)
+    try:
+        state = step(state, acts[0])
+        jax.block_until_ready(state.obs)
+        counts.clear(), empty.clear()
+        for a in acts[1:]:
+            state = step(state, a)
+            jax.block_until_ready(state.obs)
+    finally:
+        wp.launch, wp.launch_tiled = saved
+    per_step = {k: round(v / steps, 2) for k, v in counts.most_common()}
+    return {
+        "settings": settings,
+        "launches_per_step": round(sum(counts.values()) / steps, 1),
+        "empty_per_step": sum(empty.values()) / steps,
+        "physics_steps_per_step": 3 * round(env.dt / float(env.mj_model.opt.timestep)),
+        "kernels": per_step,
+    }
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("settings", nargs="*", default=["{}"], help="JSON dicts of GraspEnv keywords")
     p.add_argument("--out", help="a JSON-lines file the rows are appended to")
+    p.add_argument("--launches", action="store_true", help="count Warp's launches a step instead")
     a = p.parse_args(argv)
     for text in a.settings:
-        row = table_row(json.loads(text))
+        row = (launches if a.launches else table_row)(json.loads(text))
         print(json.dumps(row), flush=True)
         if a.out:
             with open(a.out, "a") as f:
