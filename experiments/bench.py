@@ -1225,6 +1225,17 @@ def _replay_bytes(state) -> int:
     return sum(x.nbytes for x in jax.tree.leaves(state.replay))
 
 
+def inline(out_path: str, **extra) -> None:
+    """Start an inline run of sections (gpu_session.sh's phases call bench's functions from
+    `python -c`): its JSON goes to out_path, with this machine and `extra` under "machine" and
+    "xla_flags"-like keys beside it, and the device's limits measured first (set_limits), so
+    that every row gets its floor from this process."""
+    global OUT_PATH
+    OUT_PATH = out_path
+    RESULT.update(machine=device_info(), **extra)
+    set_limits()
+
+
 def set_limits() -> tuple[float, str]:
     """Measure this device's matmul rates, bandwidth and launch latency into LIMITS (and the
     JSON), so that every row after carries its floor; returns the matmul rate MFU is reported

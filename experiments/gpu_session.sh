@@ -273,9 +273,7 @@ d2s() {  # $1: seconds; the depth-to-space decoder against upsampling first, fas
   card
   # each row is written to d2s.json as it is measured (bench.record), so a cut command keeps them
   timeout "$1" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT['machine'] = bench.device_info()
-bench.set_limits()
+bench.inline(sys.argv[1])
 rows = bench.bench_breakdown(('fast', 'authors'), ('float32', 'bfloat16'), (bench.MATERIALIZED, 'repeat'))
 for r in rows:
     print(r['compute_dtype'], r['decoder_upsample'], *(round(r[k + '_ms'], 3) for k in
@@ -362,9 +360,7 @@ levers() {  # $1: seconds; each cell with the levers, then without (2026-12-23's
   # planner's loops pinned: 'auto' has unrolled them on a GPU since)
   card; install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info())
-bench.set_limits()
+bench.inline(sys.argv[1])
 on = {'env.renderer': 'warp', 'cmc.plan_unroll': True}
 off = {'cmc.plan_unroll': False}
 big, wp = {'replay_capacity': 25000}, {'env.impl': 'warp'}
@@ -388,9 +384,7 @@ for lever in (on, off):
 acting() {  # $1: seconds; the 20-run acting step at the GPU defaults' convs and at fp32 plain
   card; install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info())
-bench.set_limits()
+bench.inline(sys.argv[1])
 base = {**bench.ACTING, 'replay_capacity': 20000, 'env.renderer': 'warp'}
 for task, extra in (('reach', {}), ('grasp', {'env.impl': 'warp'})):
     for convs, over in (('defaults', bench.AUTO_CONVS), ('fp32 plain', bench.PLAIN_CONVS)):
@@ -411,9 +405,7 @@ scale() {  # $1: seconds; several settings as one program: the authors pixel cel
   # defaults; grasp on Warp physics, reach with 10K-frame replays (80 x 25K would not fit)
   card; install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info())
-bench.set_limits()
+bench.inline(sys.argv[1])
 on = {'env.renderer': 'warp', 'cmc.plan_unroll': True}
 cells = [('authors', 'grasp', 'pixels', 50, 2, {'replay_capacity': 25000, 'env.impl': 'warp', **on}),
          ('authors', 'reach', 'pixels', 50, 2, {'replay_capacity': 10000, **on})]
@@ -429,9 +421,7 @@ pallas() {  # $1: seconds for all; pallas_conv's kernels in the fast update (bf1
   card
   local lab='all pallas + pack_output'
   timeout $(($1 * 11 / 20)) python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info())
-bench.set_limits()
+bench.inline(sys.argv[1])
 for r in bench.bench_forms(('xla', 'encoder s2d, decoder pack_output', '$lab', 'conv_s2d, channels padded')):
     print('pallas forms', r['form'], '|', r['part'], round(r['ms_per_run'], 3), round(r.get('x_floor', 0), 2), flush=True)
 for r in bench.bench_convlayers():
@@ -459,9 +449,7 @@ s2d() {  # $1: seconds; agent.conv_s2d on and off, the GPU defaults otherwise (b
   card
   [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info())
-bench.set_limits()
+bench.inline(sys.argv[1])
 frames = [{}] + [{'env.renderer': 'warp'}] * bool(importlib.util.find_spec('warp'))
 for f in frames:
     for on in (True, False):
@@ -506,9 +494,7 @@ with_flags() {  # $1: seconds for all; $2: the JSON's name; $3: python rows (ben
     i=$((i + 1))
     echo "== flags $i: ${flags:-(default)}"
     XLA_FLAGS="$flags" timeout "$each" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[1]
-bench.RESULT.update(machine=bench.device_info(), xla_flags=sys.argv[2])
-bench.set_limits()
+bench.inline(sys.argv[1], xla_flags=sys.argv[2])
 $rows" "$out/${name}_$i.json" "$flags" 2>&1 | quiet | grep -E '^(paper|episode|fast|phase|Traceback|[A-Za-z]*Error)' | tail -12
   done
 }
