@@ -571,7 +571,6 @@ def _pallas_conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> ja
 
     if stride != 1:
         raise ValueError("_pallas_conv is stride 1: strided convs go through conv_s2d")
-    pads = tuple((int(lo), int(hi)) for lo, hi in pads)
     return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads)
 
 

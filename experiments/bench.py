@@ -624,6 +624,15 @@ def bench_convlayers(
     return out
 
 
+def _profile_or_error(fn, *args, **kw) -> dict:
+    """floors.kernel_profile(fn, *args, **kw), or {"error": its text} where it fails: a profiler
+    the image lacks must not cost the GPU run its other rows."""
+    try:
+        return floors.kernel_profile(fn, *args, **kw)
+    except Exception as e:
+        return {"error": f"{type(e).__name__}: {e}"}
+
+
 def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
     """Where the GPU's time goes inside the updates issue 21 is about: jax.profiler's trace of
     `calls` calls, the device time a call summed per CUDA kernel (floors.kernel_profile), of
@@ -645,10 +654,7 @@ def bench_profile(batch: int = 256, calls: int = 10) -> list[dict]:
         for part, (fn, args) in parts.items():
             _, t, compiled = timed(fn, *args, repeats=10)
             ms = 1e3 * t
-            try:
-                prof = floors.kernel_profile(compiled, *args, calls=calls)
-            except Exception as e:  # a profiler the image lacks must not cost the GPU run
-                prof = {"error": f"{type(e).__name__}: {e}"}
+            prof = _profile_or_error(compiled, *args, calls=calls)
             row = {"preset": name, "conv_s2d": s2d, "part": part, "batch": batch, "ms": ms}
             row["profile"] = prof
             for line, r in prof.items() if "error" not in prof else ():
@@ -854,10 +860,9 @@ def _step_profile(episode, state, calls: int, steps: int) -> dict:
     """floors.kernel_profile of `calls` episodes of a bench_train program (each donating its
     state to the next), in ms a step: each device line's kernel time, busy time and span, and
     its 12 dearest kernels; an error's text instead when the image has no profiler."""
-    try:
-        prof = floors.kernel_profile(episode, state, calls=calls, top=12, carry=True)
-    except Exception as e:  # a profiler the image lacks must not cost the GPU run
-        return {"error": f"{type(e).__name__}: {e}"}
+    prof = _profile_or_error(episode, state, calls=calls, top=12, carry=True)
+    if "error" in prof:
+        return prof
     out = {}
     for line, r in prof.items():
         out[line] = {
@@ -1227,9 +1232,9 @@ def _replay_bytes(state) -> int:
 
 def inline(out_path: str, **extra) -> None:
     """Start an inline run of sections (gpu_session.sh's phases call bench's functions from
-    `python -c`): its JSON goes to out_path, with this machine and `extra` under "machine" and
-    "xla_flags"-like keys beside it, and the device's limits measured first (set_limits), so
-    that every row gets its floor from this process."""
+    `python -c`): its JSON goes to out_path, with the machine under "machine" and `extra`'s keys
+    (e.g. xla_flags) beside it, and the device's limits measured first (set_limits), so that
+    every row gets its floor from this process."""
     global OUT_PATH
     OUT_PATH = out_path
     RESULT.update(machine=device_info(), **extra)

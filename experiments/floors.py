@@ -491,11 +491,11 @@ def kernel_profile(
         if len(row["top"]) < top:
             row["top"].append([name, t / calls, count[(line, name)] / calls])
     for line, row in out.items():
+        intervals = sorted(spans[line])
         busy, end = 0.0, -math.inf
-        for a, b in sorted(spans[line]):
+        for a, b in intervals:
             busy += max(0.0, b - max(a, end))
             end = max(end, b)
-        first = min(a for a, _ in spans[line])
         row["busy_us"] = busy / calls
-        row["span_us"] = (end - first) / calls
+        row["span_us"] = (end - intervals[0][0]) / calls
     return out

@@ -289,9 +289,7 @@ pack() {  # $1: seconds; conv_pack (the stride-1 convs on maps packed by space-t
   # as it is measured)
   card
   timeout "$1" python -c "import sys; from experiments import bench
-bench.OUT_PATH = sys.argv[2]
-bench.RESULT['machine'] = bench.device_info()
-bench.set_limits()
+bench.inline(sys.argv[2])
 # EPISODE_PACKS: the episode rows' packs (e.g. '4' or '1, 2'); VMAP=1 adds 20 runs under vmap
 # (on an H100 the 20 runs packed by 2 under vmap asked 24 GiB more than the card had left and
 # ended the command, 2026-12-22)
