@@ -1,6 +1,7 @@
 """Reproduce the paper's experiments: `python -m experiments.reproduce --figure 5 --budget short`.
 
-Runs the sweeps a figure needs (a setting's four algos x 5 seeds as ONE program), resuming any run
+Runs the sweeps a figure needs (a setting's four algos x 5 seeds as ONE program; `--together`: a
+task's settings, both rewards, as one program of 40 runs), resuming any run
 already in `--root` (so a budget that does not fit one 10-minute GPU command continues in the
 next), then writes `results/figN.png` and updates `results/REPRODUCTION.md` with a table of the
 paper's value against ours for every claim of that figure.
@@ -72,9 +73,25 @@ SETTINGS = {
 HORIZONS = (1, 2, 3, 4, 5)
 
 
-def run_dir(root: str, budget: str, task: str, reward: str, algo: str, horizon: int = 3) -> str:
+def run_dir(
+    root: str,
+    budget: str,
+    task: str,
+    reward: str,
+    algo: str,
+    horizon: int = 3,
+    together: bool | None = None,
+) -> str:
+    """Where a figure's run lives: root/budget/TASK_REWARD/ALGO, in its setting's program, or,
+    `together` (--together), root/budget/TASK/REWARD/ALGO: the points of the task's program, a
+    sweep over env.reward and agent.algo. None (the readers'): the first layout that holds the
+    run (a setting's program, then its task's), else the setting's."""
     name = algo if horizon == 3 else f"{algo}_H{horizon}"
-    return os.path.join(root, budget, f"{task}_{reward}", name)
+    apart = os.path.join(root, budget, f"{task}_{reward}", name)
+    joint = os.path.join(root, budget, task, reward, name)
+    if together is None:
+        together = not _has_run(apart) and _has_run(joint)
+    return joint if together else apart
 
 
 def _config(budget, task, reward, algo, horizon=3, episodes=None) -> C.Config:
@@ -128,27 +145,38 @@ def _run(cfg, out, progress, time_limit, checkpoint=True) -> None:
     )
 
 
-def _settings(todo):
-    """(setting directory, its first config, its algos) of the runs, in order: the algos of one
-    setting are the points of one sweep, whose directories are exactly the runs' (run_dir)."""
-    groups: dict[str, tuple[C.Config, list[str]]] = {}
+def _programs(todo, together: bool = False):
+    """(program directory, its first config, its sweep) of the runs, in order: a setting's algos
+    as one sweep over agent.algo in the setting's directory, or, `together`, a task's settings as
+    one sweep over env.reward and agent.algo in the task's. The sweep's points' directories are
+    exactly the runs' (run_dir), and its grid is every reward with every algo (the filters of
+    selected_jobs pick rewards and algos apart)."""
+    groups: dict[str, tuple[C.Config, dict[str, list[str]]]] = {}
     for cfg, out in todo:
-        groups.setdefault(os.path.dirname(out), (cfg, []))[1].append(C.algo_name(cfg))
-    return [(d, cfg, algos) for d, (cfg, algos) in groups.items()]
+        d = os.path.dirname(os.path.dirname(out) if together else out)
+        values = groups.setdefault(d, (cfg, {"env.reward": [], "agent.algo": []}))[1]
+        for field, v in (("env.reward", cfg.env.reward), ("agent.algo", C.algo_name(cfg))):
+            if v not in values[field]:
+                values[field].append(v)
+    return [
+        (d, cfg, {f: tuple(v) for f, v in values.items() if together or f == "agent.algo"})
+        for d, (cfg, values) in groups.items()
+    ]
 
 
-def _run_sweep(cfg, setting_dir, algos, time_limit, checkpoint=True) -> None:
-    """A setting's algos x seeds as ONE program (runner.run's sweep over the shortcut agent.algo,
-    whose points' directories are the algos' names, run_dir's)."""
+def _run_sweep(cfg, program_dir, sweep, time_limit, checkpoint=True) -> None:
+    """A program's runs (its sweep's points x seeds) as ONE program (runner.run's sweep over
+    agent.algo, the shortcut, and for --together env.reward: its points' directories are the
+    runs', run_dir's)."""
     runner.run(
         cfg,
-        setting_dir,
-        resume=os.path.exists(os.path.join(setting_dir, "sweep.json")),
+        program_dir,
+        resume=os.path.exists(os.path.join(program_dir, "sweep.json")),
         progress=True,
         plot=False,
         time_limit_s=time_limit,
         checkpoint=checkpoint,
-        sweep={"agent.algo": tuple(algos)},
+        sweep=sweep,
     )
 
 
@@ -185,19 +213,19 @@ def _run_parallel(todo, time_limit: float | None, checkpoint: bool = True) -> No
         raise SystemExit(f"runs failed (see their .log): {failed}")
 
 
-def jobs(figure: str, budget: str, root: str):
-    """(config, out dir) of every run a figure needs."""
+def jobs(figure: str, budget: str, root: str, together: bool = False):
+    """(config, out dir) of every run a figure needs (`together`: in --together's layout)."""
     if figure == "10":
         return [
             (
                 _config(budget, "grasp", "sparse", "cacla+cmc", h),
-                run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h),
+                run_dir(root, budget, "grasp", "sparse", "cacla+cmc", h, together=False),
             )
             for h in HORIZONS
         ]
     algos = ("ddpg+cmc", "cacla+cmc") if figure == "9" else C.ALGOS
     return [
-        (_config(budget, t, r, a), run_dir(root, budget, t, r, a))
+        (_config(budget, t, r, a), run_dir(root, budget, t, r, a, together=together))
         for t, r in SETTINGS[figure]
         for a in algos
     ]
@@ -466,7 +494,10 @@ def selected_jobs(a: argparse.Namespace) -> list[tuple[C.Config, str]]:
     if horizons and not set(horizons) <= set(HORIZONS):
         raise SystemExit(f"--horizons: figure 10's horizons are {HORIZONS}, got {horizons}")
     todo = []
-    for cfg, out in jobs(a.figure, a.budget, a.root):
+    if getattr(a, "together", False) and (a.figure == "10" or a.parallel):
+        what = "figure 10's horizons shape the program" if a.figure == "10" else "--parallel"
+        raise SystemExit(f"--together: one program per task; not with {what}")
+    for cfg, out in jobs(a.figure, a.budget, a.root, getattr(a, "together", False)):
         if horizons and cfg.cmc.horizon not in horizons:
             continue
         if settings and f"{cfg.env.task}_{cfg.env.reward}" not in settings:
@@ -509,6 +540,13 @@ def main(argv=None):
         action="store_true",
         help="all runs at once, one process each (default: each setting's algos one program)",
     )
+    p.add_argument(
+        "--together",
+        action="store_true",
+        help="a task's settings (both rewards) as one program of 40 runs, in root/BUDGET/TASK/"
+        "REWARD/ALGO (default: a setting's 20 runs a program); authors grasp pixels on an H200: "
+        "1.58 h a setting against 2.40 (BENCHMARKS.md)",
+    )
     p.add_argument("--time-limit", type=float, default=None, help="seconds per run (resumable)")
     p.add_argument(
         "--no-checkpoint",
@@ -532,9 +570,10 @@ def main(argv=None):
                 print(f"== grasp_sparse H={cfg.cmc.horizon} -> {out}", flush=True)
                 _run(cfg, out, True, a.time_limit, checkpoint=not a.no_checkpoint)
         else:
-            for setting_dir, cfg, algos in _settings(todo):
-                print(f"== {setting_dir}: {', '.join(algos)} as one program", flush=True)
-                _run_sweep(cfg, setting_dir, algos, a.time_limit, not a.no_checkpoint)
+            for program_dir, cfg, sweep in _programs(todo, a.together):
+                grid = " x ".join(", ".join(v) for v in sweep.values())
+                print(f"== {program_dir}: {grid} as one program", flush=True)
+                _run_sweep(cfg, program_dir, sweep, a.time_limit, not a.no_checkpoint)
     png = figure_png(a.figure, a.budget, a.root, os.path.join(a.results, figure_name(a)))
     md = os.path.join(a.results, "REPRODUCTION.md")
     write_table(md, a.budget, table(a.budget, a.root))

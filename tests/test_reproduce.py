@@ -234,31 +234,68 @@ def test_horizons_compare_at_the_length_all_of_them_have(tmp_path):
     assert "Figure 10, the planning horizon" in reproduce.table("state", root)
 
 
-def test_a_settings_four_algos_run_as_one_program_into_the_run_dirs(tmp_path, monkeypatch):
-    """reproduce runs each setting's algos as one sweep whose points are the run directories the
-    table and figures read (smoke budget, state observations to stay cheap)."""
-    root, res = str(tmp_path / "runs"), str(tmp_path / "results")
+def _state_configs(monkeypatch):
     real = reproduce._config
 
     def state_config(*args, **kw):
         return C.replace(real(*args, **kw), env={"obs": "state"})
 
     monkeypatch.setattr(reproduce, "_config", state_config)
-    argv = ["--figure", "5", "--budget", "smoke", "--only", "reach_sparse"]
+
+
+@pytest.mark.xdist_group("reproduce_runs")  # one worker: the second test reuses the compile
+def test_a_settings_four_algos_run_as_one_program_into_the_run_dirs(tmp_path, monkeypatch):
+    """reproduce runs each setting's algos as one sweep whose points are the run directories the
+    table and figures read (smoke budget, state observations to stay cheap)."""
+    root, res = str(tmp_path / "runs"), str(tmp_path / "results")
+    _state_configs(monkeypatch)
+    argv = ["--figure", "5", "--budget", "smoke", "--only", "reach_dense"]
     reproduce.main([*argv, "--episodes", "2", "--root", root, "--results", res])
-    setting = os.path.dirname(reproduce.run_dir(root, "smoke", "reach", "sparse", "ddpg"))
+    setting = os.path.dirname(reproduce.run_dir(root, "smoke", "reach", "dense", "ddpg"))
     with open(os.path.join(setting, "sweep.json")) as f:
         assert json.load(f)["sweep"] == {"agent.algo": list(C.ALGOS)}
     for algo in C.ALGOS:
-        d = reproduce.run_dir(root, "smoke", "reach", "sparse", algo)
+        d = reproduce.run_dir(root, "smoke", "reach", "dense", algo)
         with open(os.path.join(d, "config.json")) as f:
             assert C.algo_name(runner.config_from_dict(json.load(f))) == algo
         assert reproduce.final_reward(d)["episodes"] == 2
     with open(os.path.join(res, "REPRODUCTION.md")) as f:
         doc = f.read()
-    assert doc.count("| 5 | reach | sparse |") == 4
+    assert doc.count("| 5 | reach | dense |") == 4
     # The orderings: CMC against no CMC for each actor rule, an exact p over 2 + 2 seeds (k / 6).
     for cmc, base in reproduce.ORDERINGS:
-        row = next(line for line in doc.splitlines() if f"| {cmc} > {base} | success |" in line)
+        row = next(line for line in doc.splitlines() if f"| {cmc} > {base} | return_ext |" in line)
         p = float(row.split("|")[8])
         assert p in {round(k / 6, 3) for k in range(1, 7)}, row
+
+
+@pytest.mark.xdist_group("reproduce_runs")
+def test_together_runs_a_tasks_settings_as_one_program_that_the_readers_find(tmp_path, monkeypatch):
+    """--together: both rewards' runs as one sweep over env.reward and agent.algo in the task's
+    directory; the table reads them there, and a setting's own program, where it has one, first."""
+    root, res = str(tmp_path / "runs"), str(tmp_path / "results")
+    _state_configs(monkeypatch)
+    argv = ["--figure", "5", "--budget", "smoke", "--algos", "ddpg,cacla+cmc", "--episodes", "2"]
+    reproduce.main([*argv, "--together", "--root", root, "--results", res])
+    with open(os.path.join(root, "smoke", "reach", "sweep.json")) as f:
+        sweep = json.load(f)
+    grid = {"env.reward": ["dense", "sparse"], "agent.algo": ["ddpg", "cacla+cmc"]}
+    assert sweep["sweep"] == grid
+    assert len(sweep["variants"]) == 4
+    for reward in ("dense", "sparse"):
+        for algo in ("ddpg", "cacla+cmc"):
+            d = reproduce.run_dir(root, "smoke", "reach", reward, algo)
+            assert d == os.path.join(root, "smoke", "reach", reward, algo)
+            with open(os.path.join(d, "config.json")) as f:
+                cfg = runner.config_from_dict(json.load(f))
+            assert (cfg.env.reward, C.algo_name(cfg)) == (reward, algo)
+            assert reproduce.final_reward(d)["episodes"] == 2
+    with open(os.path.join(res, "REPRODUCTION.md")) as f:
+        doc = f.read()
+    assert doc.count("| 5 | reach | dense |") == doc.count("| 5 | reach | sparse |") == 2
+    apart = reproduce.run_dir(root, "smoke", "reach", "dense", "ddpg", together=False)
+    _fake_run(apart, "ddpg", 3)
+    assert reproduce.run_dir(root, "smoke", "reach", "dense", "ddpg") == apart
+    for bad in (["--figure", "10"], ["--figure", "5", "--parallel"]):
+        with pytest.raises(SystemExit, match="--together"):
+            reproduce.main([*bad, "--together", "--root", root, "--results", res])
