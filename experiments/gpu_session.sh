@@ -126,7 +126,10 @@
 #     reach pixels, and a 5-seed fast reach pixel episode -> levers.json (after `warppart`)
 #   experiments/gpu_session.sh scale OUT [SECONDS]   several settings as one program: the authors
 #     reach and grasp pixel cells (Warp frames and physics) at 20, 40 and 80 runs, the hours a
-#     setting of each -> scale.json (after `warppart`)
+#     setting of each -> scale.json (after `warppart`; 2026-12-24, H200: 403 s)
+#   experiments/gpu_session.sh formsab OUT [SECONDS]   the 'pallas' and 'padded' conv forms in
+#     training: 5 fast reach pixel seeds, conv_s2d under map against pallas under vmap and map
+#     and padded under map -> formsab.json (after `warppart`)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -575,6 +578,25 @@ for r in rows[1:]:
           round(r.get('cost_vs_1_seed', 1.0), 2), r.get('bound'), round(r.get('x_floor', float('nan')), 1))
 " "$out/step20.json" 2>&1 | quiet | tail -12
 }
+formsab() {  # $1: seconds; the 'pallas' and 'padded' conv forms in training: 5 fast reach pixel
+  # seeds (the GPU defaults, Warp frames, 10-step episodes) with conv_s2d's forms under map (what
+  # `auto` runs), the pallas form under vmap (where its update was 4.4x conv_s2d's a run) and
+  # map, the padded form under map -> formsab.json (each row's network_form names its form)
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys; from experiments import bench; from cmc_jax import train
+bench.inline(sys.argv[1])
+row = ('fast', 'reach', {**bench.AUTO_CONVS, 'env.renderer': 'warp'}, 10, 'pixels')
+for form, axis in (('encoder s2d, decoder pack_output', 'map'), ('all pallas + pack_output', 'vmap'),
+                   ('all pallas + pack_output', 'map'), ('conv_s2d, channels padded', 'map')):
+    train.clear_program_cache()  # a Program keeps the networks it was built with
+    with bench._network_forms(*bench.FORMS[form]):
+        for r in bench.bench_train([row], (5,), 3, (axis,)):
+            r['network_form'] = form
+            bench.save()
+            print('formsab', form, '|', axis, round(r['s_per_episode'], 3), 's a 10-step episode,',
+                  round(5 * r['s_per_episode'], 2), 's for 50 steps', r.get('kernels'), flush=True)
+" "$out/formsab.json" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -8
+}
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
   ls runs/warp_parts/part_* >/dev/null 2>&1 || { echo "no runs/warp_parts: run warppart a|b|c first"; return 1; }
@@ -651,6 +673,7 @@ s2d) s2d "${3:-400}" ;;
 pallas) pallas "${3:-500}" ;;
 acting) acting "${3:-300}" ;;
 scale) scale "${3:-500}" ;;
+formsab) formsab "${3:-400}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
