@@ -80,7 +80,10 @@ class ConvEncoder(nn.Module):
     """> 1: the stride-1 convs run on maps packed by space_to_depth (PackedConv), unpacked
     before the dense layer: the same network (AgentConfig.conv_pack)."""
     form: str = "xla"
-    """How the unpacked convs are computed (CONV_FORMS; FormConv): the same network."""
+    """How the convs are computed (CONV_FORMS; FormConv, or PackedConv's stride-1 conv when
+    packed): the same network. Under vmap over runs, XLA's convs of per-run kernels are grouped
+    convs, around which cuDNN adds layout transforms (12 calls, 147 us of a 1.68 ms acting step
+    of 20 authors runs on an H200); 'im2col' and 'pallas' batch over runs without them."""
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
@@ -92,7 +95,8 @@ class ConvEncoder(nn.Module):
             x = space_to_depth(x, p)
         for i, (f, s) in enumerate(zip(self.features, self.strides, strict=True)):
             if p > 1:  # named as nn.Conv's own would be: the parameters of the plain network
-                x = nn.relu(PackedConv(f, self.kernel_size, p, self.dtype, name=f"Conv_{i}")(x))
+                conv = PackedConv(f, self.kernel_size, p, self.dtype, self.form, name=f"Conv_{i}")
+                x = nn.relu(conv(x))
             elif self.form != "xla":
                 x = nn.relu(
                     FormConv(f, self.kernel_size, s, self.dtype, self.form, name=f"Conv_{i}")(x)

@@ -205,6 +205,14 @@ def test_packed_autoencoder_is_the_same_network(preset, hw):
         phi_p = packed.encoder.apply(enc, obs)
         np.testing.assert_allclose(phi_p, phi, rtol=1e-5, atol=1e-5 * float(jnp.max(phi)))
         np.testing.assert_allclose(packed.decoder.apply(dec, phi), image, rtol=1e-5, atol=1e-5)
+    # The packed encoder's stride-1 convs in the other forms (the acting step's A/B; Pallas in
+    # its interpreter here): the same phi, from a program with no conv of lax's in it.
+    packed = make_networks(config.replace(base, agent={"conv_pack": 2}).agent, (*hw, 3), 3)
+    for form in ("im2col", "pallas") if preset == "authors" else ("im2col",):
+        apply = jax.jit(packed.encoder.clone(form=form).apply)
+        assert "convolution" not in apply.lower(enc, obs).as_text()
+        phi_f = apply(enc, obs)
+        np.testing.assert_allclose(phi_f, phi, rtol=1e-5, atol=1e-5 * float(jnp.max(phi)))
 
 
 def test_fast_decoder_is_the_same_network_computed_either_way():
