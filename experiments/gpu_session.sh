@@ -129,7 +129,9 @@
 #     setting of each -> scale.json (after `warppart`; 2026-12-24, H200: 403 s)
 #   experiments/gpu_session.sh formsab OUT [SECONDS]   the 'pallas' and 'padded' conv forms in
 #     training: 5 fast reach pixel seeds, conv_s2d under map against pallas under vmap and map
-#     and padded under map -> formsab.json (after `warppart`)
+#     and padded under map; then the acting step of 20 authors reach pixel runs (updates off,
+#     vmap) with its packed encoder convs as lax's, im2col and Pallas -> formsab.json (after
+#     `warppart`)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -581,7 +583,8 @@ for r in rows[1:]:
 formsab() {  # $1: seconds; the 'pallas' and 'padded' conv forms in training: 5 fast reach pixel
   # seeds (the GPU defaults, Warp frames, 10-step episodes) with conv_s2d's forms under map (what
   # `auto` runs), the pallas form under vmap (where its update was 4.4x conv_s2d's a run) and
-  # map, the padded form under map -> formsab.json (each row's network_form names its form)
+  # map, the padded form under map; then the 20-run authors acting step (vmap: grouped convs)
+  # with its encoder in three forms -> formsab.json (each row's network_form names its form)
   card; install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench; from cmc_jax import train
 bench.inline(sys.argv[1])
@@ -595,7 +598,17 @@ for form, axis in (('encoder s2d, decoder pack_output', 'map'), ('all pallas + p
             bench.save()
             print('formsab', form, '|', axis, round(r['s_per_episode'], 3), 's a 10-step episode,',
                   round(5 * r['s_per_episode'], 2), 's for 50 steps', r.get('kernels'), flush=True)
-" "$out/formsab.json" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -8
+acting = ('authors', 'reach', {**bench.ACTING, **bench.AUTO_CONVS, 'replay_capacity': 20000,
+          'env.renderer': 'warp'}, 50, 'pixels')
+for form in ('xla', 'im2col', 'pallas'):  # the acting step's encoder pass on 20 runs' frames
+    train.clear_program_cache()
+    with bench._network_forms({'form': form}):
+        for r in bench.bench_train([acting], (20,), 3, ('vmap',)):
+            r['network_form'] = 'encoder ' + form
+            bench.save()
+            print('formsab acting, encoder', form, '|', round(1e3 * r['s_per_episode'] / 50, 3),
+                  'ms a step', r.get('kernels'), flush=True)
+" "$out/formsab.json" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
 }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
@@ -673,7 +686,7 @@ s2d) s2d "${3:-400}" ;;
 pallas) pallas "${3:-500}" ;;
 acting) acting "${3:-300}" ;;
 scale) scale "${3:-500}" ;;
-formsab) formsab "${3:-400}" ;;
+formsab) formsab "${3:-500}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
