@@ -21,6 +21,8 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import os
+import sys
 import time
 
 import jax
@@ -77,10 +79,38 @@ def launches(settings: dict, worlds: int = 4, steps: int = 5) -> dict:
     calls by kernel. A launch of an empty grid (a feature the model lacks: flex, tendons,
     equality constraints, sensors) is counted apart; Warp returns from those without
     launching. The solver's loop runs until it converges (iterations caps it), so its kernels
-    a step are a mean, not a multiple of the substeps."""
+    a step are a mean, not a multiple of the substeps. Beside the launches: wp.copy calls and
+    arrays zeroed or filled (zero_, fill_; a memcpy or memset on a card, not a kernel of Warp's
+    own), by the function that asked, as `copies` and `zeroings`."""
     import warp as wp  # the caller asked for Warp: import it only here
 
     counts, empty = collections.Counter(), collections.Counter()
+    copies, zeroings = collections.Counter(), collections.Counter()
+
+    warp_dir = os.path.dirname(wp.__file__)
+
+    def caller() -> str:
+        """The first function outside Warp that asked (wp.zeros fills, wp.clone copies)."""
+        frame = sys._getframe(2)  # the caller of the patched function
+        while frame.f_back and frame.f_code.co_filename.startswith(warp_dir):
+            frame = frame.f_back
+        name = os.path.splitext(os.path.basename(frame.f_code.co_filename))[0]
+        return f"{name}.{frame.f_code.co_name}"
+
+    def counting_copy(copy):
+        def wrapped(*args, **kw):
+            copies[caller()] += 1
+            return copy(*args, **kw)
+
+        return wrapped
+
+    def counting_fill(fill):
+        def wrapped(self, *args, **kw):
+            if self.size and sys._getframe(1).f_code.co_name != "zero_":  # zero_ may fill_
+                zeroings[caller()] += 1
+            return fill(self, *args, **kw)
+
+        return wrapped
 
     def counting(launch):
         def wrapped(kernel, dim=None, *args, **kw):
@@ -98,24 +128,34 @@ def launches(settings: dict, worlds: int = 4, steps: int = 5) -> dict:
     reset, step = jax.jit(env.vmap_reset), jax.jit(env.vmap_step)
     state = reset(jax.random.split(jax.random.PRNGKey(1), worlds))
     acts = jax.random.uniform(jax.random.PRNGKey(3), (steps + 1, worlds, 2), minval=-1)
-    saved = wp.launch, wp.launch_tiled
+    saved = wp.launch, wp.launch_tiled, wp.copy, wp.array.zero_, wp.array.fill_
     wp.launch, wp.launch_tiled = counting(wp.launch), counting(wp.launch_tiled)
+    wp.copy = counting_copy(wp.copy)
+    wp.array.zero_, wp.array.fill_ = counting_fill(saved[3]), counting_fill(saved[4])
     try:
         state = step(state, acts[0])
         jax.block_until_ready(state.obs)
-        counts.clear(), empty.clear()
+        for c in (counts, empty, copies, zeroings):
+            c.clear()
         for a in acts[1:]:
             state = step(state, a)
             jax.block_until_ready(state.obs)
     finally:
-        wp.launch, wp.launch_tiled = saved
-    per_step = {k: round(v / steps, 2) for k, v in counts.most_common()}
+        wp.launch, wp.launch_tiled, wp.copy, wp.array.zero_, wp.array.fill_ = saved
+
+    def per_step(c):
+        return {k: round(v / steps, 2) for k, v in c.most_common()}
+
     return {
         "settings": settings,
         "launches_per_step": round(sum(counts.values()) / steps, 1),
         "empty_per_step": sum(empty.values()) / steps,
         "physics_steps_per_step": 3 * round(env.dt / float(env.mj_model.opt.timestep)),
-        "kernels": per_step,
+        "kernels": per_step(counts),
+        "copies_per_step": sum(copies.values()) / steps,
+        "zeroings_per_step": sum(zeroings.values()) / steps,
+        "copies": per_step(copies),
+        "zeroings": per_step(zeroings),
     }
 
 

@@ -310,18 +310,24 @@ def test_the_launch_census_counts_one_step_of_warps_kernels():
     """grasp_physics.launches counts what a step launches, not the warm-up step before it:
     each level of the kinematic tree (world, torso, upper arm, fingers: 4) launches the
     tree's accumulating kernels once a physics step, 3 phases x `substeps` a step, and grids
-    the model leaves empty (no flex, no tendons) are counted apart. wp.launch comes back."""
+    the model leaves empty (no flex, no tendons) are counted apart; so are copies and zeroings.
+    wp.launch, wp.copy and the arrays' zero_ and fill_ come back."""
     _warp_or_skip()
     import warp as wp
 
     from experiments import grasp_physics
 
-    before = wp.launch
+    before = wp.launch, wp.copy, wp.array.zero_, wp.array.fill_
     r = grasp_physics.launches({"substeps": 2}, worlds=1, steps=1)
-    assert wp.launch is before
+    assert (wp.launch, wp.copy, wp.array.zero_, wp.array.fill_) == before
     assert r["physics_steps_per_step"] == 6
     for tree_kernel in ("_crb_accumulate", "_cfrc_backward", "_subtree_com_acc"):
         assert r["kernels"][tree_kernel] == 4 * 6
     assert r["kernels"]["_next_position"] == 6  # the integrator: once a physics step
     assert r["launches_per_step"] == pytest.approx(sum(r["kernels"].values()), abs=0.1)
     assert r["empty_per_step"] > 0 and not any("flex" in k for k in r["kernels"])
+    # The integrator keeps qacc as the next warm start: one copy a physics step; the solver
+    # zeroes its state once a physics step. Both by the function that asked.
+    assert r["copies"]["forward._advance"] == r["zeroings"]["solver._solve"] == 6
+    assert r["copies_per_step"] == sum(r["copies"].values())
+    assert r["zeroings_per_step"] == sum(r["zeroings"].values())
