@@ -327,7 +327,7 @@ def test_the_launch_census_counts_one_step_of_warps_kernels():
     assert r["launches_per_step"] == pytest.approx(sum(r["kernels"].values()), abs=0.1)
     assert r["empty_per_step"] > 0 and not any("flex" in k for k in r["kernels"])
     # The integrator keeps qacc as the next warm start: one copy a physics step; the solver
-    # zeroes its state once a physics step. Both by the function that asked.
-    assert r["copies"]["forward._advance"] == r["zeroings"]["solver._solve"] == 6
+    # zeroes two of its arrays a physics step. Both by the MuJoCo Warp function that asked.
+    assert r["copies"]["forward._advance"] == 6 and r["zeroings"]["solver._solve"] == 12
     assert r["copies_per_step"] == sum(r["copies"].values())
     assert r["zeroings_per_step"] == sum(r["zeroings"].values())
