@@ -23,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from cmc_jax import networks, runs, train
+from cmc_jax import networks, replay, runs, train
 from cmc_jax.checkpoint import Checkpointer
 from cmc_jax.cmc import planner
 from cmc_jax.config import (
@@ -278,6 +278,37 @@ def _check_outputs_exist(loggers: Sequence[_Loggers], ckpt_dir: str | None, epis
         )
 
 
+def device_memory_limit() -> int | None:
+    """Bytes the first local device lets XLA allocate (memory_stats' bytes_limit), None where it
+    reports none (a CPU)."""
+    return (jax.local_devices()[0].memory_stats() or {}).get("bytes_limit")
+
+
+def check_replays_fit(program: train.Program, runs_n: int, devices: int = 1) -> None:
+    """Raise RunError where the runs' replays alone would take more than 90% of a device's
+    memory (device_memory_limit; nothing checked where it is unknown): said before anything is
+    allocated, instead of XLA's out-of-memory error inside the first episode. A pixel replay is
+    a frame a transition (reach: 21 KB, 2.1 GB at 100K), and a sweep holds one a run."""
+    limit = device_memory_limit()
+    if not limit:
+        return
+    a = program.cfg.agent
+    spec = program.obs_spec
+    one = jax.eval_shape(
+        lambda: replay.init(a.replay_capacity, spec.shape, spec.dtype, program.env.action_size)
+    )
+    per_run = sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(one))
+    need = per_run * math.ceil(runs_n / devices)
+    if need > 0.9 * limit:
+        each = per_run / a.replay_capacity
+        raise RunError(
+            f"{runs_n} runs' replays need {need / 2**30:.1f} GiB a device ({per_run / 2**30:.2f} "
+            f"GiB a run: agent.replay_capacity {a.replay_capacity} x {each:.0f} bytes a "
+            f"transition), over 90% of the device's {limit / 2**30:.1f} GiB: lower "
+            "agent.replay_capacity, or run fewer runs in one program"
+        )
+
+
 def num_devices(seeds: int, requested: int | None, one_only: str | None = None) -> int:
     """How many local devices a run of `seeds` seeds is split over; `one_only` (what needs it):
     one device whatever the machine has, and an error for --devices above 1. (MuJoCo Warp's
@@ -481,6 +512,7 @@ def run(
         per_variant = [train.run_params(v) for _, v in variants]
         hp = jax.tree.map(lambda *xs: jnp.stack(xs), *per_variant)
     bases = [v.train.seed for _, v in variants] if train.SEED_FIELD in (sweep or {}) else None
+    check_replays_fit(program, num_runs, n_dev)
     state = runs.init_seeds(program, tc.seed, seeds, run_params=hp, variant_seeds=bases)
     state = runs.place(state, n_dev)
     # A restored state comes committed to its device(s); commit a fresh one too, so that both

@@ -381,6 +381,32 @@ def test_logger_writes_its_files(logger, tmp_path, monkeypatch):
         assert b"cacla" in records and b"seed0/return_ext" in records
 
 
+def test_replays_that_would_not_fit_the_device_are_refused_before_anything_runs(
+    tmp_path, monkeypatch
+):
+    """The runs' replays against the device's memory: ci reach state, 500 slots of an n-float
+    state, 3 actions, reward, extrinsic reward and discount (float32) and a valid flag, plus
+    the ring's two int32 counters: 500 x (4 n + 12 + 13) + 8 bytes a run by hand, as the
+    program allocates it. 2 seeds refused where that is over 90% of the limit (before any
+    metrics), allowed under it; split over devices by the most on one. No limit: no check."""
+    cfg = C.replace(_cfg(obs="state"), agent={"replay_capacity": 500})
+    program = train.make_program(cfg)
+    per_run = 500 * (4 * program.obs_spec.shape[0] + 4 * 3 + 13) + 8
+    ring = jax.eval_shape(lambda: program.init(jax.random.PRNGKey(0))).replay
+    assert sum(x.size * x.dtype.itemsize for x in jax.tree.leaves(ring)) == per_run
+    monkeypatch.setattr(runner, "device_memory_limit", lambda: int(2 * per_run / 0.9) - 1)
+    with pytest.raises(runner.RunError, match="2 runs' replays need .* agent.replay_capacity"):
+        runner.run(cfg, str(tmp_path / "big"), progress=False, plot=False)
+    assert not os.path.exists(tmp_path / "big" / "metrics.csv")
+    monkeypatch.setattr(runner, "device_memory_limit", lambda: int(2 * per_run / 0.9) + 1)
+    runner.check_replays_fit(program, 2)  # just under: runs
+    runner.check_replays_fit(program, 4, devices=2)  # 2 a device
+    with pytest.raises(runner.RunError, match="5 runs' replays"):
+        runner.check_replays_fit(program, 5, devices=2)  # 3 on one of the two
+    monkeypatch.setattr(runner, "device_memory_limit", lambda: None)
+    runner.check_replays_fit(program, 10**6)
+
+
 def test_unknown_logger_is_refused(tmp_path):
     with pytest.raises(runner.RunError, match="unknown logger 'mlflow'"):
         runner._Loggers(str(tmp_path), [], "mlflow", ())
