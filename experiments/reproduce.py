@@ -545,7 +545,7 @@ def main(argv=None):
         action="store_true",
         help="a task's settings (both rewards) as one program of 40 runs, in root/BUDGET/TASK/"
         "REWARD/ALGO (default: a setting's 20 runs a program); authors grasp pixels on an H200: "
-        "1.58 h a setting against 2.40 (BENCHMARKS.md)",
+        "1.58 h a setting against 2.40; a GPU lever: no gain on the 2-core CPU (BENCHMARKS.md)",
     )
     p.add_argument("--time-limit", type=float, default=None, help="seconds per run (resumable)")
     p.add_argument(
