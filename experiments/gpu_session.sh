@@ -127,11 +127,11 @@
 #   experiments/gpu_session.sh scale OUT [SECONDS]   several settings as one program: the authors
 #     reach and grasp pixel cells (Warp frames and physics) at 20, 40 and 80 runs, the hours a
 #     setting of each -> scale.json (after `warppart`; 2026-12-24, H200: 403 s)
-#   experiments/gpu_session.sh formsab OUT [SECONDS]   the 'pallas' and 'padded' conv forms in
-#     training: 5 fast reach pixel seeds, conv_s2d under map against pallas under vmap and map
-#     and padded under map; then the acting step of 20 authors reach pixel runs (updates off,
-#     vmap) with its packed encoder convs as lax's, im2col and Pallas -> formsab.json (after
-#     `warppart`)
+#   experiments/gpu_session.sh formsab OUT [SECONDS]   the acting step of 20 authors reach pixel
+#     runs (updates off, vmap) with its packed encoder convs as lax's, im2col and Pallas; then the
+#     'pallas' and 'padded' conv forms in training: 5 fast reach pixel seeds, conv_s2d under map
+#     against pallas under vmap and map and padded under map -> formsab.json (after `warppart`;
+#     RENDERER=gl: MuJoCo's frames, no Warp)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
@@ -580,35 +580,40 @@ for r in rows[1:]:
           round(r.get('cost_vs_1_seed', 1.0), 2), r.get('bound'), round(r.get('x_floor', float('nan')), 1))
 " "$out/step20.json" 2>&1 | quiet | tail -12
 }
-formsab() {  # $1: seconds; the 'pallas' and 'padded' conv forms in training: 5 fast reach pixel
-  # seeds (the GPU defaults, Warp frames, 10-step episodes) with conv_s2d's forms under map (what
-  # `auto` runs), the pallas form under vmap (where its update was 4.4x conv_s2d's a run) and
-  # map, the padded form under map; then the 20-run authors acting step (vmap: grouped convs)
-  # with its encoder in three forms -> formsab.json (each row's network_form names its form)
-  card; install_warp || return 1
+formsab() {  # $1: seconds; first the 20-run authors acting step (vmap: grouped convs) with its
+  # encoder in three forms, then the 'pallas' and 'padded' conv forms in training: 5 fast reach
+  # pixel seeds (the GPU defaults, 10-step episodes) with conv_s2d's forms under map (what `auto`
+  # runs), the pallas form under vmap (where its update was 4.4x conv_s2d's a run) and map, the
+  # padded form under map -> formsab.json (each row's network_form names its form). Frames are
+  # Warp's (after `warppart`), or with RENDERER=gl MuJoCo's on EGL: one command, no Warp to carry,
+  # the same frames for every form of a row.
+  card; renderer=${RENDERER:-warp}
+  [ "$renderer" != warp ] || install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench; from cmc_jax import train
 bench.inline(sys.argv[1])
-row = ('fast', 'reach', {**bench.AUTO_CONVS, 'env.renderer': 'warp'}, 10, 'pixels')
-for form, axis in (('encoder s2d, decoder pack_output', 'map'), ('all pallas + pack_output', 'vmap'),
-                   ('all pallas + pack_output', 'map'), ('conv_s2d, channels padded', 'map')):
-    train.clear_program_cache()  # a Program keeps the networks it was built with
-    with bench._network_forms(*bench.FORMS[form]):
-        for r in bench.bench_train([row], (5,), 3, (axis,)):
-            r['network_form'] = form
-            bench.save()
-            print('formsab', form, '|', axis, round(r['s_per_episode'], 3), 's a 10-step episode,',
-                  round(5 * r['s_per_episode'], 2), 's for 50 steps', r.get('kernels'), flush=True)
+rend = {'env.renderer': sys.argv[2]}
 acting = ('authors', 'reach', {**bench.ACTING, **bench.AUTO_CONVS, 'replay_capacity': 20000,
-          'env.renderer': 'warp'}, 50, 'pixels')
+          **rend}, 50, 'pixels')
 for form in ('xla', 'im2col', 'pallas'):  # the acting step's encoder pass on 20 runs' frames
-    train.clear_program_cache()
+    train.clear_program_cache()  # a Program keeps the networks it was built with
     with bench._network_forms({'form': form}):
         for r in bench.bench_train([acting], (20,), 3, ('vmap',)):
             r['network_form'] = 'encoder ' + form
             bench.save()
-            print('formsab acting, encoder', form, '|', round(1e3 * r['s_per_episode'] / 50, 3),
-                  'ms a step', r.get('kernels'), flush=True)
-" "$out/formsab.json" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
+            print('formsab acting', sys.argv[2], 'encoder', form, '|',
+                  round(1e3 * r['s_per_episode'] / 50, 3), 'ms a step', r.get('kernels'), flush=True)
+row = ('fast', 'reach', {**bench.AUTO_CONVS, **rend}, 10, 'pixels')
+for form, axis in (('encoder s2d, decoder pack_output', 'map'), ('all pallas + pack_output', 'vmap'),
+                   ('all pallas + pack_output', 'map'), ('conv_s2d, channels padded', 'map')):
+    train.clear_program_cache()
+    with bench._network_forms(*bench.FORMS[form]):
+        for r in bench.bench_train([row], (5,), 3, (axis,)):
+            r['network_form'] = form
+            bench.save()
+            print('formsab', sys.argv[2], form, '|', axis, round(r['s_per_episode'], 3),
+                  's a 10-step episode,', round(5 * r['s_per_episode'], 2), 's for 50 steps',
+                  r.get('kernels'), flush=True)
+" "$out/formsab.json" "$renderer" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
 }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
