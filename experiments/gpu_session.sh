@@ -586,7 +586,7 @@ formsab() {  # $1: seconds; first the 20-run authors acting step (vmap: grouped 
   # runs), the pallas form under vmap (where its update was 4.4x conv_s2d's a run) and map, the
   # padded form under map -> formsab.json (each row's network_form names its form). Frames are
   # Warp's (after `warppart`), or with RENDERER=gl MuJoCo's on EGL: one command, no Warp to carry,
-  # the same frames for every form of a row.
+  # the same frames for every form of a row. ACTING_ONLY=1: the acting rows alone.
   card; renderer=${RENDERER:-warp}
   [ "$renderer" != warp ] || install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench; from cmc_jax import train
@@ -603,8 +603,9 @@ for form in ('xla', 'im2col', 'pallas'):  # the acting step's encoder pass on 20
             print('formsab acting', sys.argv[2], 'encoder', form, '|',
                   round(1e3 * r['s_per_episode'] / 50, 3), 'ms a step', r.get('kernels'), flush=True)
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **rend}, 10, 'pixels')
-for form, axis in (('encoder s2d, decoder pack_output', 'map'), ('all pallas + pack_output', 'vmap'),
-                   ('all pallas + pack_output', 'map'), ('conv_s2d, channels padded', 'map')):
+trains = (('encoder s2d, decoder pack_output', 'map'), ('all pallas + pack_output', 'vmap'),
+          ('all pallas + pack_output', 'map'), ('conv_s2d, channels padded', 'map'))
+for form, axis in () if sys.argv[3] else trains:
     train.clear_program_cache()
     with bench._network_forms(*bench.FORMS[form]):
         for r in bench.bench_train([row], (5,), 3, (axis,)):
@@ -613,7 +614,7 @@ for form, axis in (('encoder s2d, decoder pack_output', 'map'), ('all pallas + p
             print('formsab', sys.argv[2], form, '|', axis, round(r['s_per_episode'], 3),
                   's a 10-step episode,', round(5 * r['s_per_episode'], 2), 's for 50 steps',
                   r.get('kernels'), flush=True)
-" "$out/formsab.json" "$renderer" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
+" "$out/formsab.json" "$renderer" "${ACTING_ONLY:-}" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
 }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
