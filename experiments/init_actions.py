@@ -34,15 +34,16 @@ def initial_actions(cfg: C.Config, seed: int, num_seeds: int) -> np.ndarray:
     runs 0..num_seeds-1 of base seed `seed`, on RESETS reset observations (key 7)."""
     program = train.make_program(cfg)
     reset, _ = train.env_fns(program.env)
-    obs = jax.vmap(reset)(jax.random.split(jax.random.PRNGKey(7), RESETS)).obs
-    obs = obs["state" if cfg.env.obs == "state" else "pixels/view_0"]
+    name = "state" if cfg.env.obs == "state" else "pixels/view_0"
     state = runs.init_seeds(program, seed, num_seeds)
 
-    def act(params):
-        phi = program.agent.encode(params, obs)
-        return program.agent.act(params, phi)
+    @jax.jit  # one program: op by op, the resets and both networks took twice as long (2-core CPU)
+    def actions(params, keys):
+        obs = jax.vmap(reset)(keys).obs[name]
+        return jax.vmap(lambda p: program.agent.act(p, program.agent.encode(p, obs)))(params)
 
-    return np.asarray(jax.vmap(act)(state.agent.params))
+    keys = jax.random.split(jax.random.PRNGKey(7), RESETS)
+    return np.asarray(actions(state.agent.params, keys))
 
 
 def untrained_rows(
