@@ -494,6 +494,39 @@ def bench_forms(
     return out
 
 
+def bench_actforms(
+    runs: int, forms=("xla", "im2col"), axes=("map", "vmap"), renderer: str = "gl"
+) -> list[dict]:
+    """The acting step of `runs` authors reach pixel runs (updates off: ACTING; the conv
+    defaults, `renderer`'s frames, 50-step episodes) with the encoder's convs in each conv form
+    (networks.CONV_FORMS: the same network), under each seed axis: under vmap the runs' own
+    encoders become grouped convs (what seed_axis 'split' acts with), which an im2col or Pallas
+    form computes as batched matmuls instead. Each row's `network_form` names its form."""
+    row = (
+        "authors",
+        "reach",
+        {
+            **ACTING,
+            **AUTO_CONVS,
+            "replay_capacity": 2000 if runs <= 10 else 20_000,
+            "env.renderer": renderer,
+        },
+        50,
+        "pixels",
+    )
+    out = []
+    for form in forms:
+        train.clear_program_cache()  # a Program keeps the networks it was built with
+        with _network_forms({"form": form}):
+            for r in bench_train([row], (runs,), 2, axes):
+                r["network_form"] = "encoder " + form
+                r["ms_per_step"] = 1e3 * r["s_per_episode"] / 50
+                log("actforms", form, r["seed_axis"], f"{r['ms_per_step']:.2f} ms a step")
+                save()
+                out.append(r)
+    return out
+
+
 def bench_breakdown(
     presets, dtypes, upsamples, batch_size=256, hlo_dir=None, packs=(1,)
 ) -> list[dict]:
@@ -1270,7 +1303,7 @@ def main(argv=None):
         "--sections",
         default="updates,planner,train,env",
         help="comma-separated, of: updates planner train env physics breakdown pack readings "
-        "table stepparts phaseparts loops convlayers forms profile",
+        "table stepparts phaseparts loops convlayers forms actforms profile",
     )
     p.add_argument(
         "--cells",
@@ -1340,6 +1373,11 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             bench_convlayers(256 if gpu else 16, "bfloat16" if gpu else "float32")
         elif section == "forms":  # the fast autoencoder's conv forms (batch 16 on a CPU)
             bench_forms(batch_size=256 if gpu else 16, dtype="bfloat16" if gpu else "float32")
+        elif section == "actforms":  # the acting step's encoder forms (issue 21's reach step)
+            if gpu:
+                bench_actforms(20, ("xla", "im2col", "pallas"), ("vmap",))
+            else:  # llvmpipe's frames and a CPU's convs: 10 runs there
+                bench_actforms(10)
         elif section == "profile":  # the updates' device time per kernel (jax.profiler)
             bench_profile(256 if gpu else 16, calls=10 if gpu else 2)
         elif section == "planner":

@@ -592,16 +592,9 @@ formsab() {  # $1: seconds; first the 20-run authors acting step (vmap: grouped 
   timeout "$1" python -c "import sys; from experiments import bench; from cmc_jax import train
 bench.inline(sys.argv[1])
 rend = {'env.renderer': sys.argv[2]}
-acting = ('authors', 'reach', {**bench.ACTING, **bench.AUTO_CONVS, 'replay_capacity': 20000,
-          **rend}, 50, 'pixels')
-for form in ('xla', 'im2col', 'pallas'):  # the acting step's encoder pass on 20 runs' frames
-    train.clear_program_cache()  # a Program keeps the networks it was built with
-    with bench._network_forms({'form': form}):
-        for r in bench.bench_train([acting], (20,), 3, ('vmap',)):
-            r['network_form'] = 'encoder ' + form
-            bench.save()
-            print('formsab acting', sys.argv[2], 'encoder', form, '|',
-                  round(1e3 * r['s_per_episode'] / 50, 3), 'ms a step', r.get('kernels'), flush=True)
+for r in bench.bench_actforms(20, ('xla', 'im2col', 'pallas'), ('vmap',), sys.argv[2]):
+    print('formsab acting', sys.argv[2], r['network_form'], '|', round(r['ms_per_step'], 3),
+          'ms a step', r.get('kernels'), flush=True)
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **rend}, 10, 'pixels')
 trains = (('encoder s2d, decoder pack_output', 'map'), ('all pallas + pack_output', 'vmap'),
           ('all pallas + pack_output', 'map'), ('conv_s2d, channels padded', 'map'))
