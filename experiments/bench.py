@@ -495,20 +495,21 @@ def bench_forms(
 
 
 def bench_actforms(
-    runs: int, forms=("xla", "im2col"), axes=("map", "vmap"), renderer: str = "gl"
+    runs: int, forms=("xla", "im2col"), axes=("map", "vmap"), renderer="gl", capacity=20_000
 ) -> list[dict]:
     """The acting step of `runs` authors reach pixel runs (updates off: ACTING; the conv
     defaults, `renderer`'s frames, 50-step episodes) with the encoder's convs in each conv form
     (networks.CONV_FORMS: the same network), under each seed axis: under vmap the runs' own
     encoders become grouped convs (what seed_axis 'split' acts with), which an im2col or Pallas
-    form computes as batched matmuls instead. Each row's `network_form` names its form."""
+    form computes as batched matmuls instead. Each row's `network_form` names its form;
+    `capacity` is each run's replay in frames."""
     row = (
         "authors",
         "reach",
         {
             **ACTING,
             **AUTO_CONVS,
-            "replay_capacity": 2000 if runs <= 10 else 20_000,
+            "replay_capacity": capacity,  # frames a run: a step writes one, whatever the size
             "env.renderer": renderer,
         },
         50,
@@ -1293,6 +1294,27 @@ def set_limits() -> tuple[float, str]:
     return peak, peak_name
 
 
+SECTIONS = (
+    "updates",
+    "planner",
+    "train",
+    "env",
+    "physics",
+    "breakdown",
+    "pack",
+    "readings",
+    "table",
+    "stepparts",
+    "phaseparts",
+    "loops",
+    "convlayers",
+    "forms",
+    "actforms",
+    "profile",
+)
+"""bench's sections (--sections), each a branch of _run_sections."""
+
+
 def main(argv=None):
     global OUT_PATH
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
@@ -1302,8 +1324,7 @@ def main(argv=None):
     p.add_argument(
         "--sections",
         default="updates,planner,train,env",
-        help="comma-separated, of: updates planner train env physics breakdown pack readings "
-        "table stepparts phaseparts loops convlayers forms actforms profile",
+        help="comma-separated, of: " + " ".join(SECTIONS),
     )
     p.add_argument(
         "--cells",
@@ -1331,6 +1352,9 @@ def main(argv=None):
     if gpu and jax.devices()[0].platform != "gpu":
         raise SystemExit("--suite gpu needs a GPU; jax sees " + str(jax.devices()))
     sections = a.sections.split(",")
+    unknown = [x for x in sections if x not in SECTIONS]
+    if unknown:  # before the limits' probes and minutes of earlier sections
+        raise SystemExit(f"unknown section(s) {unknown}; the sections: {' '.join(SECTIONS)}")
     if "table" in sections and not table_cells(a.cells, warp=True):  # before minutes of rows
         names = ", ".join(":".join(c[:3]) for c in TABLE_CELLS)
         raise SystemExit(f"--cells {a.cells!r} matches no cell; the cells: {names}")
@@ -1377,7 +1401,7 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             if gpu:
                 bench_actforms(20, ("xla", "im2col", "pallas"), ("vmap",))
             else:  # llvmpipe's frames and a CPU's convs: 10 runs there
-                bench_actforms(10)
+                bench_actforms(10, capacity=2000)
         elif section == "profile":  # the updates' device time per kernel (jax.profiler)
             bench_profile(256 if gpu else 16, calls=10 if gpu else 2)
         elif section == "planner":

@@ -1,6 +1,7 @@
 """bench.py's FLOP count against closed-form counts (BENCHMARKS.md's MFU rests on it)."""
 
 import importlib.util
+import inspect
 import re
 
 import jax
@@ -243,3 +244,17 @@ def test_convlayers_traces_every_form_of_each_kind_of_conv(monkeypatch):
     assert ("encoder_2", "s2d", "fwd_bwd") in got and ("output", "packed", "forward") in got
     assert ("encoder_2", "pallas", "fwd_bwd") in got
     assert ("output", "packed pallas", "fwd_bwd") in got
+
+
+def test_an_unknown_section_is_refused_before_measuring_and_every_section_has_its_branch(
+    monkeypatch, tmp_path
+):
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    monkeypatch.setattr(bench, "RESULT", {})
+    out = tmp_path / "s.json"
+    argv = ["--suite", "cpu", "--sections", "train,actfroms", "--out", str(out)]
+    with pytest.raises(SystemExit, match=r"unknown section\(s\) \['actfroms'\]; the sections: "):
+        bench.main(argv)
+    assert not out.exists() and bench.RESULT == {}  # the train section did not run first
+    branches = re.findall(r'section == "(\w+)"', inspect.getsource(bench._run_sections))
+    assert sorted(branches) == sorted(bench.SECTIONS)
