@@ -521,7 +521,7 @@ def bench_actforms(
         with _network_forms({"form": form}):
             for r in bench_train([row], (runs,), 2, axes):
                 r["network_form"] = "encoder " + form
-                r["ms_per_step"] = 1e3 * r["s_per_episode"] / 50
+                r["ms_per_step"] = 1e3 * r["s_per_episode"] / r["episode_length"]
                 log("actforms", form, r["seed_axis"], f"{r['ms_per_step']:.2f} ms a step")
                 save()
                 out.append(r)
