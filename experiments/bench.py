@@ -495,14 +495,20 @@ def bench_forms(
 
 
 def bench_actforms(
-    runs: int, forms=("xla", "im2col"), axes=("map", "vmap"), renderer="gl", capacity=20_000
+    runs: int,
+    forms=("xla", "im2col"),
+    axes=("map", "vmap"),
+    renderer="gl",
+    capacity=20_000,
+    episodes=2,
 ) -> list[dict]:
     """The acting step of `runs` authors reach pixel runs (updates off: ACTING; the conv
     defaults, `renderer`'s frames, 50-step episodes) with the encoder's convs in each conv form
     (networks.CONV_FORMS: the same network), under each seed axis: under vmap the runs' own
     encoders become grouped convs (what seed_axis 'split' acts with), which an im2col or Pallas
     form computes as batched matmuls instead. Each row's `network_form` names its form;
-    `capacity` is each run's replay in frames."""
+    `capacity` is each run's replay in frames; a row's time is the median of `episodes` episodes.
+    A form may come twice (e.g. first and last), to show how far the machine drifts in between."""
     row = (
         "authors",
         "reach",
@@ -519,7 +525,7 @@ def bench_actforms(
     for form in forms:
         train.clear_program_cache()  # a Program keeps the networks it was built with
         with _network_forms({"form": form}):
-            for r in bench_train([row], (runs,), 2, axes):
+            for r in bench_train([row], (runs,), episodes, axes):
                 r["network_form"] = "encoder " + form
                 r["ms_per_step"] = 1e3 * r["s_per_episode"] / r["episode_length"]
                 log("actforms", form, r["seed_axis"], f"{r['ms_per_step']:.2f} ms a step")

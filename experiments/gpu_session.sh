@@ -586,13 +586,15 @@ formsab() {  # $1: seconds; first the 20-run authors acting step (vmap: grouped 
   # runs), the pallas form under vmap (where its update was 4.4x conv_s2d's a run) and map, the
   # padded form under map -> formsab.json (each row's network_form names its form). Frames are
   # Warp's (after `warppart`), or with RENDERER=gl MuJoCo's on EGL: one command, no Warp to carry,
-  # the same frames for every form of a row. ACTING_ONLY=1: the acting rows alone.
+  # the same frames for every form of a row. ACTING_ONLY=1: the acting rows alone. ACT_FORMS:
+  # the acting rows' forms in order (default 'xla im2col pallas xla': the first again last, for
+  # the drift between them), each the median of 5 episodes.
   card; renderer=${RENDERER:-warp}
   [ "$renderer" != warp ] || install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench; from cmc_jax import train
 bench.inline(sys.argv[1])
 rend = {'env.renderer': sys.argv[2]}
-for r in bench.bench_actforms(20, ('xla', 'im2col', 'pallas'), ('vmap',), sys.argv[2]):
+for r in bench.bench_actforms(20, sys.argv[4].split(), ('vmap',), sys.argv[2], episodes=5):
     print('formsab acting', sys.argv[2], r['network_form'], '|', round(r['ms_per_step'], 3),
           'ms a step', r.get('kernels'), flush=True)
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **rend}, 10, 'pixels')
@@ -607,7 +609,7 @@ for form, axis in () if sys.argv[3] else trains:
             print('formsab', sys.argv[2], form, '|', axis, round(r['s_per_episode'], 3),
                   's a 10-step episode,', round(5 * r['s_per_episode'], 2), 's for 50 steps',
                   r.get('kernels'), flush=True)
-" "$out/formsab.json" "$renderer" "${ACTING_ONLY:-}" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
+" "$out/formsab.json" "$renderer" "${ACTING_ONLY:-}" "${ACT_FORMS:-xla im2col pallas xla}" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
 }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
