@@ -270,6 +270,19 @@ class AgentConfig:
     [-0.028, +0.047]; the one curve compared, none for `paper` or `fast`) and, packed by 2, it
     halves the update on an H100; the CPU has no fast bf16 convs. State observations have no
     convs: either value is the same run."""
+    act_conv_form: Literal["auto", "encoder", "xla", "s2d", "im2col", "pallas", "padded"] = "auto"
+    """How the acting step's encoder computes its convs (networks.CONV_FORMS, or 'encoder': the
+    learning phase's own form, conv_s2d's, as every run before this field acted): the same
+    network and parameters, the same values to float rounding. Under vmap over runs (a GPU's
+    seed axis for pixels: 'vmap' or 'split'), XLA computes each run's convs as grouped convs,
+    around which cuDNN adds layout transforms; 'pallas' and 'im2col' batch the runs' convs
+    without them. 'auto' (default): 'pallas' on a GPU for a stride-1 encoder (the `authors` and
+    `paper` presets), else 'encoder' (networks.act_form_setting). Measured on the authors preset
+    only, the acting step of 20 reach pixel runs (vmap, the GPU defaults, OpenGL frames), each
+    form in one process: on an H100 (2026-12-24) XLA's 6.54 ms a step (6.78 timed again last),
+    im2col's 6.01, Pallas's 5.71 (BENCHMARKS.md); on an H200 5.42 / 5.06 / 4.59. The paper
+    preset's acting and Warp's frames were not measured in Pallas's form; strided encoders keep
+    their own. The CPU acts with XLA's convs."""
 
     def __post_init__(self) -> None:
         _check_choices(self)

@@ -248,6 +248,19 @@ def s2d_setting(cfg: AgentConfig, backend: str | None = None) -> bool:
     return bool(cfg.conv_s2d)
 
 
+def act_form_setting(cfg: AgentConfig, backend: str | None = None) -> str:
+    """AgentConfig.act_conv_form on `backend` (default: JAX's), 'auto' resolved: 'pallas' on a
+    GPU for a stride-1 encoder (where it measured faster: the authors preset's acting step of 20
+    runs under vmap), else 'encoder': the learning phase's own form (conv_s2d's: 's2d' or
+    'xla'), which is what 'encoder' resolves to."""
+    backend = backend or jax.default_backend()
+    if cfg.act_conv_form not in ("auto", "encoder"):
+        return cfg.act_conv_form
+    if cfg.act_conv_form == "auto" and backend == "gpu" and set(cfg.conv_strides) == {1}:
+        return "pallas"
+    return "s2d" if s2d_setting(cfg, backend) else "xla"
+
+
 def pack_problem(pack: int, strides: Sequence[int], hw: Sequence[int]) -> str | None:
     """Why maps cannot be packed by `pack` (stride-1 convs, p dividing H and W), or None."""
     if pack < 1:
@@ -448,11 +461,15 @@ class Networks:
     obs_shape: tuple[int, ...]
     latent_dim: int
     action_size: int
+    act_encoder: nn.Module | None = None
+    """The encoder the acting step runs (AgentConfig.act_conv_form): `encoder` with its convs
+    in another form, the same parameters. None: `encoder` itself."""
 
 
 def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) -> Networks:
     """Build f, g, Q, mu. obs_shape (H, W, C) is an image, (n,) a state vector (no decoder)."""
     obs_shape = tuple(int(d) for d in obs_shape)
+    act_encoder = None
     if len(obs_shape) == 3:
         dtype_name, pack = conv_settings(cfg, obs_shape[:2])
         dtype = jnp.dtype(dtype_name)
@@ -467,6 +484,9 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             pack,
             form="s2d" if s2d else "xla",
         )
+        act_form = act_form_setting(cfg)
+        if act_form != encoder.form:
+            act_encoder = encoder.clone(form=act_form)
         decoder = ConvDecoder(
             image_shape=obs_shape,
             encoder_features=cfg.conv_features,
@@ -494,6 +514,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
         obs_shape=obs_shape,
         latent_dim=cfg.latent_dim,
         action_size=action_size,
+        act_encoder=act_encoder,
     )
 
 

@@ -51,8 +51,14 @@ def config_to_dict(cfg: Config) -> dict:
 # default: such a run is read back (resumed, labelled, plotted) as what it was.
 LEGACY_DEFAULTS = {
     # conv_pack came with 1 as its default (the plain convs), before 'auto'
-    # conv_s2d came with 'auto' (2026-12-23): the runs before computed without it
-    "agent": {"target_update": "per_gradient_step", "conv_pack": 1, "conv_s2d": False},
+    # conv_s2d came with 'auto' (2026-12-23): the runs before computed without it;
+    # act_conv_form (2026-12-24): the runs before acted with the learning encoder's form
+    "agent": {
+        "target_update": "per_gradient_step",
+        "conv_pack": 1,
+        "conv_s2d": False,
+        "act_conv_form": "encoder",
+    },
     "cmc": {"plan_units": "normalised", "r_int_forget": 1.0},
 }
 
@@ -131,6 +137,9 @@ def _auto_means_saved(field: str, saved: Any, given: Any, given_cfg: Config) -> 
         return planner.resolve_unroll(given) == saved
     if field == "agent.conv_s2d":
         return networks.s2d_setting(given_cfg.agent) == saved
+    if field == "agent.act_conv_form":  # a form, or 'encoder': each resolved here
+        saved_agent = dataclasses.replace(given_cfg.agent, act_conv_form=saved)
+        return networks.act_form_setting(given_cfg.agent) == networks.act_form_setting(saved_agent)
     if field in ("agent.compute_dtype", "agent.conv_pack"):
         dtype, pack = networks.conv_settings(given_cfg.agent, image_shape(given_cfg.env))
         return {"agent.compute_dtype": dtype, "agent.conv_pack": pack}[field] == saved
@@ -487,6 +496,7 @@ def run(
     info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
     if convs:  # the same: the space-to-depth forms are the same network to float rounding
         info["conv_s2d"] = networks.s2d_setting(cfg.agent, device.platform)
+        info["act_conv_form"] = networks.act_form_setting(cfg.agent, device.platform)
     dirs = []
     for name, vcfg in variants:
         vdir = os.path.join(out, name) if name else out
@@ -714,7 +724,7 @@ def rollout_video(cfg: Config, out: str, path: str, seed_index: int = 0, fps: in
 
         def step(s, _):
             obs = s.obs[program.obs_key]
-            phi = program.agent.encode(params, obs[None])
+            phi = program.agent.encode_act(params, obs[None])
             a = program.agent.act(params, phi)[0]
             nxt = view_env.step(s, a)
             nxt = train._select(s.done < 0.5, nxt, s)

@@ -311,7 +311,7 @@ class Program:
 
     # -- one step's pieces ---------------------------------------------------------------------
     def _encode1(self, params: Any, obs: jax.Array) -> jax.Array:
-        return self.agent.encode(params, obs[None])[0]
+        return self.agent.encode_act(params, obs[None])[0]
 
     def _choose_action(self, state: TrainState, phi: jax.Array, key: jax.Array):
         """Algorithm 1 lines 12-19: the CMC switch, then the agent's exploration of the chosen

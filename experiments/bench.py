@@ -422,10 +422,14 @@ def _network_forms(encoder: dict | None = None, decoder: dict | None = None):
         nets = original(*args, **kw)
         if not isinstance(nets.encoder, networks.ConvEncoder):  # state runs: no convs
             return nets
+        acting = nets.act_encoder  # the acting step's too, where the A/B changes the encoder
+        if encoder:
+            acting = (acting or nets.encoder).clone(**encoder)
         return dataclasses.replace(
             nets,
             encoder=nets.encoder.clone(**(encoder or {})),
             decoder=nets.decoder.clone(**(decoder or {})),
+            act_encoder=acting,
         )
 
     agents_common.make_networks = make
@@ -503,10 +507,11 @@ def bench_actforms(
     episodes=2,
 ) -> list[dict]:
     """The acting step of `runs` authors reach pixel runs (updates off: ACTING; the conv
-    defaults, `renderer`'s frames, 50-step episodes) with the encoder's convs in each conv form
-    (networks.CONV_FORMS: the same network), under each seed axis: under vmap the runs' own
-    encoders become grouped convs (what seed_axis 'split' acts with), which an im2col or Pallas
-    form computes as batched matmuls instead. Each row's `network_form` names its form;
+    defaults, `renderer`'s frames, 50-step episodes) with the acting encoder's convs in each
+    conv form (AgentConfig.act_conv_form, networks.CONV_FORMS: the same network), under each
+    seed axis: under vmap the runs' own encoders become grouped convs (what seed_axis 'split'
+    acts with), which an im2col or Pallas form computes as batched matmuls instead. Each row's
+    `network_form` names its form;
     `capacity` is each run's replay in frames; a row's time is the median of `episodes` episodes.
     A form may come twice (e.g. first and last), to show how far the machine drifts in between."""
     row = (
@@ -523,14 +528,13 @@ def bench_actforms(
     )
     out = []
     for form in forms:
-        train.clear_program_cache()  # a Program keeps the networks it was built with
-        with _network_forms({"form": form}):
-            for r in bench_train([row], (runs,), episodes, axes):
-                r["network_form"] = "encoder " + form
-                r["ms_per_step"] = 1e3 * r["s_per_episode"] / r["episode_length"]
-                log("actforms", form, r["seed_axis"], f"{r['ms_per_step']:.2f} ms a step")
-                save()
-                out.append(r)
+        r_form = (row[0], row[1], {**row[2], "act_conv_form": form}, *row[3:])
+        for r in bench_train([r_form], (runs,), episodes, axes):
+            r["network_form"] = "encoder " + form
+            r["ms_per_step"] = 1e3 * r["s_per_episode"] / r["episode_length"]
+            log("actforms", form, r["seed_axis"], f"{r['ms_per_step']:.2f} ms a step")
+            save()
+            out.append(r)
     return out
 
 
@@ -866,6 +870,9 @@ def bench_train(
                 "compute_dtype": dtype,  # 'auto' resolved (the ask stays in the row's key)
                 "conv_pack": pack,
                 "conv_s2d": cfg.env.obs == "pixels" and networks.s2d_setting(cfg.agent),
+                "act_conv_form": networks.act_form_setting(cfg.agent)
+                if cfg.env.obs == "pixels"
+                else None,
                 "seeds": seeds,
                 "mixed": mixed,
                 "seed_axis": axis,

@@ -40,7 +40,7 @@ def initial_actions(cfg: C.Config, seed: int, num_seeds: int) -> np.ndarray:
     @jax.jit  # one program: op by op, the resets and both networks took twice as long (2-core CPU)
     def actions(params, keys):
         obs = jax.vmap(reset)(keys).obs[name]
-        return jax.vmap(lambda p: program.agent.act(p, program.agent.encode(p, obs)))(params)
+        return jax.vmap(lambda p: program.agent.act(p, program.agent.encode_act(p, obs)))(params)
 
     keys = jax.random.split(jax.random.PRNGKey(7), RESETS)
     return np.asarray(actions(state.agent.params, keys))

@@ -215,6 +215,50 @@ def test_packed_autoencoder_is_the_same_network(preset, hw):
         np.testing.assert_allclose(phi_f, phi, rtol=1e-5, atol=1e-5 * float(jnp.max(phi)))
 
 
+def test_the_acting_encoders_form_resolves_per_backend_and_is_the_encoder_under_vmap():
+    """act_conv_form 'auto': Pallas on a GPU for a stride-1 encoder, else the learning phase's
+    own form; the agent's encode_act is the encoder in that form, the same phi from the same
+    parameters. Under vmap over runs (how a GPU acts), each run's own kernels: the Pallas kernels
+    (their interpreter here) and im2col batch them, XLA's convs become grouped ones."""
+    authors, fast = config.authors(), config.fast()
+    assert authors.agent.act_conv_form == "auto"
+    assert networks.act_form_setting(authors.agent, "gpu") == "pallas"
+    assert networks.act_form_setting(authors.agent, "cpu") == "xla"
+    assert networks.act_form_setting(fast.agent, "gpu") == "s2d"  # strided: conv_s2d's form
+    assert networks.act_form_setting(fast.agent, "cpu") == "xla"
+    assert networks.act_form_setting(authors.agent) == "xla"  # this test's backend
+    given = config.replace(authors, agent={"act_conv_form": "im2col"}).agent
+    assert {networks.act_form_setting(given, b) for b in ("gpu", "cpu")} == {"im2col"}
+    own = config.replace(fast, agent={"act_conv_form": "encoder"}).agent
+    assert [networks.act_form_setting(own, b) for b in ("gpu", "cpu")] == ["s2d", "xla"]
+    own = config.replace(authors, agent={"act_conv_form": "encoder"}).agent
+    assert networks.act_form_setting(own, "gpu") == "s2d"  # stride 1: s2d's convs are XLA's
+    with pytest.raises(ConfigError, match="act_conv_form"):
+        config.replace(authors, agent={"act_conv_form": "cudnn"})
+    assert make_networks(authors.agent, (16, 16, 3), 3).act_encoder is None  # the encoder itself
+    assert (
+        make_networks(config.replace(authors, env={"obs": "state"}).agent, (5,), 3).act_encoder
+        is None
+    )
+
+    from cmc_jax.agents import make_agent
+
+    hw, runs = (16, 12), 2
+    obs = jax.random.randint(KEY, (runs, 1, *hw, 3), 0, 256).astype(jnp.uint8)
+    for form, pack in (("pallas", 2), ("im2col", 1)):  # PackedConv's, FormConv's
+        cfg = config.replace(authors, agent={"act_conv_form": form, "conv_pack": pack})
+        agent = make_agent(cfg.agent, (*hw, 3), jnp.uint8, 3)
+        assert agent.networks.act_encoder.form == form and agent.networks.encoder.form == "xla"
+        params = jax.vmap(agent.init)(jax.random.split(KEY, runs)).params
+        params = params.replace(encoder=jax.tree.map(lambda q: q + 0.05, params.encoder))
+        ref = jax.jit(jax.vmap(agent.encode))(params, obs)
+        act = jax.jit(jax.vmap(agent.encode_act))
+        assert "convolution" not in act.lower(params, obs).as_text()
+        got = act(params, obs)
+        assert float(jnp.abs(ref[0] - ref[1]).max()) > 0  # each run's own encoder
+        np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5 * float(jnp.abs(ref).max()))
+
+
 def test_fast_decoder_is_the_same_network_computed_either_way():
     """fast's decoder (84 -> 11 x 11 x 32, three stride-2 'repeat' layers with crops): the
     depth-to-space path gives the materialised one's image from the same parameters."""

@@ -233,11 +233,11 @@ def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values()
         runner.check_resume(C.replace(same, agent={"compute_dtype": other_dtype}), given, "c")
     with pytest.raises(runner.RunError, match=r"agent\.conv_pack is 4 .* but 'auto' was given"):
         runner.check_resume(C.replace(same, agent={"conv_pack": 4}), given, "c")
-    # conv_s2d: a config.json from before the field reads back as False (computed without it),
+    # conv_s2d: a config.json from before the fields reads back as False (computed without it),
     # which 'auto' means on this CPU; True is refused here
     saved = runner.config_from_dict(
         {
-            k: {f: v for f, v in d.items() if f != "conv_s2d"}
+            k: {f: v for f, v in d.items() if f not in ("conv_s2d", "act_conv_form")}
             for k, d in runner.config_to_dict(same).items()
         }
     )
@@ -245,6 +245,12 @@ def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values()
     runner.check_resume(saved, given, "c")
     with pytest.raises(runner.RunError, match=r"agent\.conv_s2d is True .* but 'auto' was given"):
         runner.check_resume(C.replace(same, agent={"conv_s2d": True}), given, "c")
+    # act_conv_form: from before the field, 'encoder' (XLA's convs on this CPU, what 'auto'
+    # means here); a run that acted in another form is refused
+    assert saved.agent.act_conv_form == "encoder"
+    runner.check_resume(C.replace(same, agent={"act_conv_form": "xla"}), given, "c")
+    with pytest.raises(runner.RunError, match=r"act_conv_form is 'pallas' .* but 'auto' was"):
+        runner.check_resume(C.replace(same, agent={"act_conv_form": "pallas"}), given, "c")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -380,6 +386,7 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
         info = json.load(f)
     assert info["convs"] == {"compute_dtype": "float32", "conv_pack": 1}
     assert info["plan_unroll"] is False and info["conv_s2d"] is False
+    assert info["act_conv_form"] == "xla"
 
 
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):

@@ -114,6 +114,21 @@ def test_planner_diagnostics_measure_the_plans_change(tmp_path):
     assert all(float(r["plan_gain"]) <= 1.0 for r in moved)
 
 
+def test_the_acting_step_encodes_with_the_acting_encoders_form():
+    """The step's phi and phi' (Program._encode1, the one place an episode acts from pixels)
+    come from encode_act: with act_conv_form 'im2col' no conv of lax's is left in it, where the
+    default (XLA's convs on this CPU) has the encoder's two. Traced on abstract parameters."""
+    counts = {}
+    for form in ("auto", "im2col"):
+        cfg = C.replace(C.ci(), env={"obs": "pixels"}, agent={"act_conv_form": form})
+        program = train.make_program(cfg)
+        params = jax.eval_shape(program.agent.init, jax.random.PRNGKey(0)).params
+        obs = jax.ShapeDtypeStruct(program.obs_spec.shape, program.obs_spec.dtype)
+        jaxpr = str(jax.make_jaxpr(program._encode1)(params, obs))
+        counts[form] = jaxpr.count("conv_general_dilated")
+    assert counts == {"auto": len(C.ci().agent.conv_features), "im2col": 0}
+
+
 def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
     """Under lax.map the warm-up skips the updates with a cond: no parameter, optimiser state or
     target moves and the losses read 0 until the replay holds warmup_steps transitions, and the

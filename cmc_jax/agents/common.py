@@ -104,6 +104,8 @@ class Agent:
 
     init(key) -> AgentState
     encode(params, obs [B, *obs_shape]) -> phi [B, L]
+    encode_act(params, obs) -> the same phi, by the acting step's encoder (its convs in
+        AgentConfig.act_conv_form's form: the same function to float rounding)
     act(params, phi [B, L]) -> mu(phi) [B, A] in [-1, 1]
     explore(params, phi [L], action [A], noise_std, key) -> the behaviour action [A] in [-1, 1]
         (Algorithm 1 line 19; `gaussian_explore` by default)
@@ -130,6 +132,7 @@ class Agent:
     networks: Networks
     init: Callable[[jax.Array], AgentState]
     encode: Callable[[Params, jax.Array], jax.Array]
+    encode_act: Callable[[Params, jax.Array], jax.Array]
     act: Callable[[Params, jax.Array], jax.Array]
     explore: Callable[[Params, jax.Array, jax.Array, jax.Array, jax.Array], jax.Array]
     q: Callable[[Params, jax.Array, jax.Array], jax.Array]
@@ -223,6 +226,10 @@ def build_agent(
     def encode(params: Params, obs: jax.Array) -> jax.Array:
         chex.assert_rank(obs, len(nets.obs_shape) + 1)
         return nets.encoder.apply(params.encoder, obs)
+
+    def encode_act(params: Params, obs: jax.Array) -> jax.Array:
+        chex.assert_rank(obs, len(nets.obs_shape) + 1)
+        return (nets.act_encoder or nets.encoder).apply(params.encoder, obs)
 
     def act(params: Params, phi: jax.Array) -> jax.Array:
         chex.assert_rank(phi, 2)
@@ -385,6 +392,7 @@ def build_agent(
         networks=nets,
         init=jax.jit(init),
         encode=encode,
+        encode_act=encode_act,
         act=act,
         explore=gaussian_explore,
         q=q,
