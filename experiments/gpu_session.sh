@@ -128,10 +128,11 @@
 #     reach and grasp pixel cells (Warp frames and physics) at 20, 40 and 80 runs, the hours a
 #     setting of each -> scale.json (after `warppart`; 2026-12-24, H200: 403 s)
 #   experiments/gpu_session.sh formsab OUT [SECONDS]   the acting step of 20 authors reach pixel
-#     runs (updates off, vmap) with its packed encoder convs as lax's, im2col and Pallas; then the
-#     'pallas' and 'padded' conv forms in training: 5 fast reach pixel seeds, conv_s2d under map
-#     against pallas under vmap and map and padded under map -> formsab.json (after `warppart`;
-#     RENDERER=gl: MuJoCo's frames, no Warp)
+#     runs (updates off, vmap) with its packed encoder convs in each agent.act_conv_form of
+#     ACT_FORMS (default 'xla im2col pallas xla'); then the 'pallas' and 'padded' conv forms in
+#     training: 5 fast reach pixel seeds, conv_s2d under map against pallas under vmap and map and
+#     padded under map -> formsab.json (after `warppart`; RENDERER=gl: MuJoCo's frames, no Warp;
+#     ACTING_ONLY=1: the acting rows alone; 2026-12-24: 125 s on an H100 with both)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
