@@ -132,7 +132,7 @@
 #     ACT_FORMS (default 'xla im2col pallas xla'); then the 'pallas' and 'padded' conv forms in
 #     training: 5 fast reach pixel seeds, conv_s2d under map against pallas under vmap and map and
 #     padded under map -> formsab.json (after `warppart`; RENDERER=gl: MuJoCo's frames, no Warp;
-#     ACTING_ONLY=1: the acting rows alone; 2026-12-24: 125 s on an H100 with both)
+#     ACTING_ONLY=1: the acting rows alone, 125 s on an H100 with RENDERER=gl, 2026-12-24)
 # Results land in OUT (bench: render.json, bench_gpu.json; repro: runs.tgz without checkpoints;
 # sens: sens.tgz, the studies' metrics and reports without checkpoints).
 set -uo pipefail
