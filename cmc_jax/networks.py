@@ -248,17 +248,22 @@ def s2d_setting(cfg: AgentConfig, backend: str | None = None) -> bool:
     return bool(cfg.conv_s2d)
 
 
+def encoder_form(cfg: AgentConfig, backend: str | None = None) -> str:
+    """The learning phase's encoder's conv form on `backend`: conv_s2d's, 's2d' or 'xla'."""
+    return "s2d" if s2d_setting(cfg, backend) else "xla"
+
+
 def act_form_setting(cfg: AgentConfig, backend: str | None = None) -> str:
     """AgentConfig.act_conv_form on `backend` (default: JAX's), 'auto' resolved: 'pallas' on a
     GPU for a stride-1 encoder (where it measured faster: the authors preset's acting step of 20
-    runs under vmap), else 'encoder': the learning phase's own form (conv_s2d's: 's2d' or
-    'xla'), which is what 'encoder' resolves to."""
-    backend = backend or jax.default_backend()
+    runs under vmap), else 'encoder': the learning phase's own form (encoder_form), which is
+    what 'encoder' resolves to."""
     if cfg.act_conv_form not in ("auto", "encoder"):
         return cfg.act_conv_form
-    if cfg.act_conv_form == "auto" and backend == "gpu" and set(cfg.conv_strides) == {1}:
+    gpu = (backend or jax.default_backend()) == "gpu"
+    if cfg.act_conv_form == "auto" and gpu and set(cfg.conv_strides) == {1}:
         return "pallas"
-    return "s2d" if s2d_setting(cfg, backend) else "xla"
+    return encoder_form(cfg, backend)
 
 
 def pack_problem(pack: int, strides: Sequence[int], hw: Sequence[int]) -> str | None:
@@ -482,7 +487,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             cfg.latent_dim,
             dtype,
             pack,
-            form="s2d" if s2d else "xla",
+            form=encoder_form(cfg),
         )
         act_form = act_form_setting(cfg)
         if act_form != encoder.form:

@@ -511,25 +511,19 @@ def bench_actforms(
     conv form (AgentConfig.act_conv_form, networks.CONV_FORMS: the same network), under each
     seed axis: under vmap the runs' own encoders become grouped convs (what seed_axis 'split'
     acts with), which an im2col or Pallas form computes as batched matmuls instead. Each row's
-    `network_form` names its form;
-    `capacity` is each run's replay in frames; a row's time is the median of `episodes` episodes.
-    A form may come twice (e.g. first and last), to show how far the machine drifts in between."""
-    row = (
-        "authors",
-        "reach",
-        {
-            **ACTING,
-            **AUTO_CONVS,
-            "replay_capacity": capacity,  # frames a run: a step writes one, whatever the size
-            "env.renderer": renderer,
-        },
-        50,
-        "pixels",
-    )
+    `network_form` names its form; `capacity` is each run's replay in frames; a row's time is
+    the median of `episodes` episodes. A form may come twice (e.g. first and last), to show how
+    far the machine drifts in between."""
+    over = {
+        **ACTING,
+        **AUTO_CONVS,
+        "replay_capacity": capacity,  # frames a run: a step writes one, whatever the size
+        "env.renderer": renderer,
+    }
     out = []
     for form in forms:
-        r_form = (row[0], row[1], {**row[2], "act_conv_form": form}, *row[3:])
-        for r in bench_train([r_form], (runs,), episodes, axes):
+        row = ("authors", "reach", {**over, "act_conv_form": form}, 50, "pixels")
+        for r in bench_train([row], (runs,), episodes, axes):
             r["network_form"] = "encoder " + form
             r["ms_per_step"] = 1e3 * r["s_per_episode"] / r["episode_length"]
             log("actforms", form, r["seed_axis"], f"{r['ms_per_step']:.2f} ms a step")
