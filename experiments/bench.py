@@ -532,6 +532,66 @@ def bench_actforms(
     return out
 
 
+GOALS = {  # issue 21's goals, on one H100: (what, unit, goal)
+    "reach": ("the acting step of 20 authors reach pixel runs", "ms a step", 1.5),
+    "grasp": ("the acting step of 20 authors grasp pixel runs", "ms a step", 3.0),
+    "update": ("the fast actor-critic update, batch 256, inside its scan", "ms an update", 1.22),
+    "fast5": ("an episode of 5 fast reach pixel seeds, scaled to 50 steps", "s an episode", 1.5),
+}
+"""The update's goal is a third of its bf16 time when the issue was filed (3.65 ms, H200), and
+within 3x of its floor; the others are the issue's own figures."""
+
+
+def bench_goals(
+    runs: int = 20,
+    seeds: int = 5,
+    episodes: int = 3,
+    warp: bool = True,
+    batch_size: int = 256,
+    pallas: bool = True,
+) -> list[dict]:
+    """Issue 21's goal rows (GOALS) in one process, each row with `goal`, `x_goal` (its time over
+    the goal) and its floor: the acting step of `runs` authors reach and grasp pixel runs
+    (updates off, vmap, the conv defaults, 20K-frame replays; Warp's frames, and grasp on Warp's
+    physics, with `warp`), the fast actor-critic update at the conv defaults inside its scan
+    (bench_updates: bf16 with conv_s2d on a GPU), and an episode of `seeds` fast reach pixel
+    seeds (10-step episodes times 5) on the axis `auto` picks, then (with `pallas`) under vmap
+    with every stride-1 conv a Pallas kernel (FORMS' 'all pallas + pack_output': the only form
+    without grouped convs under vmap, not yet timed in training)."""
+    out = []
+
+    def goal(key, r, value):
+        what, unit, g = GOALS[key]
+        r.update(goal_row=what, goal_unit=unit, goal=g, value=value, x_goal=value / g)
+        log("goals", key, f"{value:.3f} {unit}", f"goal {g}", f"{value / g:.2f}x the goal")
+        save()
+        out.append(r)
+
+    frames = {"env.renderer": "warp"} if warp else {}
+    acting = {**ACTING, **AUTO_CONVS, "replay_capacity": 20_000, **frames}
+    for task, extra in (("reach", {}), ("grasp", {"env.impl": "warp"} if warp else {})):
+        row = ("authors", task, {**acting, **extra}, 50, "pixels")
+        for r in bench_train([row], (runs,), episodes, ("vmap",)):
+            goal(task, r, 1e3 * r["s_per_episode"] / r["episode_length"])
+    gpu = jax.devices()[0].platform == "gpu"
+    dtype = "bfloat16" if gpu else "float32"
+    peak = (LIMITS or {}).get("matmul_flops_per_s", {}).get(dtype)  # MFU against it
+    rows = bench_updates(("fast",), peak, dtype, False, (dtype,), batch_size, s2d=gpu)
+    ac = [r for r in rows if r["what"] == "actor-critic update" and r["conv_s2d"] == gpu][0]
+    goal("update", ac, ac["ms_per_update"])
+    fast = ("fast", "reach", {**AUTO_CONVS, **frames}, 10, "pixels")
+    for r in bench_train([fast], (seeds,), episodes, ("auto",), "auto"):
+        r["network_form"] = "the conv defaults"
+        goal("fast5", r, 5 * r["s_per_episode"])
+    if pallas:
+        train.clear_program_cache()
+        with _network_forms(*FORMS["all pallas + pack_output"]):
+            for r in bench_train([fast], (seeds,), episodes, ("vmap",)):
+                r["network_form"] = "all pallas + pack_output"
+                goal("fast5", r, 5 * r["s_per_episode"])
+    return out
+
+
 def bench_breakdown(
     presets, dtypes, upsamples, batch_size=256, hlo_dir=None, packs=(1,)
 ) -> list[dict]:

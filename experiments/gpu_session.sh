@@ -68,6 +68,8 @@
 #     (bench --sections stepparts) -> stepparts.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
+#   experiments/gpu_session.sh goals OUT [SECONDS]   issue 21's four goal rows in one process
+#     (bench.bench_goals), each against its goal, after the three `warppart` commands -> goals.json
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -612,6 +614,19 @@ for form, axis in () if sys.argv[3] else trains:
                   r.get('kernels'), flush=True)
 " "$out/formsab.json" "$renderer" "${ACTING_ONLY:-}" "${ACT_FORMS:-xla im2col pallas xla}" 2>&1 | grep -E '^(formsab|Traceback|[A-Za-z]*Error)' | tail -12
 }
+goals() {  # $1: seconds; issue 21's four goal rows in one process (bench.bench_goals): the
+  # 20-run authors acting step, reach and grasp (Warp frames, grasp on Warp physics), the fast
+  # update inside its scan, 5 fast reach pixel seeds (auto's axis, then vmap with every conv in
+  # Pallas's form), each against its goal -> goals.json (after the three `warppart` commands)
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.inline(sys.argv[1])
+for r in bench.bench_goals():
+    print('goals', r['goal_row'], '|', round(r['value'], 3), r['goal_unit'], '| goal', r['goal'],
+          '|', round(r['x_goal'], 2), 'x', '|', r.get('seed_axis'), r.get('network_form', ''),
+          r.get('bound'), round(r.get('x_floor', float('nan')), 2), 'x its floor', flush=True)
+" "$out/goals.json" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
+}
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
   ls runs/warp_parts/part_* >/dev/null 2>&1 || { echo "no runs/warp_parts: run warppart a|b|c first"; return 1; }
@@ -689,6 +704,7 @@ pallas) pallas "${3:-500}" ;;
 acting) acting "${3:-300}" ;;
 scale) scale "${3:-500}" ;;
 formsab) formsab "${3:-500}" ;;
+goals) goals "${3:-420}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;

@@ -227,6 +227,59 @@ def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch
     assert [r["ms_per_step"] for r in rows[6:]] == [250.0] * (4 + 2 * warp)  # 0.5 s / 2 steps
 
 
+def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypatch):
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    monkeypatch.setattr(bench, "RESULT", {})
+    monkeypatch.setattr(bench, "LIMITS", FAKE_LIMITS)
+    calls = []
+
+    def fake_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap"):
+        # The Pallas row must be built inside _network_forms: its make_networks is patched.
+        patched = bench.agents_common.make_networks is not original
+        calls.append((programs, seeds_list, axes, patched))
+        return [{"s_per_episode": 0.1 * len(calls), "episode_length": programs[0][3]}]
+
+    def fake_updates(presets, peak, dtype_name, with_peer, dtypes, batch_size, s2d):
+        calls.append(("updates", presets, dtypes, batch_size, s2d))
+        row = {"what": "actor-critic update", "conv_s2d": False, "ms_per_update": 9.0}
+        return [row, {**row, "conv_s2d": True, "ms_per_update": 2.44}, {"what": "model update"}]
+
+    original = bench.agents_common.make_networks
+    monkeypatch.setattr(bench, "bench_train", fake_train)
+    monkeypatch.setattr(bench, "bench_updates", fake_updates)
+    monkeypatch.setattr(bench.jax, "devices", lambda: [type("D", (), {"platform": "gpu"})()])
+    rows = bench.bench_goals(runs=20, seeds=5, episodes=3)
+    keys = ("reach", "grasp", "update", "fast5", "fast5")
+    assert [(r["goal_row"], r["goal"]) for r in rows] == [
+        (bench.GOALS[k][0], bench.GOALS[k][2]) for k in keys
+    ]
+    reach, grasp, upd, fast, pallas = calls
+    for (programs, seeds, axes, patched), task in ((reach, "reach"), (grasp, "grasp")):
+        ((preset, t, over, length, obs),) = programs
+        assert (preset, t, length, obs, seeds, axes, patched) == (
+            "authors",
+            task,
+            50,
+            "pixels",
+            (20,),
+            ("vmap",),
+            False,
+        )
+        assert over["updates_per_step"] == 0 and over["env.renderer"] == "warp"
+        assert over["compute_dtype"] == "auto" and over["replay_capacity"] == 20_000
+        assert over.get("env.impl") == ("warp" if task == "grasp" else None)
+    # On a GPU the update is bf16 with conv_s2d (the defaults), and that row is the goal's.
+    assert upd == ("updates", ("fast",), ("bfloat16",), 256, True)
+    assert rows[2]["value"] == 2.44 and rows[2]["x_goal"] == 2.44 / 1.22
+    # The acting rows are ms a step; the fast rows a 10-step episode times 5.
+    assert rows[0]["value"] == 1e3 * 0.1 / 50 and rows[0]["x_goal"] == rows[0]["value"] / 1.5
+    assert fast[0][0][:2] == pallas[0][0][:2] == ("fast", "reach") and fast[0][0][3] == 10
+    assert (fast[2], fast[3], pallas[2], pallas[3]) == (("auto",), False, ("vmap",), True)
+    assert rows[3]["value"] == 5 * 0.4 and rows[4]["value"] == 5 * 0.5
+    assert bench.agents_common.make_networks is original  # unpatched after
+    assert bench.RESULT == {}  # the fakes record nothing; bench_goals adds no section of its own
+
+
 def test_convlayers_traces_every_form_of_each_kind_of_conv(monkeypatch):
     """Every row of bench's convlayers (a fast conv in each form) traces: a shape or padding
     error fails here, not on the card (the H200 lost the section to one on 2026-12-23). Traced,
