@@ -1487,7 +1487,8 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             # ls_iterations 1, were timed on 2026-12-21 and not taken: grasp.py's table)
             batches = (1, 20, 80) if gpu else (1, 20)
             bench_physics(("jax",), batches, 10)
-            graphs = ({}, {"warp_graph": "staged"}, {"warp_graph": "staged_ex"}) if gpu else ({},)
+            graphs = ({}, {"warp_phases": "unrolled"}, {"warp_graph": "staged"})
+            graphs = (*graphs, {"warp_graph": "staged_ex"}) if gpu else graphs[:2]
             bench_physics(("warp",), batches, 10, graphs)
         elif section == "readings":
             # What each reading of the method costs an episode, and a sweep of N runs against

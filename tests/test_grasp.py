@@ -280,6 +280,28 @@ def test_warp_physics_grasps_with_one_contact_buffer_for_all_worlds():
 
 
 @pytest.mark.xdist_group("warp")
+def test_warp_phases_unrolled_are_the_scanned_phases_bit_for_bit():
+    """warp_phases="unrolled" drops the act phase's select (XLA's copies around the FFI call):
+    the same steps give the same data, observations and metrics, through checks and releases."""
+    _warp_or_skip()
+    keys, outs = _keys(2, seed=4), []
+    # Both hands close every step, so the check (and, failing it, the release) phases run.
+    actions = jnp.array([[[0.5, 1.0], [-0.3, 1.0]], [[1.0, -1.0], [0.2, 1.0]], [[-1, 1], [1, 1]]])
+    for phases in grasp.WARP_PHASES:
+        env = grasp.GraspEnv(pixels=False, impl="warp", worlds=2, substeps=2, warp_phases=phases)
+        state, step, rows = jax.jit(env.vmap_reset)(keys), jax.jit(env.vmap_step), []
+        for a in actions:
+            state = step(state, a)
+            rows.append(jax.tree.map(np.asarray, (state.data, state.obs, state.metrics)))
+        outs.append(rows)
+    for a, b in zip(*outs, strict=True):
+        jax.tree.map(np.testing.assert_array_equal, a, b)
+    assert float(outs[0][-1][0].qpos[0, 0]) != float(outs[0][0][0].qpos[0, 0])  # it moved
+    with pytest.raises(ValueError, match="unknown warp_phases"):
+        grasp.GraspEnv(pixels=False, impl="warp", warp_phases="python")
+
+
+@pytest.mark.xdist_group("warp")
 def test_warp_graph_mode_reaches_the_model_that_warps_calls_read():
     """env.warp_graph picks the CUDA-graph mode every Warp call of the step captures with (MJX
     reads it from the model's opt); the CPU runs none of them, so only the plumbing is tested."""

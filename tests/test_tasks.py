@@ -63,6 +63,7 @@ def test_each_task_declares_the_keywords_of_its_constructor():
         "worlds",
         "warp_graph",
         "timestep",
+        "warp_phases",
     )
 
 

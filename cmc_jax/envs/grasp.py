@@ -140,6 +140,11 @@ WARP_GRAPHS = {
     "staged_ex": "WARP_STAGED_EX",
     "none": "NONE",
 }
+WARP_PHASES = ("scan", "unrolled")
+"""How a Warp step runs its three phases: in a lax.scan (one FFI call site), or unrolled, where
+the act phase, which always runs, drops the select that makes XLA copy Data's fields before
+the call writes them in place (bit-identical rows; a third fewer copies a step in XLA:CPU's
+HLO; not yet timed on a card, so opt-in)."""
 _STEP, _LAST_DIR = 0, 1  # userdata slots
 
 
@@ -177,6 +182,7 @@ class GraspEnv(base.Env):
         worlds: int = 1,
         warp_graph: str = "default",
         timestep: float | None = None,
+        warp_phases: str = "scan",
     ) -> None:
         """
         Args:
@@ -198,6 +204,7 @@ class GraspEnv(base.Env):
           warp_graph: with impl="warp", how its calls capture CUDA graphs (WARP_GRAPHS).
           timestep: physics step in seconds (None: the MJCF's 10 ms); with substeps, what one
             phase simulates.
+          warp_phases: with impl="warp", the phases in a scan or unrolled (WARP_PHASES).
         """
         self._init_common(reward, episode_length, max_step_deg)
         if min(substeps, solver_iterations, ls_iterations) < 1:
@@ -206,6 +213,8 @@ class GraspEnv(base.Env):
             raise ValueError(f"unknown impl {impl!r}; choose one of {IMPLS}")
         if worlds < 1:
             raise ValueError(f"worlds must be >= 1, got {worlds}")
+        if warp_phases not in WARP_PHASES:
+            raise ValueError(f"unknown warp_phases {warp_phases!r}; choose one of {WARP_PHASES}")
         if warp_graph not in WARP_GRAPHS:
             raise ValueError(
                 f"unknown warp_graph {warp_graph!r}; choose one of {tuple(WARP_GRAPHS)}"
@@ -225,6 +234,7 @@ class GraspEnv(base.Env):
         self._substeps = int(substeps)
         self._impl = impl
         self._worlds = int(worlds)
+        self._unrolled = impl == "warp" and warp_phases == "unrolled"
 
         self._shoulder = int(m.joint("r_shoulder").qposadr[0])
         self._fingers = np.array([m.joint(n).qposadr[0] for n in FINGERS])
@@ -328,8 +338,11 @@ class GraspEnv(base.Env):
             active = jnp.stack([yes, close, close & ~success])[k]
             if self._impl == "warp":
                 # Warp's FFI call sits in a custom_vmap, whose batching rule cannot take a
-                # cond's batched branches; under vmap a cond is this select anyway.
-                data = self.select_data(~active, data, self._simulate(data, shoulder, hand))
+                # cond's batched branches; under vmap a cond is this select anyway. Unrolled,
+                # the act phase (k = 0, a Python int) always runs, so it has no select.
+                moved = self._simulate(data, shoulder, hand)
+                unselected = self._unrolled and isinstance(k, int) and k == 0
+                data = moved if unselected else self.select_data(~active, data, moved)
             else:
                 data = jax.lax.cond(
                     active, lambda d: self._simulate(d, shoulder, hand), lambda d: d, data
@@ -338,7 +351,17 @@ class GraspEnv(base.Env):
             checked = close & (distance < SUCCESS_DISTANCE) & ~toppled
             return (data, jnp.where(k == 1, checked, success)), distance
 
-        (data, success), distances = jax.lax.scan(phase, (state.data, ~yes), jnp.arange(3))
+        if self._unrolled:
+            # A select keeps its phase's input alive, so XLA copies each of Data's fields before
+            # the FFI call writes them in place (114 copies a phase in XLA:CPU's HLO at 2
+            # worlds); the act phase's select chose nothing. One FFI call a phase to trace.
+            carry, distances = (state.data, ~yes), []
+            for k in range(3):
+                carry, distance = phase(carry, k)
+                distances.append(distance)
+            (data, success), distances = carry, jnp.stack(distances)
+        else:
+            (data, success), distances = jax.lax.scan(phase, (state.data, ~yes), jnp.arange(3))
         steps = state.data.userdata[_STEP] + 1
         data = data.replace(userdata=jnp.stack([steps, last_dir]))
 
