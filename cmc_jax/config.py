@@ -109,6 +109,11 @@ class EnvConfig:
     'default' (MJX's: on a GPU a graph is replayed only for the buffer addresses it was captured
     with), 'staged' / 'staged_ex' (fixed staging buffers, the copies inside / outside the graph;
     GPU only), 'none' (no graph). Same physics; only the launch path differs."""
+    warp_phases: Literal["scan", "unrolled"] = "scan"
+    """impl='warp' only: grasp's three phases a step in a lax.scan, or unrolled, where the act
+    phase drops the select that makes XLA copy every Data field around MJX's Warp call (a third
+    fewer copies a step in XLA:CPU's HLO; bit-identical rows; not yet timed on a card, hence
+    opt-in: envs/grasp.py's WARP_PHASES)."""
 
     def __post_init__(self) -> None:
         # Playground names are checked against its registry when the env is built: importing it
@@ -145,6 +150,10 @@ class EnvConfig:
         _check(
             self.warp_graph == "default" or self.impl == "warp",
             f"warp_graph {self.warp_graph!r} needs impl 'warp'",
+        )
+        _check(
+            self.warp_phases == "scan" or self.impl == "warp",
+            f"warp_phases {self.warp_phases!r} needs impl 'warp'",
         )
 
 

@@ -552,9 +552,10 @@ def bench_goals(
 ) -> list[dict]:
     """Issue 21's goal rows (GOALS) in one process, each row with `goal`, `x_goal` (its time over
     the goal) and its floor: the acting step of `runs` authors reach and grasp pixel runs
-    (updates off, vmap, the conv defaults, 20K-frame replays; Warp's frames, and grasp on Warp's
-    physics, with `warp`), the fast actor-critic update at the conv defaults inside its scan
-    (bench_updates: bf16 with conv_s2d on a GPU), and an episode of `seeds` fast reach pixel
+    (updates off, vmap, the conv defaults, 20K-frame replays; with `warp`, Warp's frames, and
+    grasp on Warp's physics with its phases scanned, then unrolled: env.warp_phases), the fast
+    actor-critic update at the conv defaults inside its scan (bench_updates: bf16 with conv_s2d
+    on a GPU), and an episode of `seeds` fast reach pixel
     seeds (10-step episodes times 5) on the axis `auto` picks, then (with `pallas`) under vmap
     with every stride-1 conv a Pallas kernel (FORMS' 'all pallas + pack_output': the only form
     without grouped convs under vmap, not yet timed in training)."""
@@ -569,7 +570,10 @@ def bench_goals(
 
     frames = {"env.renderer": "warp"} if warp else {}
     acting = {**ACTING, **AUTO_CONVS, "replay_capacity": 20_000, **frames}
-    for task, extra in (("reach", {}), ("grasp", {"env.impl": "warp"} if warp else {})):
+    physics = {"env.impl": "warp"} if warp else {}
+    rows = [("reach", {}), ("grasp", physics)]
+    rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
+    for task, extra in rows:
         row = ("authors", task, {**acting, **extra}, 50, "pixels")
         for r in bench_train([row], (runs,), episodes, ("vmap",)):
             goal(task, r, 1e3 * r["s_per_episode"] / r["episode_length"])

@@ -249,11 +249,11 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
     monkeypatch.setattr(bench, "bench_updates", fake_updates)
     monkeypatch.setattr(bench.jax, "devices", lambda: [type("D", (), {"platform": "gpu"})()])
     rows = bench.bench_goals(runs=20, seeds=5, episodes=3)
-    keys = ("reach", "grasp", "update", "fast5", "fast5")
+    keys = ("reach", "grasp", "grasp", "update", "fast5", "fast5")
     assert [(r["goal_row"], r["goal"]) for r in rows] == [
         (bench.GOALS[k][0], bench.GOALS[k][2]) for k in keys
     ]
-    reach, grasp, upd, fast, pallas = calls
+    reach, grasp, unrolled, upd, fast, pallas = calls
     for (programs, seeds, axes, patched), task in ((reach, "reach"), (grasp, "grasp")):
         ((preset, t, over, length, obs),) = programs
         assert (preset, t, length, obs, seeds, axes, patched) == (
@@ -268,14 +268,17 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
         assert over["updates_per_step"] == 0 and over["env.renderer"] == "warp"
         assert over["compute_dtype"] == "auto" and over["replay_capacity"] == 20_000
         assert over.get("env.impl") == ("warp" if task == "grasp" else None)
+        assert "env.warp_phases" not in over
+    # grasp again with its phases unrolled (the A/B), otherwise the same program
+    assert {**grasp[0][0][2], "env.warp_phases": "unrolled"} == unrolled[0][0][2]
     # On a GPU the update is bf16 with conv_s2d (the defaults), and that row is the goal's.
     assert upd == ("updates", ("fast",), ("bfloat16",), 256, True)
-    assert rows[2]["value"] == 2.44 and rows[2]["x_goal"] == 2.44 / 1.22
+    assert rows[3]["value"] == 2.44 and rows[3]["x_goal"] == 2.44 / 1.22
     # The acting rows are ms a step; the fast rows a 10-step episode times 5.
     assert rows[0]["value"] == 1e3 * 0.1 / 50 and rows[0]["x_goal"] == rows[0]["value"] / 1.5
     assert fast[0][0][:2] == pallas[0][0][:2] == ("fast", "reach") and fast[0][0][3] == 10
     assert (fast[2], fast[3], pallas[2], pallas[3]) == (("auto",), False, ("vmap",), True)
-    assert rows[3]["value"] == 5 * 0.4 and rows[4]["value"] == 5 * 0.5
+    assert rows[4]["value"] == 5 * (0.1 * 5) and rows[5]["value"] == 5 * (0.1 * 6)
     assert bench.agents_common.make_networks is original  # unpatched after
     assert bench.RESULT == {}  # the fakes record nothing; bench_goals adds no section of its own
 

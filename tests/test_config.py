@@ -49,6 +49,8 @@ def test_fast_and_ci_keep_the_method():
         ("env", "impl", "cuda", "unknown impl"),
         ("env", "warp_graph", "staged", "needs impl 'warp'"),
         ("env", "warp_graph", "jax", "unknown warp_graph"),
+        ("env", "warp_phases", "unrolled", "needs impl 'warp'"),
+        ("env", "warp_phases", "loop", "unknown warp_phases"),
         ("env", "render_threads", 0, "render_threads"),
         ("env", "render_threads", 2.0, "render_threads"),
         ("agent", "actor", "sac", "unknown actor"),
@@ -217,7 +219,8 @@ def test_every_choice_field_checks_the_values_of_its_annotation(section, name, o
     """The annotation is the one list of a field's choices: each of its values is accepted, any
     other is refused with a message that names them all."""
     assert C.choices(SECTIONS[section], name) == options
-    grasp_warp = {"impl": {"task": "grasp"}, "warp_graph": {"task": "grasp", "impl": "warp"}}
+    warp = {"task": "grasp", "impl": "warp"}
+    grasp_warp = {"impl": {"task": "grasp"}, "warp_graph": warp, "warp_phases": warp}
     base = C.replace(C.paper(), env=grasp_warp[name]) if name in grasp_warp else C.paper()
     for value in options:
         c = C.replace(base, **{section: {name: value}})

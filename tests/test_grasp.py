@@ -317,6 +317,10 @@ def test_warp_graph_mode_reaches_the_model_that_warps_calls_read():
         cfg = C.replace(C.ci(), env={"task": "grasp", "impl": "warp", "warp_graph": name})
         env = train.make_env(cfg, pixels=False, worlds=2)
         assert env._mjx_model.opt._impl.graph_mode == mode
+        assert not env._unrolled
+    # ... and env.warp_phases how its phases run.
+    cfg = C.replace(C.ci(), env={"task": "grasp", "impl": "warp", "warp_phases": "unrolled"})
+    assert train.make_env(cfg, pixels=False, worlds=2)._unrolled
     with pytest.raises(ValueError, match="unknown warp_graph"):
         grasp.GraspEnv(pixels=False, impl="warp", warp_graph="jax")
 
