@@ -68,6 +68,9 @@
 #     (bench --sections stepparts) -> stepparts.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
+#   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
+#     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
+#     during a command that did this and then Warp's rows; with the install alone, none was
 #   experiments/gpu_session.sh goals OUT [SECONDS]   issue 21's four goal rows in one process
 #     (bench.bench_goals), each against its goal, after the three `warppart` commands -> goals.json
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
@@ -687,6 +690,8 @@ stepparts) stepparts "${3:-540}" ;;
 split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
 warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
+warpinstall) mkdir -p runs/warp_parts && cp .warp_parts/c/part_* runs/warp_parts/ && install_warp &&
+  python -c "import warp; warp.init()" 2>&1 | grep -E 'Warp|cuda:0' ;;
 physics) physics "${3:-400}" ;;
 physics_grasp160) physics "${3:-260}"; grasp160 "${4:-280}" ;;
 grasp160) grasp160 "${3:-280}" ;;
