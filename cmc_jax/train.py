@@ -219,9 +219,9 @@ def make_env(cfg: Config, pixels: bool | None = None, worlds: int = 1) -> envs.E
         "renderer": e.renderer,
     }
     if e.impl != "jax":  # so that a jax env's cache key (and its traces) stay those of before
-        values.update(impl=e.impl, worlds=worlds, warp_graph=e.warp_graph)
-        if e.warp_phases != "scan":  # the same: a default run's env keeps its cache key
-            values.update(warp_phases=e.warp_phases)
+        values.update(
+            impl=e.impl, worlds=worlds, warp_graph=e.warp_graph, warp_phases=e.warp_phases
+        )
     takes = envs.declared(e.task)
     return _make_env(e.task, tuple((k, v) for k, v in values.items() if k in takes))
 

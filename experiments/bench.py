@@ -555,10 +555,10 @@ def bench_goals(
     (updates off, vmap, the conv defaults, 20K-frame replays; with `warp`, Warp's frames, and
     grasp on Warp's physics with its phases scanned, then unrolled: env.warp_phases), the fast
     actor-critic update at the conv defaults inside its scan (bench_updates: bf16 with conv_s2d
-    on a GPU), and an episode of `seeds` fast reach pixel
-    seeds (10-step episodes times 5) on the axis `auto` picks, then (with `pallas`) under vmap
-    with every stride-1 conv a Pallas kernel (FORMS' 'all pallas + pack_output': the only form
-    without grouped convs under vmap, not yet timed in training)."""
+    on a GPU), and an episode of `seeds` fast reach pixel seeds (10-step episodes times 5) on
+    the axis `auto` picks, then (with `pallas`) under vmap with every stride-1 conv a Pallas
+    kernel (FORMS' 'all pallas + pack_output': the only form without grouped convs under vmap,
+    not yet timed in training)."""
     out = []
 
     def goal(key, r, value):
@@ -571,17 +571,17 @@ def bench_goals(
     frames = {"env.renderer": "warp"} if warp else {}
     acting = {**ACTING, **AUTO_CONVS, "replay_capacity": 20_000, **frames}
     physics = {"env.impl": "warp"} if warp else {}
-    rows = [("reach", {}), ("grasp", physics)]
-    rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
-    for task, extra in rows:
+    acting_rows = [("reach", {}), ("grasp", physics)]
+    acting_rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
+    for task, extra in acting_rows:
         row = ("authors", task, {**acting, **extra}, 50, "pixels")
         for r in bench_train([row], (runs,), episodes, ("vmap",)):
             goal(task, r, 1e3 * r["s_per_episode"] / r["episode_length"])
     gpu = jax.devices()[0].platform == "gpu"
     dtype = "bfloat16" if gpu else "float32"
     peak = (LIMITS or {}).get("matmul_flops_per_s", {}).get(dtype)  # MFU against it
-    rows = bench_updates(("fast",), peak, dtype, False, (dtype,), batch_size, s2d=gpu)
-    ac = [r for r in rows if r["what"] == "actor-critic update" and r["conv_s2d"] == gpu][0]
+    updates = bench_updates(("fast",), peak, dtype, False, (dtype,), batch_size, s2d=gpu)
+    ac = [r for r in updates if r["what"] == "actor-critic update" and r["conv_s2d"] == gpu][0]
     goal("update", ac, ac["ms_per_update"])
     fast = ("fast", "reach", {**AUTO_CONVS, **frames}, 10, "pixels")
     for r in bench_train([fast], (seeds,), episodes, ("auto",), "auto"):
@@ -1491,8 +1491,9 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             # ls_iterations 1, were timed on 2026-12-21 and not taken: grasp.py's table)
             batches = (1, 20, 80) if gpu else (1, 20)
             bench_physics(("jax",), batches, 10)
-            graphs = ({}, {"warp_phases": "unrolled"}, {"warp_graph": "staged"})
-            graphs = (*graphs, {"warp_graph": "staged_ex"}) if gpu else graphs[:2]
+            graphs = ({}, {"warp_phases": "unrolled"})
+            if gpu:  # the staged graph modes run on a GPU only
+                graphs += ({"warp_graph": "staged"}, {"warp_graph": "staged_ex"})
             bench_physics(("warp",), batches, 10, graphs)
         elif section == "readings":
             # What each reading of the method costs an episode, and a sweep of N runs against

@@ -630,6 +630,7 @@ for r in bench.bench_goals():
           r.get('bound'), round(r.get('x_floor', float('nan')), 2), 'x its floor', flush=True)
 " "$out/goals.json" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
 }
+warp_part() { mkdir -p runs/warp_parts && cp .warp_parts/"$1"/part_* runs/warp_parts/; }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
   ls runs/warp_parts/part_* >/dev/null 2>&1 || { echo "no runs/warp_parts: run warppart a|b|c first"; return 1; }
@@ -689,8 +690,8 @@ table) table "${3:-540}" "${4:-*}" ;;
 stepparts) stepparts "${3:-540}" ;;
 split19) split19 "${3:-300}" ;;
 d2s_ab19) d2s "${3:-170}"; ab19 "${4:-330}" ;;
-warppart) mkdir -p runs/warp_parts && cp .warp_parts/"$3"/part_* runs/warp_parts/ && ls -la runs/warp_parts ;;
-warpinstall) mkdir -p runs/warp_parts && cp .warp_parts/c/part_* runs/warp_parts/ && install_warp &&
+warppart) warp_part "$3" && ls -la runs/warp_parts ;;
+warpinstall) warp_part c && install_warp &&
   python -c "import warp; warp.init()" 2>&1 | grep -E 'Warp|cuda:0' ;;
 physics) physics "${3:-400}" ;;
 physics_grasp160) physics "${3:-260}"; grasp160 "${4:-280}" ;;

@@ -341,8 +341,9 @@ class GraspEnv(base.Env):
                 # cond's batched branches; under vmap a cond is this select anyway. Unrolled,
                 # the act phase (k = 0, a Python int) always runs, so it has no select.
                 moved = self._simulate(data, shoulder, hand)
-                unselected = self._unrolled and isinstance(k, int) and k == 0
-                data = moved if unselected else self.select_data(~active, data, moved)
+                data = (
+                    moved if self._unrolled and k == 0 else self.select_data(~active, data, moved)
+                )
             else:
                 data = jax.lax.cond(
                     active, lambda d: self._simulate(d, shoulder, hand), lambda d: d, data
