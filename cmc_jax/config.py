@@ -289,9 +289,10 @@ class AgentConfig:
     `paper` presets), else 'encoder' (networks.act_form_setting). Measured on the authors preset
     only, the acting step of 20 reach pixel runs (vmap, the GPU defaults, OpenGL frames), each
     form in one process: on an H100 (2026-12-24) XLA's 6.54 ms a step (6.78 timed again last),
-    im2col's 6.01, Pallas's 5.71 (BENCHMARKS.md); on an H200 5.42 / 5.06 / 4.59. The paper
-    preset's acting and Warp's frames were not measured in Pallas's form; strided encoders keep
-    their own. The CPU acts with XLA's convs."""
+    im2col's 6.01, Pallas's 5.71 (BENCHMARKS.md); on an H200 5.42 / 5.06 / 4.59, and on Warp's
+    frames (another H200, that afternoon) 1.60 -> 1.39 ms against the learning encoder's form.
+    The paper preset's acting compiled and ran in Pallas's form there, untimed against the
+    other forms; strided encoders keep their own. The CPU acts with XLA's convs."""
 
     def __post_init__(self) -> None:
         _check_choices(self)
