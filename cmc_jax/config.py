@@ -279,20 +279,36 @@ class AgentConfig:
     [-0.028, +0.047]; the one curve compared, none for `paper` or `fast`) and, packed by 2, it
     halves the update on an H100; the CPU has no fast bf16 convs. State observations have no
     convs: either value is the same run."""
+    conv_form: Literal["auto", "xla", "pallas"] = "auto"
+    """How the learning phase's encoder f and decoder g compute their convs: 'xla' (XLA's convs,
+    in conv_s2d's forms, as every run before this field computed) or 'pallas' (every stride-1
+    conv a Pallas kernel of shifted matmuls, networks.pallas_conv; strided ones as conv_s2d's
+    stride-1 convs; the decoder's output conv on its last hidden conv's packed map): the same
+    network and parameters, the same values and gradients to float rounding
+    (tests/test_networks.py). Under vmap over runs XLA computes each run's convs as grouped
+    convs, which cuDNN runs slowly; Pallas's kernels batch the runs without them. 'auto'
+    (default): 'pallas' on a GPU for a strided encoder that learns every step (the `fast`
+    preset), whose pixel runs then share one vmap (TrainConfig.seed_axis 'auto'), else 'xla'
+    (networks.conv_form_setting). Measured on an H200 (2026-12-24, Warp's frames, bf16): an
+    episode of 5 fast reach pixel seeds took 2.27-2.80 s under map with XLA's convs (the
+    defaults before), 2.25 under map in Pallas's form, 5.91 under vmap with XLA's and 1.46-1.50
+    under vmap in Pallas's (1.55-1.88x, three processes); one seed alone 0.1075 s a 10-step
+    episode in Pallas's form against 0.1014 in XLA's (1.06x slower: set 'xla' for single
+    runs). Stride-1 encoders (`paper`, `authors`) keep XLA's: untimed in Pallas's form."""
     act_conv_form: Literal["auto", "encoder", "xla", "s2d", "im2col", "pallas", "padded"] = "auto"
     """How the acting step's encoder computes its convs (networks.CONV_FORMS, or 'encoder': the
-    learning phase's own form, conv_s2d's, as every run before this field acted): the same
-    network and parameters, the same values to float rounding. Under vmap over runs (a GPU's
-    seed axis for pixels: 'vmap' or 'split'), XLA computes each run's convs as grouped convs,
-    around which cuDNN adds layout transforms; 'pallas' and 'im2col' batch the runs' convs
-    without them. 'auto' (default): 'pallas' on a GPU for a stride-1 encoder (the `authors` and
-    `paper` presets), else 'encoder' (networks.act_form_setting). Measured on the authors preset
-    only, the acting step of 20 reach pixel runs (vmap, the GPU defaults, OpenGL frames), each
-    form in one process: on an H100 (2026-12-24) XLA's 6.54 ms a step (6.78 timed again last),
-    im2col's 6.01, Pallas's 5.71 (BENCHMARKS.md); on an H200 5.42 / 5.06 / 4.59, and on Warp's
-    frames (another H200, that afternoon) 1.60 -> 1.39 ms against the learning encoder's form.
-    The paper preset's acting compiled and ran in Pallas's form there, untimed against the
-    other forms; strided encoders keep their own. The CPU acts with XLA's convs."""
+    learning phase's own form, conv_form's or conv_s2d's, as every run before this field acted): the
+    same network and parameters, the same values to float rounding. Under vmap over runs (a GPU's
+    seed axis for pixels: 'vmap' or 'split'), XLA computes each run's convs as grouped convs, around
+    which cuDNN adds layout transforms; 'pallas' and 'im2col' batch the runs' convs without them.
+    'auto' (default): 'pallas' on a GPU for a stride-1 encoder (the `authors` and `paper` presets),
+    else 'encoder' (networks.act_form_setting). Measured on the authors preset only, the acting step
+    of 20 reach pixel runs (vmap, the GPU defaults, OpenGL frames), each form in one process: on an
+    H100 (2026-12-24) XLA's 6.54 ms a step (6.78 timed again last), im2col's 6.01, Pallas's 5.71
+    (BENCHMARKS.md); on an H200 5.42 / 5.06 / 4.59, and on Warp's frames (another H200, that
+    afternoon) 1.60 -> 1.39 ms against the learning encoder's form. The paper preset's acting
+    compiled and ran in Pallas's form there, untimed against the other forms; strided encoders keep
+    their own. The CPU acts with XLA's convs."""
 
     def __post_init__(self) -> None:
         _check_choices(self)
@@ -442,8 +458,9 @@ class TrainConfig:
     seeds), which XLA:CPU and cuDNN both run slower than the same convs seed by seed; state runs
     have no convs and batch well. 'auto' is what measured fastest (runs.resolve_seed_axis;
     BENCHMARKS.md): vmap for state runs, split for pixel runs that learn once per episode on a
-    GPU (their acting steps batch, their learning phases keep plain convs), map for the other
-    pixel runs. The rows are the same either way (to float rounding)."""
+    GPU (their acting steps batch, their learning phases keep plain convs), vmap for pixel runs
+    whose convs are Pallas's (AgentConfig.conv_form: no grouped convs), map for the other pixel
+    runs. The rows are the same either way (to float rounding)."""
 
     def __post_init__(self) -> None:
         _check_choices(self)

@@ -248,8 +248,22 @@ def s2d_setting(cfg: AgentConfig, backend: str | None = None) -> bool:
     return bool(cfg.conv_s2d)
 
 
+def conv_form_setting(cfg: AgentConfig, backend: str | None = None) -> str:
+    """AgentConfig.conv_form on `backend` (default: JAX's), 'auto' resolved: 'pallas' on a GPU
+    for a strided encoder that learns every step (the `fast` preset, where 5 seeds under vmap in
+    Pallas's form measured 1.55x faster than under map with XLA's convs), else 'xla'."""
+    if cfg.conv_form != "auto":
+        return cfg.conv_form
+    gpu = (backend or jax.default_backend()) == "gpu"
+    strided = max(cfg.conv_strides, default=1) > 1
+    return "pallas" if gpu and strided and cfg.learn_every == "step" else "xla"
+
+
 def encoder_form(cfg: AgentConfig, backend: str | None = None) -> str:
-    """The learning phase's encoder's conv form on `backend`: conv_s2d's, 's2d' or 'xla'."""
+    """The learning phase's encoder's conv form on `backend`: 'pallas' (conv_form_setting), else
+    conv_s2d's, 's2d' or 'xla'."""
+    if conv_form_setting(cfg, backend) == "pallas":
+        return "pallas"
     return "s2d" if s2d_setting(cfg, backend) else "xla"
 
 
@@ -479,7 +493,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
         dtype_name, pack = conv_settings(cfg, obs_shape[:2])
         dtype = jnp.dtype(dtype_name)
         check_pack(pack, cfg.conv_strides, obs_shape[:2])
-        s2d = s2d_setting(cfg)
+        form = encoder_form(cfg)
         encoder = ConvEncoder(
             cfg.conv_features,
             cfg.conv_strides,
@@ -487,7 +501,7 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             cfg.latent_dim,
             dtype,
             pack,
-            form=encoder_form(cfg),
+            form=form,
         )
         act_form = act_form_setting(cfg)
         if act_form != encoder.form:
@@ -502,7 +516,8 @@ def make_networks(cfg: AgentConfig, obs_shape: Sequence[int], action_size: int) 
             upsample=cfg.decoder_upsample,
             output=cfg.decoder_output,
             pack=pack,
-            pack_output=s2d,
+            form="pallas" if form == "pallas" else "xla",
+            pack_output=form in ("s2d", "pallas"),
         )
         # Raise a bad decoder depth here rather than at the first trace, deep inside jit.
         decoder_strides(cfg.conv_strides, len(cfg.decoder_features) + 1)

@@ -52,12 +52,14 @@ def config_to_dict(cfg: Config) -> dict:
 LEGACY_DEFAULTS = {
     # conv_pack came with 1 as its default (the plain convs), before 'auto'
     # conv_s2d came with 'auto' (2026-12-23): the runs before computed without it;
-    # act_conv_form (2026-12-24): the runs before acted with the learning encoder's form
+    # act_conv_form (2026-12-24): the runs before acted with the learning encoder's form;
+    # conv_form (2026-12-24): the runs before learned with XLA's convs
     "agent": {
         "target_update": "per_gradient_step",
         "conv_pack": 1,
         "conv_s2d": False,
         "act_conv_form": "encoder",
+        "conv_form": "xla",
     },
     "cmc": {"plan_units": "normalised", "r_int_forget": 1.0},
 }
@@ -137,6 +139,8 @@ def _auto_means_saved(field: str, saved: Any, given: Any, given_cfg: Config) -> 
         return planner.resolve_unroll(given) == saved
     if field == "agent.conv_s2d":
         return networks.s2d_setting(given_cfg.agent) == saved
+    if field == "agent.conv_form":
+        return networks.conv_form_setting(given_cfg.agent) == saved
     if field == "agent.act_conv_form":  # a form, or 'encoder': each resolved here
         saved_agent = dataclasses.replace(given_cfg.agent, act_conv_form=saved)
         return networks.act_form_setting(given_cfg.agent) == networks.act_form_setting(saved_agent)
@@ -496,6 +500,7 @@ def run(
     info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
     if convs:  # the same: the space-to-depth forms are the same network to float rounding
         info["conv_s2d"] = networks.s2d_setting(cfg.agent, device.platform)
+        info["conv_form"] = networks.conv_form_setting(cfg.agent, device.platform)
         info["act_conv_form"] = networks.act_form_setting(cfg.agent, device.platform)
     dirs = []
     for name, vcfg in variants:

@@ -15,12 +15,15 @@ from collections.abc import Callable, Sequence
 import jax
 import jax.numpy as jnp
 
+from cmc_jax import networks
 from cmc_jax.train import Program, RunParams, TrainState
 
 EpisodeFn = Callable[[TrainState], tuple[TrainState, dict]]
 
 
-def resolve_seed_axis(seed_axis: str, obs: str = "pixels", learn_every: str = "step") -> str:
+def resolve_seed_axis(
+    seed_axis: str, obs: str = "pixels", learn_every: str = "step", conv_form: str = "xla"
+) -> str:
     """'auto' -> what measured fastest (BENCHMARKS.md). State observations have no convs, and
     vmap batches the runs' small dense layers into larger ones: 'vmap'. Pixels with updates every
     step: 'map', on a CPU and on an H100: vmap turns the per-seed convs into grouped convs, which
@@ -30,12 +33,24 @@ def resolve_seed_axis(seed_axis: str, obs: str = "pixels", learn_every: str = "s
     convs: 20 `authors` reach runs (20K-frame replays) took 1.61 s an episode under split
     against 2.22 under vmap, on one H200 in one process (2026-12-22; 2.43 vmap against 5.58 map
     on 2026-12-21), and map's stacked outputs copy the replays (20 of 100K frames did not fit).
-    Others pass unchanged."""
+    Pixels learning every step whose convs are Pallas's (`conv_form`, the learning phase's
+    resolved AgentConfig.conv_form): 'vmap', which batches the runs' convs without grouped
+    ones (5 `fast` reach seeds: 1.46-1.50 s an episode against 2.27-2.80 under map with XLA's
+    convs, on one H200, 2026-12-24). Others pass unchanged."""
     if seed_axis != "auto":
         return seed_axis
     if obs == "state":
         return "vmap"
-    return "split" if learn_every == "episode" and jax.default_backend() == "gpu" else "map"
+    if learn_every == "episode" and jax.default_backend() == "gpu":
+        return "split"
+    return "vmap" if conv_form == "pallas" else "map"
+
+
+def program_seed_axis(program: Program, seed_axis: str) -> str:
+    """resolve_seed_axis for `program`'s config: its observations, schedule and conv form."""
+    cfg = program.cfg
+    form = networks.conv_form_setting(cfg.agent) if cfg.env.obs == "pixels" else "xla"
+    return resolve_seed_axis(seed_axis, cfg.env.obs, cfg.agent.learn_every, form)
 
 
 def seed_keys(seed: int, num_seeds: int) -> jax.Array:
@@ -83,7 +98,7 @@ def over_seeds(program: Program, seed_axis: str) -> EpisodeFn:
     """run_episode over a leading runs axis: vmap (all at once), lax.map (one after another) or
     split (acting under vmap, learning under lax.map); see TrainConfig.seed_axis. 'auto' is
     resolved by `resolve_seed_axis`."""
-    seed_axis = resolve_seed_axis(seed_axis, program.cfg.env.obs, program.cfg.agent.learn_every)
+    seed_axis = program_seed_axis(program, seed_axis)
     if seed_axis == "map":
         return lambda state: jax.lax.map(program.run_episode, state)
     if seed_axis == "vmap":
@@ -128,7 +143,7 @@ def episode_fn(program: Program, num_devices: int = 1, seed_axis: str = "vmap") 
     over its runs and its own render callbacks (a jit over sharded inputs would gather every
     world's positions to one device for the host callback).
     """
-    axis = resolve_seed_axis(seed_axis, program.cfg.env.obs, program.cfg.agent.learn_every)
+    axis = program_seed_axis(program, seed_axis)
     return _episode_fn(program, num_devices, axis)
 
 

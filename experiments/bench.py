@@ -271,13 +271,22 @@ def _pixel_agent(preset: str, **agent_over):
 
 
 def bench_updates(
-    presets, peak, dtype_name, with_peer, dtypes=("float32",), batch_size=256, s2d=False
+    presets,
+    peak,
+    dtype_name,
+    with_peer,
+    dtypes=("float32",),
+    batch_size=256,
+    s2d=False,
+    model_rows=True,
 ) -> list[dict]:
     """The actor-critic update as training pays it (a scan of the preset's updates a step), per
     dtype in `dtypes`, plus (s2d, for a preset with strided convs) the last dtype again with
     agent.conv_s2d on: the same network (its losses are compared with float32's as bf16's
-    are); then the model update with s and s' encoded as one batch and apart, and (with_peer)
-    the PyTorch peer."""
+    are); then (model_rows, which needs float32 in `dtypes`: they are timed in it) the model
+    update with s and s' encoded as one batch and apart, and (with_peer) the PyTorch peer."""
+    if (model_rows or with_peer) and "float32" not in dtypes:
+        raise ValueError(f"the model update and the peer are timed in float32, not in {dtypes}")
     out = []
     for name in presets:
         ac_ms, losses = {}, {}
@@ -331,6 +340,8 @@ def bench_updates(
             out.append(record("updates", row))
             if key == ("float32", False):  # the model update and the peer are timed in float32
                 fp32 = cfg, agent, state
+        if not (model_rows or with_peer):
+            continue
         cfg, agent, state = fp32
 
         lm = latent_model.make_model(cfg.cmc, cfg.agent.latent_dim, 3)
@@ -548,17 +559,20 @@ def bench_goals(
     episodes: int = 3,
     warp: bool = True,
     batch_size: int = 256,
-    pallas: bool = True,
+    before: bool = True,
+    rows: tuple[str, ...] = tuple(GOALS),
 ) -> list[dict]:
     """Issue 21's goal rows (GOALS) in one process, each row with `goal`, `x_goal` (its time over
     the goal) and its floor: the acting step of `runs` authors reach and grasp pixel runs
     (updates off, vmap, the conv defaults, 20K-frame replays; with `warp`, Warp's frames, and
     grasp on Warp's physics with its phases scanned, then unrolled: env.warp_phases), the fast
     actor-critic update at the conv defaults inside its scan (bench_updates: bf16 with conv_s2d
-    on a GPU), and an episode of `seeds` fast reach pixel seeds (10-step episodes times 5) on
-    the axis `auto` picks, then (with `pallas`) under vmap with every stride-1 conv a Pallas
-    kernel (FORMS' 'all pallas + pack_output': the only form without grouped convs under vmap,
-    not yet timed in training)."""
+    on a GPU), and an episode of `seeds` fast reach pixel seeds (10-step episodes times 5) at
+    the defaults (seed_axis and conv_form 'auto': on a GPU, vmap with every conv in Pallas's
+    form), then (with `before`) as the defaults were before conv_form: XLA's convs under map.
+    `rows`: which of GOALS' keys to time (all by default)."""
+    if unknown := set(rows) - set(GOALS):
+        raise ValueError(f"no goal rows {sorted(unknown)}; GOALS has {list(GOALS)}")
     out = []
 
     def goal(key, r, value):
@@ -573,26 +587,26 @@ def bench_goals(
     physics = {"env.impl": "warp"} if warp else {}
     acting_rows = [("reach", {}), ("grasp", physics)]
     acting_rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
-    for task, extra in acting_rows:
+    for task, extra in [(t, x) for t, x in acting_rows if t in rows]:
         row = ("authors", task, {**acting, **extra}, 50, "pixels")
         for r in bench_train([row], (runs,), episodes, ("vmap",)):
             goal(task, r, 1e3 * r["s_per_episode"] / r["episode_length"])
     gpu = jax.devices()[0].platform == "gpu"
     dtype = "bfloat16" if gpu else "float32"
     peak = (LIMITS or {}).get("matmul_flops_per_s", {}).get(dtype)  # MFU against it
-    updates = bench_updates(("fast",), peak, dtype, False, (dtype,), batch_size, s2d=gpu)
-    ac = [r for r in updates if r["what"] == "actor-critic update" and r["conv_s2d"] == gpu][0]
-    goal("update", ac, ac["ms_per_update"])
-    fast = ("fast", "reach", {**AUTO_CONVS, **frames}, 10, "pixels")
-    for r in bench_train([fast], (seeds,), episodes, ("auto",), "auto"):
-        r["network_form"] = "the conv defaults"
-        goal("fast5", r, 5 * r["s_per_episode"])
-    if pallas:
-        train.clear_program_cache()
-        with _network_forms(*FORMS["all pallas + pack_output"]):
-            for r in bench_train([fast], (seeds,), episodes, ("vmap",)):
-                r["network_form"] = "all pallas + pack_output"
-                goal("fast5", r, 5 * r["s_per_episode"])
+    if "update" in rows:
+        ups = bench_updates(("fast",), peak, dtype, False, (dtype,), batch_size, gpu, False)
+        ac = [r for r in ups if r["what"] == "actor-critic update" and r["conv_s2d"] == gpu][0]
+        goal("update", ac, ac["ms_per_update"])
+    if "fast5" not in rows:
+        return out
+    fast5 = [("the conv defaults", {}, "auto")]
+    fast5 += [("XLA's convs under map (the defaults before conv_form)", XLA_FORM, "map")] * before
+    for label, extra, axis in fast5:
+        fast = ("fast", "reach", {**AUTO_CONVS, **frames, **extra}, 10, "pixels")
+        for r in bench_train([fast], (seeds,), episodes, (axis,), axis):
+            r["network_form"] = label
+            goal("fast5", r, 5 * r["s_per_episode"])
     return out
 
 
@@ -908,7 +922,7 @@ def bench_train(
             state, m = fn_c(state)
             jax.block_until_ready(m)
             times = []
-            axis = runs.resolve_seed_axis(axis, cfg.env.obs, cfg.agent.learn_every)
+            axis = runs.program_seed_axis(program, axis)
             for _ in range(episodes):
                 t0 = time.perf_counter()
                 state, m = fn_c(state)
@@ -1260,8 +1274,10 @@ def bench_phaseparts(
     return out
 
 
-PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1, "conv_s2d": False}
-AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto", "conv_s2d": "auto"}
+PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1, "conv_s2d": False, "conv_form": "xla"}
+AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto", "conv_s2d": "auto", "conv_form": "auto"}
+XLA_FORM = {"conv_form": "xla"}
+"""The learning convs as XLA's (AgentConfig.conv_form), as every run computed before the field."""
 TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
     ("authors", "reach", "state", 50, 2, {}),
     ("paper", "reach", "state", 50, 2, {}),

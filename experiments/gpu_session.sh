@@ -72,7 +72,8 @@
 #     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
 #     during a command that did this and then Warp's rows; with the install alone, none was
 #   experiments/gpu_session.sh goals OUT [SECONDS]   issue 21's four goal rows in one process
-#     (bench.bench_goals), each against its goal, after the three `warppart` commands -> goals.json
+#     (bench.bench_goals), each against its goal, after the three `warppart` commands -> goals.json;
+#     ROWS="update fast5" (names in bench.GOALS) times only those
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -619,16 +620,19 @@ for form, axis in () if sys.argv[3] else trains:
 }
 goals() {  # $1: seconds; issue 21's four goal rows in one process (bench.bench_goals): the
   # 20-run authors acting step, reach and grasp (Warp frames, grasp on Warp physics), the fast
-  # update inside its scan, 5 fast reach pixel seeds (auto's axis, then vmap with every conv in
-  # Pallas's form), each against its goal -> goals.json (after the three `warppart` commands)
+  # update inside its scan, 5 fast reach pixel seeds (the defaults: on a GPU vmap in Pallas's
+  # form, agent.conv_form; then XLA's convs under map, the defaults before), each against its
+  # goal -> goals.json (after the three `warppart` commands); ROWS="update fast5" times only
+  # those of bench.GOALS' rows (2026-12-24 evening, H200: the acting rows ~270 s, then the
+  # update and fast5 rows 164 s: all of them overrun 420 s, so ROWS="reach grasp" first)
   card; install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench
 bench.inline(sys.argv[1])
-for r in bench.bench_goals():
+for r in bench.bench_goals(rows=tuple(sys.argv[2].split()) or tuple(bench.GOALS)):
     print('goals', r['goal_row'], '|', round(r['value'], 3), r['goal_unit'], '| goal', r['goal'],
           '|', round(r['x_goal'], 2), 'x', '|', r.get('seed_axis'), r.get('network_form', ''),
           r.get('bound'), round(r.get('x_floor', float('nan')), 2), 'x its floor', flush=True)
-" "$out/goals.json" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
+" "$out/goals.json" "${ROWS:-}" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
 }
 warp_part() { mkdir -p runs/warp_parts && cp .warp_parts/"$1"/part_* runs/warp_parts/; }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)

@@ -234,17 +234,14 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
     calls = []
 
     def fake_train(programs, seeds_list, episodes, axes=("vmap",), one_axis="vmap"):
-        # The Pallas row must be built inside _network_forms: its make_networks is patched.
-        patched = bench.agents_common.make_networks is not original
-        calls.append((programs, seeds_list, axes, patched))
+        calls.append((programs, seeds_list, axes, one_axis))
         return [{"s_per_episode": 0.1 * len(calls), "episode_length": programs[0][3]}]
 
-    def fake_updates(presets, peak, dtype_name, with_peer, dtypes, batch_size, s2d):
-        calls.append(("updates", presets, dtypes, batch_size, s2d))
+    def fake_updates(presets, peak, dtype_name, with_peer, dtypes, batch_size, s2d, model_rows):
+        calls.append(("updates", presets, dtypes, batch_size, s2d, with_peer, model_rows))
         row = {"what": "actor-critic update", "conv_s2d": False, "ms_per_update": 9.0}
-        return [row, {**row, "conv_s2d": True, "ms_per_update": 2.44}, {"what": "model update"}]
+        return [row, {**row, "conv_s2d": True, "ms_per_update": 2.44}]
 
-    original = bench.agents_common.make_networks
     monkeypatch.setattr(bench, "bench_train", fake_train)
     monkeypatch.setattr(bench, "bench_updates", fake_updates)
     monkeypatch.setattr(bench.jax, "devices", lambda: [type("D", (), {"platform": "gpu"})()])
@@ -253,17 +250,16 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
     assert [(r["goal_row"], r["goal"]) for r in rows] == [
         (bench.GOALS[k][0], bench.GOALS[k][2]) for k in keys
     ]
-    reach, grasp, unrolled, upd, fast, pallas = calls
-    for (programs, seeds, axes, patched), task in ((reach, "reach"), (grasp, "grasp")):
+    reach, grasp, unrolled, upd, fast, before = calls
+    for (programs, seeds, axes, _), task in ((reach, "reach"), (grasp, "grasp")):
         ((preset, t, over, length, obs),) = programs
-        assert (preset, t, length, obs, seeds, axes, patched) == (
+        assert (preset, t, length, obs, seeds, axes) == (
             "authors",
             task,
             50,
             "pixels",
             (20,),
             ("vmap",),
-            False,
         )
         assert over["updates_per_step"] == 0 and over["env.renderer"] == "warp"
         assert over["compute_dtype"] == "auto" and over["replay_capacity"] == 20_000
@@ -271,16 +267,37 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
         assert "env.warp_phases" not in over
     # grasp again with its phases unrolled (the A/B), otherwise the same program
     assert {**grasp[0][0][2], "env.warp_phases": "unrolled"} == unrolled[0][0][2]
-    # On a GPU the update is bf16 with conv_s2d (the defaults), and that row is the goal's.
-    assert upd == ("updates", ("fast",), ("bfloat16",), 256, True)
+    # On a GPU the update is bf16 with conv_s2d (the defaults), and that row is the goal's; the
+    # model rows (timed in float32 only: a bf16-only call failed on the card) are not asked for.
+    assert upd == ("updates", ("fast",), ("bfloat16",), 256, True, False, False)
     assert rows[3]["value"] == 2.44 and rows[3]["x_goal"] == 2.44 / 1.22
-    # The acting rows are ms a step; the fast rows a 10-step episode times 5.
+    # The acting rows are ms a step; the fast rows a 10-step episode times 5: the defaults on
+    # auto's axis, then XLA's convs under map (the defaults before conv_form), else the same.
     assert rows[0]["value"] == 1e3 * 0.1 / 50 and rows[0]["x_goal"] == rows[0]["value"] / 1.5
-    assert fast[0][0][:2] == pallas[0][0][:2] == ("fast", "reach") and fast[0][0][3] == 10
-    assert (fast[2], fast[3], pallas[2], pallas[3]) == (("auto",), False, ("vmap",), True)
+    assert fast[0][0][:2] == before[0][0][:2] == ("fast", "reach") and fast[0][0][3] == 10
+    assert (fast[2], fast[3], before[2], before[3]) == (("auto",), "auto", ("map",), "map")
+    assert fast[0][0][2]["conv_form"] == "auto" and fast[0][0][2]["env.renderer"] == "warp"
+    assert {**fast[0][0][2], "conv_form": "xla"} == before[0][0][2]
     assert rows[4]["value"] == 5 * (0.1 * 5) and rows[5]["value"] == 5 * (0.1 * 6)
-    assert bench.agents_common.make_networks is original  # unpatched after
     assert bench.RESULT == {}  # the fakes record nothing; bench_goals adds no section of its own
+    # `rows` picks the goal rows to time; a name outside GOALS is refused before any is timed.
+    calls.clear()
+    assert [r["goal_row"] for r in bench.bench_goals(rows=("update",))] == [
+        bench.GOALS["update"][0]
+    ]
+    assert [c[0] for c in calls] == ["updates"]
+    with pytest.raises(ValueError, match="no goal rows"):
+        bench.bench_goals(rows=("reach", "grsap"))
+    assert len(calls) == 1
+
+
+def test_bench_updates_refuses_model_rows_without_float32_before_it_builds_anything():
+    """The model update and the peer are timed in float32: asked for with bf16 alone, bench_goals'
+    first update call on the card failed after 5 minutes of rows; now it fails at once."""
+    with pytest.raises(ValueError, match="timed in float32"):
+        bench.bench_updates(("fast",), None, "bfloat16", False, ("bfloat16",))
+    with pytest.raises(ValueError, match="timed in float32"):
+        bench.bench_updates(("fast",), None, "bfloat16", True, ("bfloat16",), model_rows=False)
 
 
 def test_convlayers_traces_every_form_of_each_kind_of_conv(monkeypatch):

@@ -224,13 +224,16 @@ def test_the_acting_encoders_form_resolves_per_backend_and_is_the_encoder_under_
     assert authors.agent.act_conv_form == "auto"
     assert networks.act_form_setting(authors.agent, "gpu") == "pallas"
     assert networks.act_form_setting(authors.agent, "cpu") == "xla"
-    assert networks.act_form_setting(fast.agent, "gpu") == "s2d"  # strided: conv_s2d's form
+    # strided: the learning phase's own form, Pallas's on a GPU (conv_form), else conv_s2d's
+    assert networks.act_form_setting(fast.agent, "gpu") == "pallas"
+    xla = config.replace(fast, agent={"conv_form": "xla"}).agent
+    assert networks.act_form_setting(xla, "gpu") == "s2d"
     assert networks.act_form_setting(fast.agent, "cpu") == "xla"
     assert networks.act_form_setting(authors.agent) == "xla"  # this test's backend
     given = config.replace(authors, agent={"act_conv_form": "im2col"}).agent
     assert {networks.act_form_setting(given, b) for b in ("gpu", "cpu")} == {"im2col"}
     own = config.replace(fast, agent={"act_conv_form": "encoder"}).agent
-    assert [networks.act_form_setting(own, b) for b in ("gpu", "cpu")] == ["s2d", "xla"]
+    assert [networks.act_form_setting(own, b) for b in ("gpu", "cpu")] == ["pallas", "xla"]
     own = config.replace(authors, agent={"act_conv_form": "encoder"}).agent
     assert networks.act_form_setting(own, "gpu") == "s2d"  # stride 1: s2d's convs are XLA's
     with pytest.raises(ConfigError, match="act_conv_form"):
@@ -431,6 +434,59 @@ def test_conv_settings_resolve_auto_per_backend_and_keep_explicit_values():
     for bad in (0, "two", 1.5, True):
         with pytest.raises(config.ConfigError, match="conv_pack must be"):
             config.replace(config.authors(), agent={"conv_pack": bad})
+
+
+def test_conv_form_resolves_per_backend_and_builds_an_agent_in_pallass_form_under_vmap():
+    """conv_form 'auto': Pallas's on a GPU for a strided encoder learning every step (`fast`),
+    else XLA's. In Pallas's form the agent's encoder and decoder are the same functions of the
+    same parameters as XLA's, and under vmap over runs (each run's own kernels) neither lowers
+    to a convolution: no grouped convs (the Pallas kernels run in their interpreter here)."""
+    fast, authors, paper = config.fast(), config.authors(), config.paper()
+    assert fast.agent.conv_form == "auto"
+    assert networks.conv_form_setting(fast.agent, "gpu") == "pallas"
+    assert networks.conv_form_setting(fast.agent, "cpu") == "xla"
+    assert networks.conv_form_setting(fast.agent) == "xla"  # this test's backend
+    once = config.replace(fast, agent={"learn_every": "episode"}).agent  # split: plain convs
+    assert networks.conv_form_setting(once, "gpu") == "xla"
+    for stride1 in (authors.agent, paper.agent):  # untimed in Pallas's form: XLA's
+        assert networks.conv_form_setting(stride1, "gpu") == "xla"
+    given = config.replace(authors, agent={"conv_form": "pallas"}).agent
+    assert {networks.conv_form_setting(given, b) for b in ("gpu", "cpu")} == {"pallas"}
+    with pytest.raises(ConfigError, match="conv_form"):
+        config.replace(fast, agent={"conv_form": "im2col"})
+
+    from cmc_jax.agents import make_agent
+
+    hw, runs = (16, 12), 2
+    small = {"conv_features": (4, 6), "conv_strides": (2, 2), "decoder_features": (5,)}
+    base = config.replace(fast, agent={**small, "latent_dim": 7, "conv_form": "xla"})
+    obs = jax.random.randint(KEY, (runs, 3, *hw, 3), 0, 256).astype(jnp.uint8)
+    agents = {
+        form: make_agent(
+            config.replace(base, agent={"conv_form": form}).agent, (*hw, 3), jnp.uint8, 3
+        )
+        for form in ("xla", "pallas")
+    }
+    nets = agents["pallas"].networks
+    assert nets.encoder.form == "pallas" and nets.act_encoder is None  # it acts in its own form
+    assert nets.decoder.form == "pallas" and nets.decoder.pack_output
+    assert agents["xla"].networks.encoder.form == "xla"
+    params = jax.vmap(agents["xla"].init)(jax.random.split(KEY, runs)).params
+    params = jax.tree.map(lambda q: q + 0.05, params)  # nonzero biases
+
+    def autoencode(agent):
+        def one(p, o):
+            return agent.encode(p, o), agent.decode(p, agent.encode(p, o))
+
+        return jax.jit(jax.vmap(one))
+
+    ref = autoencode(agents["xla"])(params, obs)
+    fn = autoencode(agents["pallas"])
+    assert "convolution" not in fn.lower(params, obs).as_text()
+    assert "convolution" in autoencode(agents["xla"]).lower(params, obs).as_text()
+    for a, b in zip(fn(params, obs), ref, strict=True):
+        assert float(jnp.abs(b[0] - b[1]).max()) > 0  # each run's own network
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(jnp.abs(b).max()))
 
 
 def test_conv_s2d_resolves_per_backend_and_builds_the_space_to_depth_forms():

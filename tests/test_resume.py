@@ -237,7 +237,7 @@ def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values()
     # which 'auto' means on this CPU; True is refused here
     saved = runner.config_from_dict(
         {
-            k: {f: v for f, v in d.items() if f not in ("conv_s2d", "act_conv_form")}
+            k: {f: v for f, v in d.items() if f not in ("conv_s2d", "act_conv_form", "conv_form")}
             for k, d in runner.config_to_dict(same).items()
         }
     )
@@ -251,6 +251,12 @@ def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values()
     runner.check_resume(C.replace(same, agent={"act_conv_form": "xla"}), given, "c")
     with pytest.raises(runner.RunError, match=r"act_conv_form is 'pallas' .* but 'auto' was"):
         runner.check_resume(C.replace(same, agent={"act_conv_form": "pallas"}), given, "c")
+    # conv_form: from before the field, 'xla' (what 'auto' means on this CPU); a run that
+    # learned in Pallas's form is refused ('auto' would resume it in XLA's here)
+    assert saved.agent.conv_form == "xla"
+    runner.check_resume(C.replace(same, agent={"conv_form": "xla"}), given, "c")
+    with pytest.raises(runner.RunError, match=r"agent\.conv_form is 'pallas' .* but 'auto' was"):
+        runner.check_resume(C.replace(same, agent={"conv_form": "pallas"}), given, "c")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -386,7 +392,7 @@ def test_resume_reproduces_the_uninterrupted_rows(tmp_path):
         info = json.load(f)
     assert info["convs"] == {"compute_dtype": "float32", "conv_pack": 1}
     assert info["plan_unroll"] is False and info["conv_s2d"] is False
-    assert info["act_conv_form"] == "xla"
+    assert info["act_conv_form"] == "xla" and info["conv_form"] == "xla"
 
 
 def test_resume_drops_rows_after_the_last_checkpoint(tmp_path):

@@ -163,6 +163,27 @@ def test_auto_seed_axis_splits_pixel_runs_that_learn_once_per_episode_on_a_gpu(m
     assert runs.resolve_seed_axis("auto", "pixels", "step") == "map"
     assert runs.resolve_seed_axis("auto", "state", "step") == "vmap"
     assert runs.resolve_seed_axis("map", "pixels", "episode") == "map"
+    # Pixel runs learning every step in Pallas's form share one vmap (no grouped convs) ...
+    assert runs.resolve_seed_axis("auto", "pixels", "step", "pallas") == "vmap"
+    assert runs.resolve_seed_axis("auto", "pixels", "episode", "pallas") == "split"
+    assert runs.resolve_seed_axis("map", "pixels", "step", "pallas") == "map"
+    # ... which is what a `fast` program resolves to on a GPU ('auto' conv_form: Pallas's),
+    # and, with XLA's convs, map as before. Building a Program compiles nothing.
+    fast = C.replace(C.fast(), env={"obs": "pixels"})
+    assert runs.program_seed_axis(train.make_program(fast), "auto") == "vmap"
+    xla = C.replace(fast, agent={"conv_form": "xla"})
+    assert runs.program_seed_axis(train.make_program(xla), "auto") == "map"
+    state = C.replace(C.fast(), env={"obs": "state"})  # no convs: its conv_form is no matter
+    assert runs.program_seed_axis(train.make_program(state), "auto") == "vmap"
+
+
+def test_a_program_in_pallass_form_runs_its_seeds_under_vmap_where_auto_is_asked():
+    """On any backend, a pixel program whose learning convs are Pallas's (conv_form) gets vmap
+    from 'auto': the same cached episode function as 'vmap' named (nothing compiled here)."""
+    cfg = C.replace(_cfg(obs="pixels"), agent={"conv_form": "pallas"})
+    program = train.make_program(cfg)
+    assert runs.program_seed_axis(program, "auto") == "vmap"
+    assert runs.episode_fn(program, 1, "auto") is runs.episode_fn(program, 1, "vmap")
 
 
 def test_runs_inside_a_sweep_equal_the_same_runs_alone():
