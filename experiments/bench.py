@@ -1313,16 +1313,22 @@ SETTING_RUNS = 20
 """A setting's runs: its 4 algos x 5 seeds (the paper's protocol)."""
 
 
-def bench_table(cells, runs_n: int = SETTING_RUNS, convs: str = "auto") -> list[dict]:
+def bench_table(
+    cells, runs_n: int = SETTING_RUNS, convs: str = "auto", conv_form: str = "auto"
+) -> list[dict]:
     """Each cell as one mixed program of `runs_n` runs (a setting's 4 algos x 5 seeds: both actor
     rules, CMC on and off, by select) on the axis `auto` picks: seconds an episode of
     T steps, and `protocol_hours`, what the preset's protocol (its episodes of its episode length)
     costs at that rate: one row per cell of the README's preset table. `convs`: 'auto' (the
     runner's defaults: bf16 and packed by 2 on a GPU) or 'plain' (fp32, unpacked). `runs_n`
     beyond a setting's 20 is several settings in one program (both rewards: a sweep over
-    env.reward and agent.algo); `hours_per_setting` is protocol_hours shared among them."""
+    env.reward and agent.algo); `hours_per_setting` is protocol_hours shared among them.
+    `conv_form`: the learning convs' AgentConfig.conv_form for every cell ('auto' as the runner
+    resolves it; with `auto` convs, 'xla' or 'pallas' for an A/B: the axis follows the form)."""
     out = []
     conv_over = {"auto": AUTO_CONVS, "plain": PLAIN_CONVS}[convs]
+    if conv_form != "auto":
+        conv_over = {**conv_over, "conv_form": conv_form}
     for preset, task, obs, T, n, over in cells:
         cfg = C.preset(preset)
         row = (preset, task, {**conv_over, **over}, T, obs)
@@ -1425,6 +1431,13 @@ def main(argv=None):
         default="auto",
         help="table: the runner's conv defaults (auto: bf16, packed by 2 on a GPU) or plain "
         "fp32 unpacked convs (the README table's plain column)",
+    )
+    p.add_argument(
+        "--conv-form",
+        choices=("auto", "xla", "pallas"),
+        default="auto",
+        help="table: every cell's agent.conv_form (auto: as the runner resolves it; xla or "
+        "pallas for an A/B of the learning convs' form, the seed axis following it)",
     )
     p.add_argument(
         "--forms",
@@ -1548,7 +1561,7 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             cells = table_cells(a.cells, warp_ok)
             if not cells:  # only Warp cells were asked
                 raise SystemExit(f"--cells {a.cells!r}: Warp cells need warp-lang on a GPU")
-            bench_table(cells, convs=a.convs)
+            bench_table(cells, convs=a.convs, conv_form=a.conv_form)
         elif section == "train":
             if gpu and a.quick:
                 # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the

@@ -332,9 +332,11 @@ table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's prese
   # commands brought it -> table.json
   card
   [ ! -d runs/warp_parts ] || install_warp
-  # CONVS=plain: fp32 unpacked convs (the README's fp32 figures); default: the GPU defaults
+  # CONVS=plain: fp32 unpacked convs (the README's fp32 figures); default: the GPU defaults;
+  # CONV_FORM=xla|pallas: every cell's agent.conv_form (an A/B of the learning convs' form:
+  # `table $OUT 540 "fast:*:pixels"` then the same with CONV_FORM=xla, the defaults before)
   timeout "$1" python -m experiments.bench --suite gpu --sections table --cells "$2" \
-    --convs "${CONVS:-auto}" \
+    --convs "${CONVS:-auto}" --conv-form "${CONV_FORM:-auto}" \
     --out "$out/table.json" 2>&1 | grep -E '^(table|limits|Traceback|[A-Za-z]*Error)' | tail -20
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and

@@ -137,6 +137,10 @@ def test_a_table_cell_times_a_mixed_program_of_20_runs_with_the_convs_asked(monk
     assert row["protocol_hours"] == 2.0 * 10_000 / 3600 and row["protocol_episodes"] == 10_000
     bench.bench_table(bench.table_cells("fast:reach:pixels"))
     assert calls[-1][0][0][2] == bench.AUTO_CONVS and calls[-1][0][0][3] == 10  # T = 10
+    # conv_form's A/B: the same cell with the learning convs' form named, the rest the defaults
+    bench.bench_table(bench.table_cells("fast:reach:pixels"), conv_form="xla")
+    assert calls[-1][0][0][2] == {**bench.AUTO_CONVS, "conv_form": "xla"}
+    assert calls[-1][2] == ("auto",)  # the axis follows the form, as the runner's would
 
 
 def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch):
