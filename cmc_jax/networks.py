@@ -373,7 +373,9 @@ class ConvDecoder(nn.Module):
     """> 1: the convs (all stride 1) run on the map packed by space_to_depth (PackedConv),
     unpacked after the last: the same network (AgentConfig.conv_pack)."""
     form: str = "xla"
-    """'repeat' only: how its convs are computed (CONV_FORMS; UpsampleConv): the same network."""
+    """How its convs are computed (CONV_FORMS; UpsampleConv, or PackedConv's stride-1 convs when
+    packed, where 'repeat' and 'transpose' are one network): the same network. Unpacked, the
+    'transpose' decoder keeps XLA's convs."""
     pack_output: bool = False
     """'repeat' only: where the last hidden conv upsamples by s to the image's size, keep its
     output packed by s (the low-resolution conv's own output) and run the output conv there
@@ -401,7 +403,7 @@ class ConvDecoder(nn.Module):
         for j, (f, s) in enumerate(zip(out_features, strides, strict=True)):
             name = f"Conv_{j}"  # as nn.Conv's own would be: the parameters of a plain conv
             if p > 1:  # every stride is 1 here: 'repeat' and 'transpose' are one network
-                x = PackedConv(f, self.kernel_size, p, self.dtype, name=name)(x)
+                x = PackedConv(f, self.kernel_size, p, self.dtype, self.form, name=name)(x)
             elif packed_by > 1:  # the output conv on the packed map (pack_output)
                 # in the decoder's form, but XLA's conv for im2col (as BENCHMARKS.md's rows ran)
                 form = "xla" if self.form == "im2col" else self.form

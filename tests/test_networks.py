@@ -213,6 +213,13 @@ def test_packed_autoencoder_is_the_same_network(preset, hw):
         assert "convolution" not in apply.lower(enc, obs).as_text()
         phi_f = apply(enc, obs)
         np.testing.assert_allclose(phi_f, phi, rtol=1e-5, atol=1e-5 * float(jnp.max(phi)))
+    if preset == "paper":  # conv_form 'pallas' on a packed (stride-1) autoencoder: the decoder too
+        given = config.replace(base, agent={"conv_pack": 2, "conv_form": "pallas"}).agent
+        nets_p = make_networks(given, (*hw, 3), 3)
+        assert nets_p.encoder.form == nets_p.decoder.form == "pallas"
+        decode = jax.jit(nets_p.decoder.apply)
+        assert "convolution" not in decode.lower(dec, phi).as_text()
+        np.testing.assert_allclose(decode(dec, phi), image, rtol=1e-5, atol=1e-5)
 
 
 def test_the_acting_encoders_form_resolves_per_backend_and_is_the_encoder_under_vmap():
