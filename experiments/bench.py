@@ -16,7 +16,8 @@ Sections (see BENCHMARKS.md for the latest table):
   loops     each part of an update alone against inside a lax.scan (XLA:CPU's gradient convs
             in loops, jax-ml/jax#12868)
   train     env steps/s of the whole episode program for 1 and 5 seeds (vmap, map), per preset
-  readings  seconds an episode of each reading (paper, authors), pixels and state, 1 to 40 runs
+  readings  seconds an episode of each reading (paper, authors) on state, 1 to 80 runs
+  readingspixels  the same for the authors' pixel runs (a GPU's), 1 to 20 runs, map and vmap
   table     the README's preset table: each preset x task x obs as one program of 20 runs (a
             setting's 4 algos x 5 seeds, the axis `auto` picks), and the hours of its protocol
             (--cells picks cells by PRESET:TASK:OBS[:IMPL] patterns)
@@ -1387,6 +1388,30 @@ def set_limits() -> tuple[float, str]:
     return peak, peak_name
 
 
+def readings_rows(gpu: bool, pixels: bool) -> list[tuple]:
+    """The `readings` section's bench_train calls, (rows, run counts, axes) each: what each
+    reading of the method costs an episode, and a sweep of N runs against one run (issues 18,
+    19). `readings`: both presets on state observations (1, 20 and, on a GPU, 80 runs, vmap; map
+    at 20 for the A/B). `readingspixels` (a GPU's; a stride-1 84x84 phase takes minutes on the
+    2-core CPU): the authors' per-episode learning on pixels, 1 and 5 runs with the preset's
+    replay, 20 runs with a 25K replay each (20 x 100K frames is 42 GB, beyond what an H100
+    holds beside the program; a replay's size does not change a step's cost), under map and
+    vmap. Two sections, since together they overran a 480 s command (2026-12-24). The paper's
+    pixel rows are in `train` (its episodes take minutes: T = 10 there)."""
+    if pixels:
+        if not gpu:
+            raise SystemExit("readingspixels: the authors' pixel phases need a GPU")
+        tasks = [("authors", "reach"), ("authors", "grasp")]
+        small = [(p, t, {"replay_capacity": 25_000}) for p, t in tasks]
+        return [(tasks, (1, 5), ("map", "vmap")), (small, (20,), ("map", "vmap"))]
+    state = [(p, "reach", {}, 50, "state") for p in ("authors", "paper")]
+    state += [("authors", "grasp", {}, 50, "state")]
+    return [
+        (state, (1, 20, 80) if gpu else (1, 20), ("vmap",)),
+        ([("authors", "reach", {}, 50, "state")], (20,), ("map",)),
+    ]
+
+
 SECTIONS = (
     "updates",
     "planner",
@@ -1396,6 +1421,7 @@ SECTIONS = (
     "breakdown",
     "pack",
     "readings",
+    "readingspixels",
     "table",
     "stepparts",
     "phaseparts",
@@ -1524,25 +1550,9 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             if gpu:  # the staged graph modes run on a GPU only
                 graphs += ({"warp_graph": "staged"}, {"warp_graph": "staged_ex"})
             bench_physics(("warp",), batches, 10, graphs)
-        elif section == "readings":
-            # What each reading of the method costs an episode, and a sweep of N runs against
-            # one run (issues 18, 19): the authors' per-episode learning on pixels (1, 5, 20
-            # runs), both presets on state observations (1, 20, 40 runs, vmap). The paper's
-            # pixel rows are in `train` (its episodes take minutes: T = 10 there).
-            # State first (the issue's 1/20/80 rows, vmap, and map at 20 for the A/B), then
-            # pixels: 1 and 5 runs with the preset's replay, 20 runs with a 25K replay each
-            # (20 x 100K frames is 42 GB, beyond what an H100 holds beside the program; the
-            # replay's size does not change a step's cost: one slice write, one 256 gather).
-            n_state = (1, 20, 80) if gpu else (1, 20)
-            state = [(p, t, {}, 50, "state") for p in ("authors", "paper") for t in ("reach",)]
-            state += [("authors", "grasp", {}, 50, "state")]
-            bench_train(state, n_state, 2, ("vmap",))
-            bench_train([("authors", "reach", {}, 50, "state")], (20,), 2, ("map",))
-            if gpu:  # a stride-1 84x84 phase takes minutes on the 2-core CPU: state rows there
-                pixels = [("authors", "reach"), ("authors", "grasp")]
-                bench_train(pixels, (1, 5), 2, ("map", "vmap"))
-                small = [(p, t, {"replay_capacity": 25_000}) for p, t in pixels]
-                bench_train(small, (20,), 2, ("map", "vmap"))
+        elif section in ("readings", "readingspixels"):
+            for rows, sizes, axes in readings_rows(gpu, section == "readingspixels"):
+                bench_train(rows, sizes, 2, axes)
         elif section == "stepparts":  # issue 21's per-step path of one setting's 20 runs
             if gpu:
                 bench_stepparts("authors", "reach", 20, 50, (1, 2, 4, 8))

@@ -32,7 +32,8 @@
 #     does in the next commands on the same warm machine: progress a minute at a time, and
 #     sens.tgz (metrics and reports, no checkpoints) rewritten into OUT each minute
 #   experiments/gpu_session.sh readings OUT [SECONDS]   bench's `readings` rows: what an episode
-#     of each preset costs, pixels and state, 1 to 40 runs in one program
+#     of each preset costs on state, 1 to 80 runs in one program; `readingspix OUT [SECONDS]`
+#     the authors' pixel rows (1 to 20 runs, map and vmap): together they overran 480 s
 #   experiments/gpu_session.sh pixstart OUT SECONDS [RUN FLAGS ...]   one long pixel run that
 #     outlives the command: times one run of the same program first (bench_pix1.json), then
 #     starts the run in a process session of its own (setsid), which the machine keeps running
@@ -685,6 +686,7 @@ repro) repro "${3:-420}" "${@:4}" ;;
 all) bench "$3" updates,train,planner; repro "$4" ;;
 sens) sens "$3" "${@:4}" ;;
 readings) bench "${3:-300}" readings norender ;;
+readingspix) bench "${3:-420}" readingspixels norender ;;
 pixstart) pixstart "$3" "${@:4}"; pixwatch $((${WATCH:-560} - SECONDS)) ;;
 pixwatch) pixwatch "${3:-560}" ;;
 sensstart) sensstart "$3" "${@:4}"; senswatch $((${WATCH:-560} - SECONDS)) ;;

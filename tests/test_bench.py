@@ -335,3 +335,33 @@ def test_an_unknown_section_is_refused_before_measuring_and_every_section_has_it
     assert not out.exists() and bench.RESULT == {}  # the train section did not run first
     branches = re.findall(r'section == "(\w+)"', inspect.getsource(bench._run_sections))
     assert sorted(branches) == sorted(bench.SECTIONS)
+
+
+def test_readings_split_in_two_sections_that_between_them_time_every_row_once():
+    """`readings` (state) and `readingspixels` (the authors' pixel runs, a GPU's): the rows the
+    one section timed before its split (it overran a 480 s command), none twice, none lost."""
+
+    def timed(calls):  # (preset, task, obs, runs, axis) of every row the calls time
+        return [
+            (r[0], r[1], r[4] if len(r) > 4 else "pixels", n, axis)
+            for rows, sizes, axes in calls
+            for r in rows
+            for n in sizes
+            for axis in axes
+        ]
+
+    state, pixels = timed(bench.readings_rows(True, False)), timed(bench.readings_rows(True, True))
+    assert {r[2] for r in state} == {"state"} and {r[2] for r in pixels} == {"pixels"}
+    assert len(state) == len(set(state)) == 3 * 3 + 1  # 3 rows x 1/20/80 runs, map at 20
+    assert sorted(pixels) == sorted(
+        ("authors", task, "pixels", n, axis)
+        for task in ("reach", "grasp")
+        for n in (1, 5, 20)
+        for axis in ("map", "vmap")
+    )
+    ((small, sizes, _),) = bench.readings_rows(True, True)[1:]
+    assert sizes == (20,) and all(r[2] == {"replay_capacity": 25_000} for r in small)
+    assert bench.readings_rows(False, False)[0][1] == (1, 20)  # no 80-run rows on the CPU
+    with pytest.raises(SystemExit, match="need a GPU"):
+        bench.readings_rows(False, True)
+    assert {"readings", "readingspixels"} <= set(bench.SECTIONS)
