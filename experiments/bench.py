@@ -1550,8 +1550,11 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             if gpu:  # the staged graph modes run on a GPU only
                 graphs += ({"warp_graph": "staged"}, {"warp_graph": "staged_ex"})
             bench_physics(("warp",), batches, 10, graphs)
-        elif section in ("readings", "readingspixels"):
-            for rows, sizes, axes in readings_rows(gpu, section == "readingspixels"):
+        elif section == "readings":
+            for rows, sizes, axes in readings_rows(gpu, pixels=False):
+                bench_train(rows, sizes, 2, axes)
+        elif section == "readingspixels":
+            for rows, sizes, axes in readings_rows(gpu, pixels=True):
                 bench_train(rows, sizes, 2, axes)
         elif section == "stepparts":  # issue 21's per-step path of one setting's 20 runs
             if gpu:
