@@ -112,8 +112,9 @@ class EnvConfig:
     warp_phases: Literal["scan", "unrolled"] = "scan"
     """impl='warp' only: grasp's three phases a step in a lax.scan, or unrolled, where the act
     phase drops the select that makes XLA copy every Data field around MJX's Warp call (a third
-    fewer copies a step in XLA:CPU's HLO; bit-identical rows; not yet timed on a card, hence
-    opt-in: envs/grasp.py's WARP_PHASES)."""
+    fewer copies a step in XLA:CPU's HLO; bit-identical rows; opt-in: on an H200 it gained
+    nothing, 8.61 / 11.20 / 12.19 ms a step at 1 / 20 / 80 worlds against 9.91 / 10.99 / 11.37
+    scanned, 2026-12-24; envs/grasp.py's WARP_PHASES)."""
 
     def __post_init__(self) -> None:
         # Playground names are checked against its registry when the env is built: importing it

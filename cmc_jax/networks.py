@@ -251,7 +251,7 @@ def s2d_setting(cfg: AgentConfig, backend: str | None = None) -> bool:
 def conv_form_setting(cfg: AgentConfig, backend: str | None = None) -> str:
     """AgentConfig.conv_form on `backend` (default: JAX's), 'auto' resolved: 'pallas' on a GPU
     for a strided encoder that learns every step (the `fast` preset, where 5 seeds under vmap in
-    Pallas's form measured 1.55x faster than under map with XLA's convs), else 'xla'."""
+    Pallas's form measured 1.55-1.88x faster than under map with XLA's convs), else 'xla'."""
     if cfg.conv_form != "auto":
         return cfg.conv_form
     gpu = (backend or jax.default_backend()) == "gpu"

@@ -48,8 +48,8 @@ def resolve_seed_axis(
 
 def program_seed_axis(program: Program, seed_axis: str) -> str:
     """resolve_seed_axis for `program`'s config: its observations, schedule and conv form."""
-    cfg = program.cfg
-    form = networks.conv_form_setting(cfg.agent) if cfg.env.obs == "pixels" else "xla"
+    cfg = program.cfg  # (state runs resolve before the form is read: it is no matter there)
+    form = networks.conv_form_setting(cfg.agent)
     return resolve_seed_axis(seed_axis, cfg.env.obs, cfg.agent.learn_every, form)
 
 

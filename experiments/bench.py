@@ -368,7 +368,7 @@ def bench_updates(
 
             return jax.lax.scan(body, ms, jnp.arange(nm))
 
-        for together in (True, False):
+        for together in (True, False) if model_rows else ():  # the peer may come alone
             fn, args = functools.partial(model_steps, together=together), (ms, state, batch)
             c, t, compiled = timed(fn, *args)
             row = {

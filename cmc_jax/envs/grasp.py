@@ -144,7 +144,7 @@ WARP_PHASES = ("scan", "unrolled")
 """How a Warp step runs its three phases: in a lax.scan (one FFI call site), or unrolled, where
 the act phase, which always runs, drops the select that makes XLA copy Data's fields before
 the call writes them in place (bit-identical rows; a third fewer copies a step in XLA:CPU's
-HLO; not yet timed on a card, so opt-in)."""
+HLO; opt-in: no faster on an H200, BENCHMARKS.md)."""
 _STEP, _LAST_DIR = 0, 1  # userdata slots
 
 
