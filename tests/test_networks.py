@@ -419,8 +419,11 @@ def test_updates_with_packed_convs_follow_the_plain_ones():
     assert rec_ref[-1] < rec_ref[0]  # it learns
     np.testing.assert_allclose(rec_new, rec_ref, rtol=1e-5)
     np.testing.assert_allclose(q_new, q_ref, rtol=1e-4, atol=1e-7)
+    # Adam divides each gradient by its own scale, so an element whose gradient is near zero moves
+    # by up to the learning rate's order on rounding alone: 4 of 65,536 elements of one kernel
+    # differed by 3.4e-6 in a serial run (2026-12-24). 1e-5 is 1% of one step at lr 1e-3.
     for a, b in zip(jax.tree.leaves(s_new.params), jax.tree.leaves(s_ref.params), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6)
+        np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5)
 
 
 def test_conv_settings_resolve_auto_per_backend_and_keep_explicit_values():
