@@ -248,15 +248,19 @@ def s2d_setting(cfg: AgentConfig, backend: str | None = None) -> bool:
     return bool(cfg.conv_s2d)
 
 
-def conv_form_setting(cfg: AgentConfig, backend: str | None = None) -> str:
+def conv_form_setting(cfg: AgentConfig, backend: str | None = None, runs: int | None = None) -> str:
     """AgentConfig.conv_form on `backend` (default: JAX's), 'auto' resolved: 'pallas' on a GPU
     for a strided encoder that learns every step (the `fast` preset, where 5 seeds under vmap in
-    Pallas's form measured 1.55-1.88x faster than under map with XLA's convs), else 'xla'."""
+    Pallas's form measured 1.32-1.88x faster than under map with XLA's convs), else 'xla'.
+    `runs`, where the caller knows how many runs share the program (the runner does): one run
+    alone has nothing for vmap to batch, and learned 1.06x faster in XLA's form (H200), so
+    'auto' gives it 'xla'; None (a network built without its program) counts as several."""
     if cfg.conv_form != "auto":
         return cfg.conv_form
     gpu = (backend or jax.default_backend()) == "gpu"
     strided = max(cfg.conv_strides, default=1) > 1
-    return "pallas" if gpu and strided and cfg.learn_every == "step" else "xla"
+    several = runs is None or runs > 1
+    return "pallas" if gpu and strided and cfg.learn_every == "step" and several else "xla"
 
 
 def encoder_form(cfg: AgentConfig, backend: str | None = None) -> str:

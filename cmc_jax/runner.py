@@ -491,6 +491,12 @@ def run(
         with open(sweep_path, "w") as f:
             json.dump({"sweep": sweep, "variants": [n for n, _ in variants]}, f, indent=2)
     device = jax.devices()[0]
+    # A sweep whose choices take one value each compiles that value's program: the base cfg may
+    # hold another (a `--sweep agent.algo=ddpg` on a cacla+cmc base must run DDPG).
+    mixed = is_mixed(sweep)
+    tc = cfg.train
+    seeds, num_runs = tc.seeds, tc.seeds * len(variants)
+    program_cfg = program_config(cfg if mixed else variants[0][1], num_runs, device.platform)
     info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
     convs = _convs(cfg, device.platform)  # 'auto' resolved here: what this run computes with
     if convs:
@@ -500,8 +506,8 @@ def run(
     info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
     if convs:  # the same: the space-to-depth forms are the same network to float rounding
         info["conv_s2d"] = networks.s2d_setting(cfg.agent, device.platform)
-        info["conv_form"] = networks.conv_form_setting(cfg.agent, device.platform)
-        info["act_conv_form"] = networks.act_form_setting(cfg.agent, device.platform)
+        info["conv_form"] = networks.conv_form_setting(program_cfg.agent, device.platform)
+        info["act_conv_form"] = networks.act_form_setting(program_cfg.agent, device.platform)
     dirs = []
     for name, vcfg in variants:
         vdir = os.path.join(out, name) if name else out
@@ -513,12 +519,7 @@ def run(
             json.dump({**info, "sweep": sweep_path if name else None}, f)
         dirs.append(vdir)
 
-    # A sweep whose choices take one value each compiles that value's program: the base cfg may
-    # hold another (a `--sweep agent.algo=ddpg` on a cacla+cmc base must run DDPG).
-    mixed = is_mixed(sweep)
-    tc = cfg.train
-    seeds, num_runs = tc.seeds, tc.seeds * len(variants)
-    program = train.make_program(cfg if mixed else variants[0][1], mixed=mixed, worlds=num_runs)
+    program = train.make_program(program_cfg, mixed=mixed, worlds=num_runs)
     on_device = cfg.env.renderer == "warp" and cfg.env.obs == "pixels"
     n_dev = num_devices(num_runs, devices, one_only="renderer 'warp'" if on_device else None)
     episode_fn = runs.episode_fn(program, n_dev, tc.seed_axis)
@@ -656,6 +657,17 @@ def _check_resume_convs(out: str, cfg: Config) -> None:
             f"{saved['conv_pack']} ({path}), but 'auto' resolves to {now[0]}, {now[1]} on this "
             "device; resume it on the kind of device it began on"
         )
+
+
+def program_config(cfg: Config, runs: int, platform: str) -> Config:
+    """The config whose program `runs` runs share on `platform`: cfg, but for an 'auto'
+    agent.conv_form that resolves otherwise for this many runs (networks.conv_form_setting: one
+    run alone learns in XLA's form), which is named. config.json keeps 'auto', and a resume has
+    the same runs, so it builds the same program."""
+    form = networks.conv_form_setting(cfg.agent, platform, runs)
+    if form == networks.conv_form_setting(cfg.agent, platform):
+        return cfg  # the same program, and the same entry of make_program's cache
+    return replace_config(cfg, agent={"conv_form": form})
 
 
 def _convs(cfg: Config, platform: str) -> tuple[str, int] | None:

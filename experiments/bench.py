@@ -64,7 +64,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cmc_jax import agents, envs, networks, pallas_conv, replay, runs, tasks, train
+from cmc_jax import agents, envs, networks, pallas_conv, replay, runner, runs, tasks, train
 from cmc_jax import config as C
 from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
@@ -913,6 +913,8 @@ def bench_train(
         over = {**PLAIN_CONVS, "warmup_steps": 1, **(rest[0] if rest else {})}
         for seeds, axis in [(n, a) for n in seeds_list for a in (axes if n > 1 else (one_axis,))]:
             cfg = train_row_config(name, task, over, *rest[1:], seeds=seeds)
+            # the form the runner's program of this many runs learns in (one run: XLA's)
+            cfg = runner.program_config(cfg, seeds, jax.default_backend())
             program = train.make_program(cfg, mixed=mixed, worlds=seeds)
             fn = runs.episode_fn(program, 1, axis)
             state = runs.init_seeds(program, 0, seeds)
@@ -944,6 +946,9 @@ def bench_train(
                 "conv_pack": pack,
                 "conv_s2d": cfg.env.obs == "pixels" and networks.s2d_setting(cfg.agent),
                 "act_conv_form": networks.act_form_setting(cfg.agent)
+                if cfg.env.obs == "pixels"
+                else None,
+                "learn_conv_form": networks.conv_form_setting(cfg.agent)
                 if cfg.env.obs == "pixels"
                 else None,
                 "seeds": seeds,

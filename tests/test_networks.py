@@ -456,6 +456,11 @@ def test_conv_form_resolves_per_backend_and_builds_an_agent_in_pallass_form_unde
     assert networks.conv_form_setting(fast.agent, "gpu") == "pallas"
     assert networks.conv_form_setting(fast.agent, "cpu") == "xla"
     assert networks.conv_form_setting(fast.agent) == "xla"  # this test's backend
+    # One run alone has nothing for vmap to batch: XLA's form (1.06x faster on an H200).
+    assert networks.conv_form_setting(fast.agent, "gpu", runs=1) == "xla"
+    assert networks.conv_form_setting(fast.agent, "gpu", runs=2) == "pallas"
+    pallas = config.replace(fast, agent={"conv_form": "pallas"}).agent  # named: kept
+    assert networks.conv_form_setting(pallas, "gpu", runs=1) == "pallas"
     once = config.replace(fast, agent={"learn_every": "episode"}).agent  # split: plain convs
     assert networks.conv_form_setting(once, "gpu") == "xla"
     for stride1 in (authors.agent, paper.agent):  # untimed in Pallas's form: XLA's

@@ -16,7 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cmc_jax import agents, runner, train
+from cmc_jax import agents, networks, runner, runs, train
 from cmc_jax import config as C
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -138,6 +138,28 @@ def test_config_json_from_before_the_new_fields_reads_as_what_it_ran():
     packed = C.replace(C.authors(), agent={"conv_pack": 2})
     assert runner.config_from_dict(runner.config_to_dict(packed)).agent.conv_pack == 2
     assert runner.config_from_dict(runner.config_to_dict(C.authors())).agent.conv_pack == "auto"
+
+
+def test_the_program_of_one_fast_pixel_run_on_a_gpu_learns_in_xlas_form():
+    """program_config: conv_form 'auto' is Pallas's on a GPU for `fast`, whose runs then share a
+    vmap; one run alone has nothing to batch and gets XLA's form, named in the program's config
+    (and so run_info.json's conv_form); several runs, a CPU, or a named form keep cfg as given,
+    the same object, so that make_program's cache and the compiled episode are shared."""
+    fast = C.replace(C.fast(), env={"obs": "pixels"})
+    one = runner.program_config(fast, 1, "gpu")
+    assert one.agent.conv_form == "xla"
+    assert C.replace(one, agent={"conv_form": "auto"}) == fast  # nothing else changes
+    axis = {  # what seed_axis 'auto' makes of each program's form on a GPU
+        n: runs.resolve_seed_axis(
+            "auto", "pixels", "step", networks.conv_form_setting(c.agent, "gpu")
+        )
+        for n, c in ((1, one), (5, fast))
+    }
+    assert axis == {1: "map", 5: "vmap"}
+    assert runner.program_config(fast, 5, "gpu") is fast
+    assert runner.program_config(fast, 1, "cpu") is fast
+    named = C.replace(fast, agent={"conv_form": "pallas"})
+    assert runner.program_config(named, 1, "gpu") is named
 
 
 def test_a_resume_refuses_convs_that_auto_resolves_otherwise_here(tmp_path):
