@@ -496,7 +496,12 @@ def run(
     mixed = is_mixed(sweep)
     tc = cfg.train
     seeds, num_runs = tc.seeds, tc.seeds * len(variants)
-    program_cfg = program_config(cfg if mixed else variants[0][1], num_runs, device.platform)
+    on_device = cfg.env.renderer == "warp" and cfg.env.obs == "pixels"
+    n_dev = num_devices(num_runs, devices, one_only="renderer 'warp'" if on_device else None)
+    # each device's program steps its share of the runs (one run a device: XLA's conv form)
+    program_cfg = program_config(
+        cfg if mixed else variants[0][1], num_runs // n_dev, device.platform
+    )
     info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
     convs = _convs(cfg, device.platform)  # 'auto' resolved here: what this run computes with
     if convs:
@@ -520,8 +525,6 @@ def run(
         dirs.append(vdir)
 
     program = train.make_program(program_cfg, mixed=mixed, worlds=num_runs)
-    on_device = cfg.env.renderer == "warp" and cfg.env.obs == "pixels"
-    n_dev = num_devices(num_runs, devices, one_only="renderer 'warp'" if on_device else None)
     episode_fn = runs.episode_fn(program, n_dev, tc.seed_axis)
     hp = None
     if sweep:
@@ -660,10 +663,11 @@ def _check_resume_convs(out: str, cfg: Config) -> None:
 
 
 def program_config(cfg: Config, runs: int, platform: str) -> Config:
-    """The config whose program `runs` runs share on `platform`: cfg, but for an 'auto'
-    agent.conv_form that resolves otherwise for this many runs (networks.conv_form_setting: one
-    run alone learns in XLA's form), which is named. config.json keeps 'auto', and a resume has
-    the same runs, so it builds the same program."""
+    """The config whose program `runs` runs share on one device of `platform` (a split over
+    devices gives each its share): cfg, but for an 'auto' agent.conv_form that resolves otherwise
+    for this many runs (networks.conv_form_setting: one run alone learns in XLA's form), which is
+    named. config.json keeps 'auto', and a resume has the same runs, so it builds the same
+    program (on as many devices: on another count its form may differ, at float rounding)."""
     form = networks.conv_form_setting(cfg.agent, platform, runs)
     if form == networks.conv_form_setting(cfg.agent, platform):
         return cfg  # the same program, and the same entry of make_program's cache

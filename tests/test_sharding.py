@@ -24,7 +24,12 @@ SCRIPT = textwrap.dedent(
     from cmc_jax import runner
     assert jax.local_device_count() == 2, jax.devices()
     cfg = runner.config_from_dict(json.loads(sys.argv[2]))
+    # Each device's program steps its share of the runs: one here, which on a GPU learns in
+    # XLA's conv form (program_config), as one run alone does.
+    seen, real = [], runner.program_config
+    runner.program_config = lambda c, runs, platform: seen.append(runs) or real(c, runs, platform)
     runner.run(cfg, sys.argv[1], progress=False, plot=False, devices=2)
+    assert seen == [1], seen
     # Warp's frames are drawn on one device: 1 on a two-device machine, and --devices 2 refused.
     assert runner.num_devices(4, None, one_only="renderer 'warp'") == 1
     try:
