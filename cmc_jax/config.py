@@ -288,9 +288,10 @@ class AgentConfig:
     parameters, the same values and gradients to float rounding (tests/test_networks.py). Under vmap
     over runs XLA computes each run's convs as grouped convs, which cuDNN runs slowly; Pallas's
     kernels batch the runs without them. 'auto' (default): 'pallas' on a GPU for a strided encoder
-    that learns every step (the `fast` preset) where several runs share the program, whose pixel
-    runs then share one vmap (TrainConfig.seed_axis 'auto'), else 'xla' (networks.conv_form_setting;
-    the runner names the form a run's program resolves to in run_info.json). Measured on an H200
+    that learns every step (the `fast` preset) where several runs share a device's program, whose
+    pixel runs then share one vmap (TrainConfig.seed_axis 'auto'), else 'xla'
+    (networks.conv_form_setting; the runner names the form a run's program resolves to in
+    run_info.json). Measured on an H200
     (2026-12-24, Warp's frames, bf16): an episode of 5 fast reach pixel seeds took 2.27-2.80 s under
     map with XLA's convs (the defaults before), 2.25 under map in Pallas's form, 5.91 under vmap
     with XLA's and 1.46-1.50 under vmap in Pallas's (1.55-1.88x, three processes); one seed alone
@@ -311,6 +312,17 @@ class AgentConfig:
     afternoon) 1.60 -> 1.39 ms against the learning encoder's form. The paper preset's acting
     compiled and ran in Pallas's form there, untimed against the other forms; strided encoders keep
     their own. The CPU acts with XLA's convs."""
+    phase_inputs: Literal["auto", "batched", "in_steps"] = "auto"
+    """Where a learning phase whose steps each sample their own minibatch (reuse_minibatch False)
+    computes what its steps read at the phase's fixed parameters: the critic's targets y (with
+    target_update 'per_phase' the targets move only after the phase) and the model's latents
+    phi_s, phi_s' (the encoder is fixed once the actor-critic steps are done). 'in_steps': inside
+    each step, one minibatch at a time (as every run before this field computed). 'batched': for
+    all the phase's steps at once before them, up to PHASE_CHUNK_IMAGES images a batch (lax.map's
+    batch_size): the same values to float rounding, in a few large encoder passes instead of one
+    or two small ones a step. 'auto' (default): 'batched' on a GPU, else 'in_steps'
+    (train.phase_inputs_setting). State runs and the authors' one-minibatch phases (which compute
+    them once already) are the same either way."""
 
     def __post_init__(self) -> None:
         _check_choices(self)

@@ -509,6 +509,7 @@ def run(
     # what 'auto' resolved to (no resume check: the plan differs from the loops' only at float
     # rounding, as a CPU's arithmetic differs from a GPU's; the convs' 'auto' changes the network)
     info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
+    info["phase_inputs"] = train.phase_inputs_setting(program_cfg.agent, device.platform)
     if convs:  # the same: the space-to-depth forms are the same network to float rounding
         info["conv_s2d"] = networks.s2d_setting(cfg.agent, device.platform)
         info["conv_form"] = networks.conv_form_setting(program_cfg.agent, device.platform)

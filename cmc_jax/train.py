@@ -44,7 +44,7 @@ from flax import struct
 
 from cmc_jax import agents, envs, replay
 from cmc_jax.cmc import curiosity, model, planner
-from cmc_jax.config import ACTORS, ALGOS, REWARDS, Config, plan_action_scale
+from cmc_jax.config import ACTORS, ALGOS, REWARDS, AgentConfig, Config, plan_action_scale
 
 PIXELS = "pixels/view_0"
 
@@ -399,13 +399,28 @@ class Program:
         # theta^mu alone) and the model's steps. Each is computed once here instead of one or two
         # encoder passes a step (XLA:GPU does not hoist them out of the scans; an authors reach
         # pixel phase of 20 runs on an H100: 608 -> 308 ms, BENCHMARKS.md).
+        # On a minibatch a step of its own (phase_inputs 'batched'), what the steps read at the
+        # phase's fixed params is computed for all of them at once, in a few large batches: y at
+        # the targets (they move after the phase), later the model's latents.
         y = inputs = None
+        batched = not a.reuse_minibatch and phase_inputs_setting(a) == "batched"
+
+        def at_once(fn, slots):
+            per = max(1, PHASE_CHUNK_IMAGES // a.batch_size)  # steps a batch of images
+            return jax.lax.map(lambda sl: fn(batch(sl)), slots, batch_size=per)
+
+        ys = None  # y of each actor-critic step, or None: computed inside the step
         if a.reuse_minibatch and a.target_update == "per_phase":
             y = self.agent.critic_target(state.agent, one)
+        elif batched and a.target_update == "per_phase" and a.updates_per_step > 0:
+            ys = at_once(functools.partial(self.agent.critic_target, state.agent), steps["ac"][1])
         ac_update = self.agent.update if joint else self.agent.update_critic
-        agent_state, ac_metrics = jax.lax.scan(
-            lambda s, x: ac_update(s, batch(x[1]), _update_key(x[0]), y), state.agent, steps["ac"]
-        )
+
+        def ac_step(s, x):
+            (k, slots), y_k = x
+            return ac_update(s, batch(slots), _update_key(k), y if y_k is None else y_k)
+
+        agent_state, ac_metrics = jax.lax.scan(ac_step, state.agent, (steps["ac"], ys))
         losses = _means(ac_metrics, self.agent_metric_names)
         if not joint:
             if a.reuse_minibatch:
@@ -431,16 +446,22 @@ class Program:
                 phi = encode(b.obs) if phi is None else phi
                 return jax.lax.stop_gradient(phi), jax.lax.stop_gradient(encode(b.next_obs))
 
-            fixed = None
+            fixed = pre = None
             if a.reuse_minibatch:  # with the actor steps' phi_s where they have it (same encoder)
                 fixed = latents(one, None if inputs is None else inputs.phi)
+            elif batched:  # every model step's, at the encoder the actor-critic steps left
+                pre = at_once(latents, steps["model"][1])
 
             def model_step(model_state, x):
-                b = batch(x[1])
-                phi, phi_next = fixed if fixed is not None else latents(b)
+                (_, slots), pre_k = x
+                b = batch(slots)
+                if fixed is None:
+                    phi, phi_next = latents(b) if pre_k is None else pre_k
+                else:
+                    phi, phi_next = fixed
                 return update_model(model_state, phi, scale * b.action, phi_next, b.reward_ext)
 
-            model_state, model_losses = jax.lax.scan(model_step, state.model, steps["model"])
+            model_state, model_losses = jax.lax.scan(model_step, state.model, (steps["model"], pre))
             losses["model_loss"] = jnp.mean(model_losses)
             if self.mixed:  # a run with CMC off keeps its model untouched
                 model_state = _select(state.hp.cmc, model_state, state.model)
@@ -583,6 +604,21 @@ class Program:
             step, (state, env_state, jnp.ones((), bool)), (ts, keys)
         )
         return state, steps, k_phase
+
+
+PHASE_CHUNK_IMAGES = 512
+"""AgentConfig.phase_inputs 'batched': the most minibatch rows one batch of a phase's inputs
+encodes (4 of the fast preset's 128 a batch, 2 of the paper's), so that the paper's 25 steps a
+phase never encode their 6,400 next frames in one pass."""
+
+
+def phase_inputs_setting(cfg: AgentConfig, backend: str | None = None) -> str:
+    """AgentConfig.phase_inputs on `backend` (default: JAX's), 'auto' resolved: 'batched' on a GPU,
+    where a few large encoder passes fill the card better than many small ones; 'in_steps' on a
+    CPU, where one encoder batch of 256 ran 3x slower than two of 128 (BENCHMARKS.md)."""
+    if cfg.phase_inputs != "auto":
+        return cfg.phase_inputs
+    return "batched" if (backend or jax.default_backend()) == "gpu" else "in_steps"
 
 
 def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:

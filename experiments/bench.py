@@ -602,6 +602,7 @@ def bench_goals(
     if "fast5" not in rows:
         return out
     fast5 = [("the conv defaults", {}, "auto")]
+    fast5 += [("the phase's inputs in its steps (before phase_inputs)", IN_STEPS, "auto")] * before
     fast5 += [("XLA's convs under map (the defaults before conv_form)", XLA_FORM, "map")] * before
     for label, extra, axis in fast5:
         fast = ("fast", "reach", {**AUTO_CONVS, **frames, **extra}, 10, "pixels")
@@ -951,6 +952,7 @@ def bench_train(
                 "learn_conv_form": networks.conv_form_setting(cfg.agent)
                 if cfg.env.obs == "pixels"
                 else None,
+                "phase_inputs": train.phase_inputs_setting(cfg.agent),
                 "seeds": seeds,
                 "mixed": mixed,
                 "seed_axis": axis,
@@ -1283,6 +1285,9 @@ def bench_phaseparts(
 PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1, "conv_s2d": False, "conv_form": "xla"}
 AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto", "conv_s2d": "auto", "conv_form": "auto"}
 XLA_FORM = {"conv_form": "xla"}
+IN_STEPS = {"phase_inputs": "in_steps"}
+"""A phase's targets and latents computed inside each step (AgentConfig.phase_inputs), as every
+run computed before the field."""
 """The learning convs as XLA's (AgentConfig.conv_form), as every run computed before the field."""
 TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
     ("authors", "reach", "state", 50, 2, {}),
@@ -1320,7 +1325,11 @@ SETTING_RUNS = 20
 
 
 def bench_table(
-    cells, runs_n: int = SETTING_RUNS, convs: str = "auto", conv_form: str = "auto"
+    cells,
+    runs_n: int = SETTING_RUNS,
+    convs: str = "auto",
+    conv_form: str = "auto",
+    phase_inputs: str = "auto",
 ) -> list[dict]:
     """Each cell as one mixed program of `runs_n` runs (a setting's 4 algos x 5 seeds: both actor
     rules, CMC on and off, by select) on the axis `auto` picks: seconds an episode of
@@ -1330,11 +1339,14 @@ def bench_table(
     beyond a setting's 20 is several settings in one program (both rewards: a sweep over
     env.reward and agent.algo); `hours_per_setting` is protocol_hours shared among them.
     `conv_form`: the learning convs' AgentConfig.conv_form for every cell ('auto' as the runner
-    resolves it; with `auto` convs, 'xla' or 'pallas' for an A/B: the axis follows the form)."""
+    resolves it; with `auto` convs, 'xla' or 'pallas' for an A/B: the axis follows the form).
+    `phase_inputs`: every cell's AgentConfig.phase_inputs, the same way ('in_steps' for an A/B)."""
     out = []
     conv_over = {"auto": AUTO_CONVS, "plain": PLAIN_CONVS}[convs]
     if conv_form != "auto":
         conv_over = {**conv_over, "conv_form": conv_form}
+    if phase_inputs != "auto":
+        conv_over = {**conv_over, "phase_inputs": phase_inputs}
     for preset, task, obs, T, n, over in cells:
         cfg = C.preset(preset)
         row = (preset, task, {**conv_over, **over}, T, obs)
@@ -1471,6 +1483,13 @@ def main(argv=None):
         "pallas for an A/B of the learning convs' form, the seed axis following it)",
     )
     p.add_argument(
+        "--phase-inputs",
+        choices=("auto", "batched", "in_steps"),
+        default="auto",
+        help="table: every cell's agent.phase_inputs (auto: as the runner resolves it; in_steps "
+        "for an A/B of a phase's targets and latents computed in each step)",
+    )
+    p.add_argument(
         "--forms",
         choices=tuple(FORMS),
         default="xla",
@@ -1579,7 +1598,7 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             cells = table_cells(a.cells, warp_ok)
             if not cells:  # only Warp cells were asked
                 raise SystemExit(f"--cells {a.cells!r}: Warp cells need warp-lang on a GPU")
-            bench_table(cells, convs=a.convs, conv_form=a.conv_form)
+            bench_table(cells, convs=a.convs, conv_form=a.conv_form, phase_inputs=a.phase_inputs)
         elif section == "train":
             if gpu and a.quick:
                 # The rows issue 8 asks for (1 and 5 seeds per preset, the sweep's cost, the

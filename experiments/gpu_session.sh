@@ -58,6 +58,8 @@
 #     packed by space-to-depth): the authors reach pixel episode of 1 and 20 runs (split; with
 #     VMAP=1 also 20 under vmap), plain and packed by 2, then the authors' and paper's update
 #     taken apart, fp32 and bf16 -> pack_train.json, pack.json
+#   experiments/gpu_session.sh phaseab OUT [SECONDS]   agent.phase_inputs, batched against
+#     in_steps: 5 fast reach pixel seeds (A, B, A), then the fast pixel cells (CELLS) both ways
 #   experiments/gpu_session.sh table OUT [SECONDS [CELLS]]   the README's preset table: each
 #     preset x task x obs as one program of 20 runs (bench --sections table --cells CELLS),
 #     grasp on Warp too after the `warppart` commands -> table.json; CONVS=plain for fp32
@@ -335,9 +337,11 @@ table() {  # $1: seconds; $2: cells (bench --cells patterns): the README's prese
   [ ! -d runs/warp_parts ] || install_warp
   # CONVS=plain: fp32 unpacked convs (the README's fp32 figures); default: the GPU defaults;
   # CONV_FORM=xla|pallas: every cell's agent.conv_form (an A/B of the learning convs' form:
-  # `table $OUT 540 "fast:*:pixels"` then the same with CONV_FORM=xla, the defaults before)
+  # `table $OUT 540 "fast:*:pixels"` then the same with CONV_FORM=xla, the defaults before);
+  # PHASE_INPUTS=in_steps: every cell's agent.phase_inputs (the learning phase's targets and
+  # latents inside each step, the defaults before)
   timeout "$1" python -m experiments.bench --suite gpu --sections table --cells "$2" \
-    --convs "${CONVS:-auto}" --conv-form "${CONV_FORM:-auto}" \
+    --convs "${CONVS:-auto}" --conv-form "${CONV_FORM:-auto}" --phase-inputs "${PHASE_INPUTS:-auto}" \
     --out "$out/table.json" 2>&1 | grep -E '^(table|limits|Traceback|[A-Za-z]*Error)' | tail -20
 }
 bf16() {  # $1: seconds; issue 21's bf16 question: the same 5 seeds' learning curves in fp32 and
@@ -637,6 +641,25 @@ for r in bench.bench_goals(rows=tuple(sys.argv[2].split()) or tuple(bench.GOALS)
           r.get('bound'), round(r.get('x_floor', float('nan')), 2), 'x its floor', flush=True)
 " "$out/goals.json" "${ROWS:-}" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
 }
+phaseab() {  # $1: seconds for all; agent.phase_inputs on the card, each arm one process on one
+  # machine: 5 fast reach pixel seeds at the defaults (OpenGL frames), the phase's inputs in its
+  # steps, the defaults again -> fast5_phase.json; then the `fast` pixel cells (CELLS) of the
+  # README's table, batched and in_steps -> table_batched.json, table_in_steps.json
+  card
+  timeout $(($1 * 2 / 5)) python -c "import sys; from experiments import bench
+bench.inline(sys.argv[1])
+for x in ({}, bench.IN_STEPS, {}):
+    row = ('fast', 'reach', {**bench.AUTO_CONVS, **x}, 10, 'pixels')
+    for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto'):
+        print('fast5', r['phase_inputs'], r['seed_axis'], round(5 * r['s_per_episode'], 3), 's',
+              round(r['compile_s'], 1), r.get('bound'), round(r.get('x_floor', 0), 2), flush=True)
+" "$out/fast5_phase.json" 2>&1 | grep -E '^(fast5|Traceback|[A-Za-z]*Error)'
+  for pi in batched in_steps; do
+    timeout $(($1 * 3 / 10)) python -m experiments.bench --suite gpu --sections table \
+      --cells "${CELLS:-fast:*:pixels}" --phase-inputs $pi --out "$out/table_$pi.json" 2>&1 |
+      grep -E '^(table |Traceback|[A-Za-z]*Error)'
+  done
+}
 warp_part() { mkdir -p runs/warp_parts && cp .warp_parts/"$1"/part_* runs/warp_parts/; }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
@@ -719,6 +742,7 @@ acting) acting "${3:-300}" ;;
 scale) scale "${3:-500}" ;;
 formsab) formsab "${3:-500}" ;;
 goals) goals "${3:-420}" ;;
+phaseab) phaseab "${3:-560}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;

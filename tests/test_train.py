@@ -246,6 +246,40 @@ def test_per_step_phase_moves_the_targets_exactly_once_after_its_updates():
     assert max(diffs) > 1e-7
 
 
+@pytest.mark.xdist_group("ci_pixels")
+@pytest.mark.parametrize("chunk", [512, 16])
+def test_a_phases_targets_and_latents_at_once_are_each_steps_own(chunk, monkeypatch):
+    """phase_inputs 'batched' (a GPU's 'auto'): on a minibatch a step of its own, every step's y
+    at the phase's targets and every model step's latents at the encoder the actor-critic steps
+    left, computed before the steps in batches of PHASE_CHUNK_IMAGES rows (512: all steps at
+    once; 16: two of ci's 8-row minibatches at a time, and lax.map's remainder of the model's
+    three), must give the phase each step computes for itself ('in_steps', the CPU's 'auto')."""
+    cfg = _cfg(obs="pixels", episodes=1)  # test_each_algo's program, compiled once for the group
+    a = cfg.agent
+    assert not a.reuse_minibatch and a.target_update == "per_phase"
+    assert train.phase_inputs_setting(a, "cpu") == "in_steps"
+    assert train.phase_inputs_setting(a, "gpu") == "batched"
+    prog, state = _state_after_one_episode(cfg)
+    monkeypatch.setattr(train, "PHASE_CHUNK_IMAGES", chunk)
+    key = jax.random.PRNGKey(5)
+    each, losses = jax.jit(prog._learn)(state, key)
+    batched = train.make_program(C.replace(cfg, agent={"phase_inputs": "batched"}))
+    at_once, losses_at_once = jax.jit(batched._learn)(state, key)
+    _leaves_close(at_once.agent, each.agent, rtol=1e-5, atol=1e-6)
+    _leaves_close(at_once.model, each.model, rtol=1e-5, atol=1e-6)
+    _leaves_close(losses_at_once, losses, rtol=1e-5, atol=1e-6)
+    # The phase moved what it should: the encoder (so the model's latents read the moved one).
+    moved = [
+        float(jnp.max(jnp.abs(x - y)))
+        for x, y in zip(
+            jax.tree.leaves(each.agent.params.encoder),
+            jax.tree.leaves(state.agent.params.encoder),
+            strict=True,
+        )
+    ]
+    assert max(moved) > 1e-6 and float(losses["model_loss"]) > 0
+
+
 def _model_steps_by_hand(prog, m, params, batch):
     """The phase's model steps on one minibatch, each encoding it with `params` (the encoder
     the actor-critic steps left)."""
