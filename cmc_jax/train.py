@@ -613,9 +613,10 @@ phase never encode their 6,400 next frames in one pass."""
 
 
 def phase_inputs_setting(cfg: AgentConfig, backend: str | None = None) -> str:
-    """AgentConfig.phase_inputs on `backend` (default: JAX's), 'auto' resolved: 'batched' on a GPU,
-    where a few large encoder passes fill the card better than many small ones; 'in_steps' on a
-    CPU, where one encoder batch of 256 ran 3x slower than two of 128 (BENCHMARKS.md)."""
+    """AgentConfig.phase_inputs on `backend` (default: JAX's), 'auto' resolved: 'batched' on a GPU
+    (3-6% fewer kernels; on an H100 the fast rows took the same time and the paper cells
+    1.02-1.04x less, BENCHMARKS.md); 'in_steps' on a CPU, where one encoder batch of 256 ran 3x
+    slower than two of 128."""
     if cfg.phase_inputs != "auto":
         return cfg.phase_inputs
     return "batched" if (backend or jax.default_backend()) == "gpu" else "in_steps"
