@@ -1294,6 +1294,8 @@ TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overri
     ("paper", "reach", "state", 50, 2, {}),
     ("authors", "grasp", "state", 50, 2, {}),
     ("paper", "grasp", "state", 50, 2, {}),
+    ("fast", "reach", "state", 50, 2, {}),
+    ("fast", "grasp", "state", 50, 2, {}),
     # 20 pixel replays of 100K frames are 42 GB (and map's outputs copy them): 25K each; a
     # replay's size does not change a step's cost (one slice write, one minibatch gather)
     ("authors", "reach", "pixels", 50, 2, {"replay_capacity": 25_000}),

@@ -82,6 +82,8 @@ def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
         ("paper", "reach", "state", "jax"),
         ("authors", "grasp", "state", "jax"),
         ("paper", "grasp", "state", "jax"),
+        ("fast", "reach", "state", "jax"),
+        ("fast", "grasp", "state", "jax"),
     ]
     # With Warp each grasp cell comes twice; an IMPL field picks one backend.
     both = keys(bench.table_cells("authors:grasp:*", warp=True))
@@ -93,6 +95,7 @@ def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
         for p, o in (
             ("authors", "state"),
             ("paper", "state"),
+            ("fast", "state"),
             ("authors", "pixels"),
             ("fast", "pixels"),
             ("paper", "pixels"),
@@ -101,7 +104,7 @@ def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
     assert bench.table_cells("*:*:*:warp") == []  # no warp-lang: no Warp cells
     # Every preset x task x obs of the README's table is a cell, the replays of 20 pixel
     # runs capped where the preset's would not fit a card.
-    assert len(bench.TABLE_CELLS) == 10 and len(bench.table_cells("*")) == 10
+    assert len(bench.TABLE_CELLS) == 12 and len(bench.table_cells("*")) == 12
     for p, _task, o, T, n, over in bench.TABLE_CELLS:
         assert T in (10, 50) and n >= 1
         if o == "pixels":
@@ -141,6 +144,8 @@ def test_a_table_cell_times_a_mixed_program_of_20_runs_with_the_convs_asked(monk
     bench.bench_table(bench.table_cells("fast:reach:pixels"), conv_form="xla")
     assert calls[-1][0][0][2] == {**bench.AUTO_CONVS, "conv_form": "xla"}
     assert calls[-1][2] == ("auto",)  # the axis follows the form, as the runner's would
+    bench.bench_table(bench.table_cells("fast:reach:pixels"), phase_inputs="in_steps")
+    assert calls[-1][0][0][2] == {**bench.AUTO_CONVS, **bench.IN_STEPS}
 
 
 def test_stepparts_times_each_part_of_the_acting_step_and_each_lever(monkeypatch):
