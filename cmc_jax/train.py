@@ -608,8 +608,8 @@ class Program:
 
 PHASE_CHUNK_IMAGES = 512
 """AgentConfig.phase_inputs 'batched': the most minibatch rows one batch of a phase's inputs
-encodes (4 of the fast preset's 128 a batch, 2 of the paper's), so that the paper's 25 steps a
-phase never encode their 6,400 next frames in one pass."""
+encodes (4 of the fast preset's 128 a batch, 2 of the paper's 256), so that the paper's 15
+actor-critic steps a phase never encode their 3,840 next frames in one pass."""
 
 
 def phase_inputs_setting(cfg: AgentConfig, backend: str | None = None) -> str:
