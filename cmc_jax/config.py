@@ -291,12 +291,12 @@ class AgentConfig:
     that learns every step (the `fast` preset) where several runs share a device's program, whose
     pixel runs then share one vmap (TrainConfig.seed_axis 'auto'), else 'xla'
     (networks.conv_form_setting; the runner names the form a run's program resolves to in
-    run_info.json). Measured on an H200
-    (2026-12-24, Warp's frames, bf16): an episode of 5 fast reach pixel seeds took 2.27-2.80 s under
-    map with XLA's convs (the defaults before), 2.25 under map in Pallas's form, 5.91 under vmap
-    with XLA's and 1.46-1.50 under vmap in Pallas's (1.55-1.88x, three processes); one seed alone
-    0.1075 s a 10-step episode in Pallas's form against 0.1014 in XLA's (1.06x slower: so one run
-    alone gets 'xla'); on an H100, 5 seeds 2.16 s under map with XLA's, 1.63 under vmap in Pallas's.
+    run_info.json). Measured on an H200 (2026-12-24, Warp's frames, bf16): an episode of 5 fast
+    reach pixel seeds took 2.27-2.80 s under map with XLA's convs (the defaults before), 2.25
+    under map in Pallas's form, 5.91 under vmap with XLA's and 1.46-1.50 under vmap in Pallas's
+    (1.55-1.88x, three processes); one seed alone 0.1075 s a 10-step episode in Pallas's form
+    against 0.1014 in XLA's (1.06x slower: so one run alone gets 'xla'); on an H100, 5 seeds
+    2.16 s under map with XLA's, 1.63 under vmap in Pallas's.
     Stride-1 encoders (`paper`, `authors`) keep XLA's: untimed in Pallas's form."""
     act_conv_form: Literal["auto", "encoder", "xla", "s2d", "im2col", "pallas", "padded"] = "auto"
     """How the acting step's encoder computes its convs (networks.CONV_FORMS, or 'encoder': the

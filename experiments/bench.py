@@ -1285,10 +1285,10 @@ def bench_phaseparts(
 PLAIN_CONVS = {"compute_dtype": "float32", "conv_pack": 1, "conv_s2d": False, "conv_form": "xla"}
 AUTO_CONVS = {"compute_dtype": "auto", "conv_pack": "auto", "conv_s2d": "auto", "conv_form": "auto"}
 XLA_FORM = {"conv_form": "xla"}
+"""The learning convs as XLA's (AgentConfig.conv_form), as every run computed before the field."""
 IN_STEPS = {"phase_inputs": "in_steps"}
 """A phase's targets and latents computed inside each step (AgentConfig.phase_inputs), as every
 run computed before the field."""
-"""The learning convs as XLA's (AgentConfig.conv_form), as every run computed before the field."""
 TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overrides), cheap first
     ("authors", "reach", "state", 50, 2, {}),
     ("paper", "reach", "state", 50, 2, {}),
@@ -1344,14 +1344,14 @@ def bench_table(
     resolves it; with `auto` convs, 'xla' or 'pallas' for an A/B: the axis follows the form).
     `phase_inputs`: every cell's AgentConfig.phase_inputs, the same way ('in_steps' for an A/B)."""
     out = []
-    conv_over = {"auto": AUTO_CONVS, "plain": PLAIN_CONVS}[convs]
+    every_cell = {"auto": AUTO_CONVS, "plain": PLAIN_CONVS}[convs]  # each cell's agent overrides
     if conv_form != "auto":
-        conv_over = {**conv_over, "conv_form": conv_form}
+        every_cell = {**every_cell, "conv_form": conv_form}
     if phase_inputs != "auto":
-        conv_over = {**conv_over, "phase_inputs": phase_inputs}
+        every_cell = {**every_cell, "phase_inputs": phase_inputs}
     for preset, task, obs, T, n, over in cells:
         cfg = C.preset(preset)
-        row = (preset, task, {**conv_over, **over}, T, obs)
+        row = (preset, task, {**every_cell, **over}, T, obs)
         for r in bench_train([row], (runs_n,), n, ("auto",), "auto", mixed=True):
             steps = cfg.train.episodes * cfg.env.episode_length
             r["protocol_episodes"] = cfg.train.episodes
