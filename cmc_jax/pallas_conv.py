@@ -29,8 +29,14 @@ BLOCK = 128
 the two below are read when a conv is traced, so a benchmark can sweep them (bench convlayers'
 'pallas' rows name the values they ran with)."""
 GRAM_PROGRAMS = 128
-"""Programs of the kernel's gradient: each sums its share of the rows' blocks, then XLA sums
-the programs' partial [taps, C, F] (GRAM_PROGRAMS x taps x C x F fp32: 19 MB for 9 x 32 x 128)."""
+"""Programs of the kernel's gradient (at most): each sums its share of the rows' blocks, then
+XLA sums the programs' partial [taps, C, F] (GRAM_PROGRAMS x taps x C x F fp32: 19 MB for 9 x
+32 x 128)."""
+PAD_TO_PROGRAMS = False
+"""Round the rows every kernel runs over up to whole steps of GRAM_PROGRAMS programs (the form
+before 2026-12-25: 1.1-1.8x the rows at fast's 12x12 to 23x23 maps, 1.12x its convs' FLOPs)
+instead of to whole blocks, the gradient's last program masking its steps past the rows: kept
+for the A/B on a card (gpu_session.sh tiling)."""
 
 
 NUM_WARPS = 4
@@ -85,29 +91,33 @@ def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):
 
 def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=None):
     """sum_r src[r + s_t]^T dy[r] for each tap t = (u, v) of a kh x kw kernel, s_t = u wp + v
-    (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block * programs'
-    steps (`gram_rows`); src [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so
-    the programs of one share of rows run together and read its dy through the cache. block,
-    programs: BLOCK, GRAM_PROGRAMS by default."""
+    (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block; src
+    [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so the programs of one share
+    of rows run together and read its dy through the cache. Each program sums `steps` blocks;
+    where the programs' steps overrun the blocks, the last program's extra steps re-read the
+    last block and add nothing. block, programs: BLOCK, GRAM_PROGRAMS by default."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
     n, f = dy.shape
     c = src.shape[1]
     kh, kw, wp = window
     nb = n // block
-    p = min(programs, nb)
-    steps = nb // p
-    if n % block or nb % p or src.shape[0] < n + (kh - 1) * wp + kw - 1:
+    if n % block or nb < 1 or src.shape[0] < n + (kh - 1) * wp + kw - 1:
         raise ValueError(f"shifted_gram: src {src.shape}, dy {dy.shape}, block {block}")
+    steps = -(-nb // programs)
+    p = -(-nb // steps)  # at most `programs`, and fewer than `steps` masked steps in all
+    masked = p * steps > nb
 
     def kernel(src_ref, dy_ref, out_ref):
         i, t = pl.program_id(0), pl.program_id(1)
         s = (t // kw) * wp + t % kw
 
         def body(k, acc):
-            r = (i * steps + k) * block
+            b = i * steps + k
+            r = (jnp.minimum(b, nb - 1) if masked else b) * block
             xs = src_ref[pl.ds(r + s, block), :]
             g = dy_ref[pl.ds(r, block), :]
-            return acc + jnp.dot(xs.T, g, preferred_element_type=jnp.float32)
+            d = jnp.dot(xs.T, g, preferred_element_type=jnp.float32)
+            return acc + (jnp.where(b < nb, d, 0.0) if masked else d)
 
         out_ref[0, 0] = jax.lax.fori_loop(0, steps, body, jnp.zeros((c, f), jnp.float32))
 
@@ -127,11 +137,12 @@ def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=Non
 
 
 def gram_rows(n_grid: int, block: int | None = None, programs: int | None = None) -> int:
-    """The rows both kernels run over: n_grid rounded up to whole blocks, and to whole steps of
-    `programs` programs where there are more blocks than programs (BLOCK, GRAM_PROGRAMS)."""
+    """The rows the kernels run over: n_grid rounded up to whole blocks (BLOCK); with
+    PAD_TO_PROGRAMS, also to whole steps of `programs` (GRAM_PROGRAMS) where there are more
+    blocks than programs."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
     nb = -(-n_grid // block)
-    if nb > programs:
+    if PAD_TO_PROGRAMS and nb > programs:
         nb = -(-nb // programs) * programs
     return nb * block
 

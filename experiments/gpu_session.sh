@@ -71,6 +71,9 @@
 #     (bench --sections stepparts) -> stepparts.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
+#   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's rows (whole blocks against
+#     whole steps of its gradient's programs, the form before) and tiling (GRAM_PROGRAMS, BLOCK,
+#     NUM_WARPS) in 5 fast reach pixel seeds, the defaults' arm profiled -> tiling.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
 #     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
 #     during a command that did this and then Warp's rows; with the install alone, none was
@@ -660,6 +663,38 @@ for x in ({}, bench.IN_STEPS, {}):
       grep -E '^(table |Traceback|[A-Za-z]*Error)'
   done
 }
+tiling() {  # $1: seconds; pallas_conv's rows and tiling where the Pallas form pays: 5 fast reach
+  # pixel seeds (the GPU defaults: vmap, every conv in Pallas's form; Warp's frames after the
+  # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
+  # the rows rounded to whole blocks (the default, with 2 more episodes under jax.profiler: the
+  # dearest kernels) against rounded to whole steps of GRAM_PROGRAMS programs (before), then
+  # GRAM_PROGRAMS, BLOCK and NUM_WARPS swept one at a time, the default again last -> tiling.json
+  card; [ ! -d runs/warp_parts ] || install_warp
+  timeout "$1" python -c "import sys, importlib.util; from experiments import bench
+from cmc_jax import pallas_conv as pc, train
+bench.inline(sys.argv[1])
+frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
+row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
+arms = [(False, 128, 128, 4, 2), (True, 128, 128, 4, 0), (False, 32, 128, 4, 0),
+        (False, 8, 128, 4, 0), (False, 128, 64, 4, 0), (False, 128, 128, 8, 0),
+        (False, 128, 256, 8, 0), (False, 128, 128, 4, 0)]
+for pad, progs, block, warps, prof in arms:
+    pc.PAD_TO_PROGRAMS, pc.GRAM_PROGRAMS, pc.BLOCK, pc.NUM_WARPS = pad, progs, block, warps
+    train.clear_program_cache()
+    for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=prof):
+        r.update(pad_to_programs=pad, gram_programs=progs, block=block, num_warps=warps)
+        bench.save()
+        print('tiling pad', pad, 'programs', progs, 'block', block, 'warps', warps, '|',
+              r['seed_axis'], round(5 * r['s_per_episode'], 4), 's for 50 steps',
+              r.get('kernels'), 'kernels, compile', round(r['compile_s'], 1), flush=True)
+        for line, p in (r.get('profile') or {}).items():
+            if isinstance(p, dict):
+                print('tiling profile', line[-40:], round(p['kernel_ms_per_step'], 3), 'ms kernels',
+                      round(p['span_ms_per_step'], 3), 'ms span a step', round(p['events_per_step']), 'events')
+                for n, us, k in p['top_us_per_step'][:12]:
+                    print('tiling top', round(us, 1), 'us', round(k, 2), n[:110], flush=True)
+" "$out/tiling.json" 2>&1 | grep -E '^(tiling|Traceback|[A-Za-z]*Error)' | tail -40
+}
 warp_part() { mkdir -p runs/warp_parts && cp .warp_parts/"$1"/part_* runs/warp_parts/; }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
@@ -743,6 +778,7 @@ scale) scale "${3:-500}" ;;
 formsab) formsab "${3:-500}" ;;
 goals) goals "${3:-420}" ;;
 phaseab) phaseab "${3:-560}" ;;
+tiling) tiling "${3:-450}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;

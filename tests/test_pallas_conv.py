@@ -9,10 +9,11 @@ import pytest
 from cmc_jax import pallas_conv
 
 
-def test_the_shifted_kernels_are_their_sums_over_every_block_and_step():
+def test_the_shifted_kernels_are_their_sums_over_every_block_and_step(monkeypatch):
     """shifted_matmul's rows and shifted_gram's per-tap sums against numpy, with blocks of 8
-    rows and 2 programs of 4 steps each: an off-by-one in a block's start, a step or a tap's
-    shift changes some row or sum."""
+    rows, 2 programs of 4 steps each and 3 of 3 (one step masked): an off-by-one in a block's
+    start, a step or a tap's shift changes some row or sum, and so would a masked step that
+    added its block again; gram_rows rounds to whole blocks (whole programs' steps before)."""
     kh, kw, wp, n, c, f = 2, 3, 5, 64, 16, 16
     shifts = [u * wp + v for u in range(kh) for v in range(kw)]
     rng = np.random.default_rng(0)
@@ -22,10 +23,16 @@ def test_the_shifted_kernels_are_their_sums_over_every_block_and_step():
     got = pallas_conv.shifted_matmul(jnp.asarray(src), jnp.asarray(taps), tuple(shifts), n, 8)
     want = sum(src[s : s + n] @ taps[t] for t, s in enumerate(shifts))
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-4)
-    gram = pallas_conv.shifted_gram(jnp.asarray(src), jnp.asarray(dy), (kh, kw, wp), 8, 2)
     want = np.stack([src[s : s + n].T @ dy for s in shifts])
-    np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
-    assert pallas_conv.gram_rows(1000, 128, 4) == 1024 and pallas_conv.gram_rows(5, 8, 4) == 8
+    # 8 blocks: 2 programs of 4 steps, and 3 of 3 whose last step past the blocks adds nothing
+    for programs in (2, 3):
+        gram = pallas_conv.shifted_gram(
+            jnp.asarray(src), jnp.asarray(dy), (kh, kw, wp), 8, programs
+        )
+        np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
+    assert pallas_conv.gram_rows(1000, 8, 4) == 1000 and pallas_conv.gram_rows(5, 8, 4) == 8
+    monkeypatch.setattr(pallas_conv, "PAD_TO_PROGRAMS", True)  # the rows before: whole steps
+    assert pallas_conv.gram_rows(1000, 8, 4) == 1024 and pallas_conv.gram_rows(5, 8, 4) == 8
     with pytest.raises(ValueError, match="shifted_matmul"):
         pallas_conv.shifted_matmul(jnp.asarray(src), jnp.asarray(taps), tuple(shifts), 60, 8)
 
