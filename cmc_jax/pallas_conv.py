@@ -26,17 +26,20 @@ from jax.experimental.pallas import triton as pltriton
 
 BLOCK = 128
 """Rows of the flattened map per program: a [BLOCK, F] fp32 accumulator per program. This and
-the two below are read when a conv is traced, so a benchmark can sweep them (bench convlayers'
-'pallas' rows name the values they ran with)."""
-GRAM_PROGRAMS = 128
+the three below are read when a conv is traced, so a benchmark can sweep them (bench
+convlayers' 'pallas' rows and bench_train's `pallas_tiling` name the values they ran with)."""
+GRAM_PROGRAMS = 32
 """Programs of the kernel's gradient (at most): each sums its share of the rows' blocks, then
-XLA sums the programs' partial [taps, C, F] (GRAM_PROGRAMS x taps x C x F fp32: 19 MB for 9 x
-32 x 128)."""
+XLA sums the programs' partial [taps, C, F] (GRAM_PROGRAMS x taps x C x F fp32: 4.7 MB for 9 x
+32 x 128, times the runs under vmap). 5 fast reach pixel seeds on an H100 (2026-12-24,
+BENCHMARKS.md; s for 50 steps): 8 programs 1.433, 16 1.438, 32 1.411-1.424, 64 1.446, 128
+1.504-1.521 (the value before); the taps' grid axis and vmap's keep the card's SMs busy."""
 PAD_TO_PROGRAMS = False
-"""Round the rows every kernel runs over up to whole steps of GRAM_PROGRAMS programs (the form
-before 2026-12-25: 1.1-1.8x the rows at fast's 12x12 to 23x23 maps, 1.12x its convs' FLOPs)
-instead of to whole blocks, the gradient's last program masking its steps past the rows: kept
-for the A/B on a card (gpu_session.sh tiling)."""
+"""False (the default): the kernels run over the padded grid's rows rounded up to whole blocks,
+the gradient's last program masking its steps past them. True: rounded up to whole steps of
+GRAM_PROGRAMS programs, the form before 2026-12-24 night (1.21-1.78x the rows at fast's 12x12
+to 23x23 maps, 1.12x its convs' FLOPs), kept for the A/B on a card (gpu_session.sh tiling:
+1.612 against 1.504 s, the same 5 seeds at 128 programs)."""
 
 
 NUM_WARPS = 4

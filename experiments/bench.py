@@ -737,7 +737,11 @@ def bench_convlayers(
                 fields = {"layer": name, "x": list(a[0].shape), "kernel": list(ws)}
                 fields.update(stride=s, impl=label, part=part, dtype=dtype, batch=batch)
                 if "pallas" in label:  # the kernels' tiling, which a sweep may have set
-                    fields.update(block=pallas_conv.BLOCK, num_warps=pallas_conv.NUM_WARPS)
+                    fields.update(
+                        block=pallas_conv.BLOCK,
+                        num_warps=pallas_conv.NUM_WARPS,
+                        gram_programs=pallas_conv.GRAM_PROGRAMS,
+                    )
                 out.append(_timed_part("convlayers", fields, f, fa, "ms", 1, dtype))
     return out
 
@@ -953,6 +957,8 @@ def bench_train(
                 if cfg.env.obs == "pixels"
                 else None,
                 "phase_inputs": train.phase_inputs_setting(cfg.agent),
+                # what pallas_conv's kernels ran with, where a form is Pallas's (a sweep sets them)
+                "pallas_tiling": _pallas_tiling(cfg),
                 "seeds": seeds,
                 "mixed": mixed,
                 "seed_axis": axis,
@@ -981,6 +987,23 @@ def bench_train(
             out.append(record("train", row))
             del state
     return out
+
+
+def _pallas_tiling(cfg: C.Config) -> dict | None:
+    """pallas_conv's module settings, for a pixel row whose learning or acting convs are
+    Pallas's; None otherwise."""
+    if cfg.env.obs != "pixels" or "pallas" not in (
+        networks.conv_form_setting(cfg.agent),
+        networks.act_form_setting(cfg.agent),
+    ):
+        return None
+    pc = pallas_conv
+    return dict(
+        block=pc.BLOCK,
+        num_warps=pc.NUM_WARPS,
+        gram_programs=pc.GRAM_PROGRAMS,
+        pad_to_programs=pc.PAD_TO_PROGRAMS,
+    )
 
 
 def _step_profile(episode, state, calls: int, steps: int) -> dict:

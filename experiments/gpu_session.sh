@@ -667,17 +667,19 @@ tiling() {  # $1: seconds; pallas_conv's rows and tiling where the Pallas form p
   # pixel seeds (the GPU defaults: vmap, every conv in Pallas's form; Warp's frames after the
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
   # the rows rounded to whole blocks (the default, with 2 more episodes under jax.profiler: the
-  # dearest kernels) against rounded to whole steps of GRAM_PROGRAMS programs (before), then
-  # GRAM_PROGRAMS, BLOCK and NUM_WARPS swept one at a time, the default again last -> tiling.json
+  # dearest kernels) against whole steps of 128 programs (before 2026-12-24 night), then
+  # GRAM_PROGRAMS, BLOCK and NUM_WARPS swept one at a time around the defaults (32, 128, 4), the
+  # default again last -> tiling.json (2026-12-24 night, H100: 303 s for the arms then, whose
+  # default was 128 programs; docs/bench/gpu_h100_2026-12-24_tiling*.json)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
 from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(False, 128, 128, 4, 2), (True, 128, 128, 4, 0), (False, 32, 128, 4, 0),
-        (False, 8, 128, 4, 0), (False, 128, 64, 4, 0), (False, 128, 128, 8, 0),
-        (False, 128, 256, 8, 0), (False, 128, 128, 4, 0)]
+arms = [(False, 32, 128, 4, 2), (True, 128, 128, 4, 0), (False, 128, 128, 4, 0),
+        (False, 16, 128, 4, 0), (False, 64, 128, 4, 0), (False, 32, 64, 4, 0),
+        (False, 32, 128, 8, 0), (False, 32, 128, 4, 0)]
 for pad, progs, block, warps, prof in arms:
     pc.PAD_TO_PROGRAMS, pc.GRAM_PROGRAMS, pc.BLOCK, pc.NUM_WARPS = pad, progs, block, warps
     train.clear_program_cache()
