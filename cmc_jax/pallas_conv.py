@@ -26,7 +26,7 @@ from jax.experimental.pallas import triton as pltriton
 
 BLOCK = 128
 """Rows of the flattened map per program: a [BLOCK, F] fp32 accumulator per program. This and
-the three below are read when a conv is traced, so a benchmark can sweep them (bench
+the settings below are read when a conv is traced, so a benchmark can sweep them (bench
 convlayers' 'pallas' rows and bench_train's `pallas_tiling` name the values they ran with)."""
 GRAM_PROGRAMS = 32
 """Programs of the kernel's gradient (at most): each sums its share of the rows' blocks, then
@@ -44,6 +44,13 @@ to 23x23 maps, 1.12x its convs' FLOPs), kept for the A/B on a card (gpu_session.
 
 NUM_WARPS = 4
 """Triton's warps per program."""
+ONE_GRAD_COPY = False
+"""True: the backward pass puts the output's gradient on the padded grid once, in the copy the
+input's gradient reads (front-padded by the largest shift), and the kernel's gradient reads that
+copy at its offset. False (the default, the form measured): a second copy without the front pad
+for the kernel's gradient. The same sums; on an H100 (2026-12-24) three pad fusions were 3.2 of
+the 29.3 ms of kernels a step of 5 fast seeds, ~0.3 ms each an update at the 42x42 maps, and
+this saves one copy a conv's backward. Not yet timed on a card: gpu_session.sh tiling's arms."""
 
 
 def _channels(c: int) -> int:
@@ -92,19 +99,20 @@ def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):
     )(src, taps)
 
 
-def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=None):
-    """sum_r src[r + s_t]^T dy[r] for each tap t = (u, v) of a kh x kw kernel, s_t = u wp + v
-    (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [n, F], n a multiple of block; src
-    [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so the programs of one share
-    of rows run together and read its dy through the cache. Each program sums `steps` blocks;
-    where the programs' steps overrun the blocks, the last program's extra steps re-read the
-    last block and add nothing. block, programs: BLOCK, GRAM_PROGRAMS by default."""
+def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=None, offset: int = 0):
+    """sum_r src[r + s_t]^T dy[offset + r] for each tap t = (u, v) of a kh x kw kernel,
+    s_t = u wp + v (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [offset + n, F], n a
+    multiple of block; src [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so the
+    programs of one share of rows run together and read its dy through the cache. Each program
+    sums `steps` blocks; where the programs' steps overrun the blocks, the last program's extra
+    steps re-read the last block and add nothing. block, programs: BLOCK, GRAM_PROGRAMS by
+    default."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
-    n, f = dy.shape
+    n, f = dy.shape[0] - offset, dy.shape[1]
     c = src.shape[1]
     kh, kw, wp = window
     nb = n // block
-    if n % block or nb < 1 or src.shape[0] < n + (kh - 1) * wp + kw - 1:
+    if n % block or nb < 1 or offset < 0 or src.shape[0] < n + (kh - 1) * wp + kw - 1:
         raise ValueError(f"shifted_gram: src {src.shape}, dy {dy.shape}, block {block}")
     steps = -(-nb // programs)
     p = -(-nb // steps)  # at most `programs`, and fewer than `steps` masked steps in all
@@ -118,7 +126,7 @@ def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=Non
             b = i * steps + k
             r = (jnp.minimum(b, nb - 1) if masked else b) * block
             xs = src_ref[pl.ds(r + s, block), :]
-            g = dy_ref[pl.ds(r, block), :]
+            g = dy_ref[pl.ds(r + offset, block), :]
             d = jnp.dot(xs.T, g, preferred_element_type=jnp.float32)
             return acc + (jnp.where(b < nb, d, 0.0) if masked else d)
 
@@ -203,14 +211,17 @@ def _bwd(pads, x_shape, k_shape, res, dy):
     (lh, _), (lw, _) = pads
     # dy on the padded grid, zero where the forward pass's rows were cut off
     g = jnp.pad(dy, ((0, 0), (0, hp - ho), (0, wp - wo), (0, fp - f))).reshape(n_grid, fp)
-    g = jnp.pad(g, ((0, n - n_grid), (0, 0)))
     # dx_padded[q] = sum_t g[q - s_t] @ taps[t]^T: g shifted by max(s) - s_t from a front pad
     top = max(shifts)
     back = tuple(top - s for s in shifts)
-    dsrc = jnp.pad(g, ((top, 0), (0, 0)))
+    dsrc = jnp.pad(g, ((top, n - n_grid), (0, 0)))
     dxp = shifted_matmul(dsrc, taps.transpose(0, 2, 1), back, n)[:n_grid]
     dx = dxp.reshape(b, hp, wp, cp)[:, lh : lh + h, lw : lw + w, :c]
-    dw = shifted_gram(src, g, (kh, kw, wp)).reshape(kh, kw, cp, fp)[:, :, :c, :f]
+    if ONE_GRAD_COPY:  # the kernel's gradient reads dsrc past its front pad
+        dw = shifted_gram(src, dsrc, (kh, kw, wp), offset=top)
+    else:
+        dw = shifted_gram(src, jnp.pad(g, ((0, n - n_grid), (0, 0))), (kh, kw, wp))
+    dw = dw.reshape(kh, kw, cp, fp)[:, :, :c, :f]
     return dx.astype(src.dtype), dw.astype(taps.dtype)
 
 

@@ -1003,6 +1003,7 @@ def _pallas_tiling(cfg: C.Config) -> dict | None:
         num_warps=pc.NUM_WARPS,
         gram_programs=pc.GRAM_PROGRAMS,
         pad_to_programs=pc.PAD_TO_PROGRAMS,
+        one_grad_copy=pc.ONE_GRAD_COPY,
     )
 
 

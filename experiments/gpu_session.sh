@@ -72,8 +72,8 @@
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's rows (whole blocks against
-#     whole steps of its gradient's programs, the form before) and tiling (GRAM_PROGRAMS, BLOCK,
-#     NUM_WARPS) in 5 fast reach pixel seeds, the defaults' arm profiled -> tiling.json
+#     whole steps of its gradient's programs, the form before), ONE_GRAD_COPY and tiling
+#     (GRAM_PROGRAMS, BLOCK) in 5 fast reach pixel seeds, the defaults' arm profiled -> tiling.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
 #     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
 #     during a command that did this and then Warp's rows; with the install alone, none was
@@ -668,26 +668,27 @@ tiling() {  # $1: seconds; pallas_conv's rows and tiling where the Pallas form p
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
   # the rows rounded to whole blocks (the default, with 2 more episodes under jax.profiler: the
   # dearest kernels) against whole steps of 128 programs (before 2026-12-24 night), then
-  # GRAM_PROGRAMS, BLOCK and NUM_WARPS swept one at a time around the defaults (32, 128, 4), the
-  # default again last -> tiling.json (2026-12-24 night, H100: 303 s for the arms then, whose
-  # default was 128 programs; docs/bench/gpu_h100_2026-12-24_tiling*.json)
+  # ONE_GRAD_COPY (one copy of a conv's output gradient in its backward pass, not two: not yet
+  # timed), GRAM_PROGRAMS and BLOCK one at a time around the defaults (32, 128, 4 warps), the
+  # two arms of ONE_GRAD_COPY again, the default last -> tiling.json (2026-12-24 night, H100:
+  # 303 s for the 8 arms then, whose default was 128 programs; `_tiling*.json` in docs/bench)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
 from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(False, 32, 128, 4, 2), (True, 128, 128, 4, 0), (False, 128, 128, 4, 0),
-        (False, 16, 128, 4, 0), (False, 64, 128, 4, 0), (False, 32, 64, 4, 0),
-        (False, 32, 128, 8, 0), (False, 32, 128, 4, 0)]
-for pad, progs, block, warps, prof in arms:
+arms = [(False, 32, 128, 4, False, 2), (False, 32, 128, 4, True, 0), (True, 128, 128, 4, False, 0),
+        (False, 128, 128, 4, False, 0), (False, 16, 128, 4, False, 0), (False, 64, 128, 4, False, 0),
+        (False, 32, 64, 4, False, 0), (False, 32, 128, 4, True, 0), (False, 32, 128, 4, False, 0)]
+for pad, progs, block, warps, one, prof in arms:
     pc.PAD_TO_PROGRAMS, pc.GRAM_PROGRAMS, pc.BLOCK, pc.NUM_WARPS = pad, progs, block, warps
+    pc.ONE_GRAD_COPY = one
     train.clear_program_cache()
     for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=prof):
-        r.update(pad_to_programs=pad, gram_programs=progs, block=block, num_warps=warps)
         bench.save()
-        print('tiling pad', pad, 'programs', progs, 'block', block, 'warps', warps, '|',
-              r['seed_axis'], round(5 * r['s_per_episode'], 4), 's for 50 steps',
+        print('tiling pad', pad, 'programs', progs, 'block', block, 'warps', warps, 'one copy',
+              one, '|', r['seed_axis'], round(5 * r['s_per_episode'], 4), 's for 50 steps',
               r.get('kernels'), 'kernels, compile', round(r['compile_s'], 1), flush=True)
         for line, p in (r.get('profile') or {}).items():
             if isinstance(p, dict):

@@ -30,6 +30,12 @@ def test_the_shifted_kernels_are_their_sums_over_every_block_and_step(monkeypatc
             jnp.asarray(src), jnp.asarray(dy), (kh, kw, wp), 8, programs
         )
         np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
+    # dy read at an offset (ONE_GRAD_COPY's front-padded copy): rows before it must not count
+    front = rng.normal(size=(7, f)).astype(np.float32)
+    gram = pallas_conv.shifted_gram(
+        jnp.asarray(src), jnp.asarray(np.concatenate([front, dy])), (kh, kw, wp), 8, 3, offset=7
+    )
+    np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
     assert pallas_conv.gram_rows(1000, 8, 4) == 1000 and pallas_conv.gram_rows(5, 8, 4) == 8
     monkeypatch.setattr(pallas_conv, "PAD_TO_PROGRAMS", True)  # the rows before: whole steps
     assert pallas_conv.gram_rows(1000, 8, 4) == 1024 and pallas_conv.gram_rows(5, 8, 4) == 8
@@ -45,10 +51,14 @@ def test_the_shifted_kernels_are_their_sums_over_every_block_and_step(monkeypatc
         ((3, 4, 4, 20), (3, 2, 20, 3), ((1, 2), (0, 1))),  # uneven pads, a 3 x 2 kernel
     ],
 )
-def test_pallas_conv_is_laxs_conv_with_its_gradients(shape, kernel, pads):
+@pytest.mark.parametrize("one_grad_copy", [False, True])
+def test_pallas_conv_is_laxs_conv_with_its_gradients(
+    shape, kernel, pads, one_grad_copy, monkeypatch
+):
     """pallas_conv.conv against lax.conv_general_dilated: the values and the gradients of the
     input and the kernel under a random cotangent (its custom VJP: the reversed shifts for the
-    input, shifted_gram for the kernel)."""
+    input, shifted_gram for the kernel, on its own copy of the gradient or on the input's)."""
+    monkeypatch.setattr(pallas_conv, "ONE_GRAD_COPY", one_grad_copy)
     kx, kk, kc = jax.random.split(jax.random.PRNGKey(0), 3)
     x = jax.random.normal(kx, shape)
     w = jax.random.normal(kk, kernel)
