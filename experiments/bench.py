@@ -737,11 +737,7 @@ def bench_convlayers(
                 fields = {"layer": name, "x": list(a[0].shape), "kernel": list(ws)}
                 fields.update(stride=s, impl=label, part=part, dtype=dtype, batch=batch)
                 if "pallas" in label:  # the kernels' tiling, which a sweep may have set
-                    fields.update(
-                        block=pallas_conv.BLOCK,
-                        num_warps=pallas_conv.NUM_WARPS,
-                        gram_programs=pallas_conv.GRAM_PROGRAMS,
-                    )
+                    fields.update(_pallas_tiling())
                 out.append(_timed_part("convlayers", fields, f, fa, "ms", 1, dtype))
     return out
 
@@ -940,8 +936,11 @@ def bench_train(
             T = cfg.env.episode_length
             key = (name, task, tuple(sorted(over.items())), T, cfg.env.obs)
             dtype, pack = "float32", 1  # state observations: no convs
+            act_form = learn_form = None
             if cfg.env.obs == "pixels":
                 dtype, pack = networks.conv_settings(cfg.agent, program.obs_spec.shape[-3:-1])
+                act_form = networks.act_form_setting(cfg.agent)
+                learn_form = networks.conv_form_setting(cfg.agent)
             row = {
                 "preset": name,
                 "task": task,
@@ -950,15 +949,11 @@ def bench_train(
                 "compute_dtype": dtype,  # 'auto' resolved (the ask stays in the row's key)
                 "conv_pack": pack,
                 "conv_s2d": cfg.env.obs == "pixels" and networks.s2d_setting(cfg.agent),
-                "act_conv_form": networks.act_form_setting(cfg.agent)
-                if cfg.env.obs == "pixels"
-                else None,
-                "learn_conv_form": networks.conv_form_setting(cfg.agent)
-                if cfg.env.obs == "pixels"
-                else None,
+                "act_conv_form": act_form,
+                "learn_conv_form": learn_form,
                 "phase_inputs": train.phase_inputs_setting(cfg.agent),
                 # what pallas_conv's kernels ran with, where a form is Pallas's (a sweep sets them)
-                "pallas_tiling": _pallas_tiling(cfg),
+                "pallas_tiling": _pallas_tiling() if "pallas" in (act_form, learn_form) else None,
                 "seeds": seeds,
                 "mixed": mixed,
                 "seed_axis": axis,
@@ -989,14 +984,8 @@ def bench_train(
     return out
 
 
-def _pallas_tiling(cfg: C.Config) -> dict | None:
-    """pallas_conv's module settings, for a pixel row whose learning or acting convs are
-    Pallas's; None otherwise."""
-    if cfg.env.obs != "pixels" or "pallas" not in (
-        networks.conv_form_setting(cfg.agent),
-        networks.act_form_setting(cfg.agent),
-    ):
-        return None
+def _pallas_tiling() -> dict:
+    """pallas_conv's module settings, which a Pallas-form row's kernels were traced with."""
     pc = pallas_conv
     return dict(
         block=pc.BLOCK,
