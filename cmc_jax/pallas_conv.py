@@ -44,13 +44,14 @@ to 23x23 maps, 1.12x its convs' FLOPs), kept for the A/B on a card (gpu_session.
 
 NUM_WARPS = 4
 """Triton's warps per program."""
-ONE_GRAD_COPY = False
-"""True: the backward pass puts the output's gradient on the padded grid once, in the copy the
-input's gradient reads (front-padded by the largest shift), and the kernel's gradient reads that
-copy at its offset. False (the default, the form measured): a second copy without the front pad
-for the kernel's gradient. The same sums; on an H100 (2026-12-24) three pad fusions were 3.2 of
-the 29.3 ms of kernels a step of 5 fast seeds, ~0.3 ms each an update at the 42x42 maps, and
-this saves one copy a conv's backward. Not yet timed on a card: gpu_session.sh tiling's arms."""
+ONE_GRAD_COPY = True
+"""True (the default since 2026-12-24 late): the backward pass puts the output's gradient on the
+padded grid once, in the copy the input's gradient reads (front-padded by the largest shift), and
+the kernel's gradient reads that copy at its offset. False: a second copy without the front pad
+for the kernel's gradient (the form before). The same sums (bit-identical rows on the CPU). On an
+H100, 5 fast reach pixel seeds (s for 50 steps, each pair one process): 1.418 -> 1.337 and
+1.447 -> 1.343 (gpu_session.sh tiling), 20 fast reach pixel runs 1.104 -> 1.027 s an episode
+(BENCHMARKS.md)."""
 
 
 def _channels(c: int) -> int:

@@ -72,8 +72,9 @@
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's rows (whole blocks against
-#     whole steps of its gradient's programs, the form before), ONE_GRAD_COPY and tiling
-#     (GRAM_PROGRAMS, BLOCK) in 5 fast reach pixel seeds, the defaults' arm profiled -> tiling.json
+#     whole steps of its gradient's programs, the form before), ONE_GRAD_COPY (one copy of a
+#     conv's output gradient, the default, against two) and tiling (GRAM_PROGRAMS, BLOCK) in 5
+#     fast reach pixel seeds, the defaults' arm profiled -> tiling.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
 #     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
 #     during a command that did this and then Warp's rows; with the install alone, none was
@@ -666,21 +667,21 @@ for x in ({}, bench.IN_STEPS, {}):
 tiling() {  # $1: seconds; pallas_conv's rows and tiling where the Pallas form pays: 5 fast reach
   # pixel seeds (the GPU defaults: vmap, every conv in Pallas's form; Warp's frames after the
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
-  # the rows rounded to whole blocks (the default, with 2 more episodes under jax.profiler: the
-  # dearest kernels) against whole steps of 128 programs (before 2026-12-24 night), then
-  # ONE_GRAD_COPY (one copy of a conv's output gradient in its backward pass, not two: not yet
-  # timed), GRAM_PROGRAMS and BLOCK one at a time around the defaults (32, 128, 4 warps), the
-  # two arms of ONE_GRAD_COPY again, the default last -> tiling.json (2026-12-24 night, H100:
-  # 303 s for the 8 arms then, whose default was 128 programs; `_tiling*.json` in docs/bench)
+  # the defaults (rows rounded to whole blocks, 32 programs, one copy of a conv's output gradient
+  # in its backward pass; with 2 more episodes under jax.profiler: the dearest kernels), then two
+  # copies (ONE_GRAD_COPY off, the form before 2026-12-24 late), whole steps of 128 programs (the
+  # form before 2026-12-24 night), GRAM_PROGRAMS and BLOCK one at a time around the defaults, the
+  # two arms of ONE_GRAD_COPY again -> tiling.json (2026-12-24 late, H100: 451 s for the 9 arms,
+  # whose default then was two copies; `_tiling*.json` and `_onecopy_tiling.json` in docs/bench)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
 from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(False, 32, 128, 4, False, 2), (False, 32, 128, 4, True, 0), (True, 128, 128, 4, False, 0),
-        (False, 128, 128, 4, False, 0), (False, 16, 128, 4, False, 0), (False, 64, 128, 4, False, 0),
-        (False, 32, 64, 4, False, 0), (False, 32, 128, 4, True, 0), (False, 32, 128, 4, False, 0)]
+arms = [(False, 32, 128, 4, True, 2), (False, 32, 128, 4, False, 0), (True, 128, 128, 4, True, 0),
+        (False, 128, 128, 4, True, 0), (False, 16, 128, 4, True, 0), (False, 64, 128, 4, True, 0),
+        (False, 32, 64, 4, True, 0), (False, 32, 128, 4, False, 0), (False, 32, 128, 4, True, 0)]
 for pad, progs, block, warps, one, prof in arms:
     pc.PAD_TO_PROGRAMS, pc.GRAM_PROGRAMS, pc.BLOCK, pc.NUM_WARPS = pad, progs, block, warps
     pc.ONE_GRAD_COPY = one
