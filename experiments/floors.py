@@ -11,7 +11,8 @@ XLA's cost analysis counts a loop's body once, whatever its trip count (HloCostA
 HandleWhile), and our programs are loops (an episode's scan, the learning phase's scans), so the
 counts here walk the loops themselves:
 - FLOPs (`flops`): the jaxpr's matmuls and convolutions, 2 x output size x contraction size each,
-  times the trip count of every scan or loop around them; elementwise arithmetic is not counted
+  times the trip count of every scan or loop around them and, inside a Pallas kernel, times its
+  grid's programs (pallas_conv's kernels); elementwise arithmetic is not counted
   (a few FLOPs per byte it moves: the bandwidth bound covers it).
 - bytes (`kernels`): what each kernel of the optimised HLO reads and writes, times its loop's
   trip count; a kernel that updates a buffer in place (dynamic-update-slice, scatter: the
@@ -272,7 +273,8 @@ def flops(fn: Callable, *args) -> float:
     """FLOPs of one call of fn on args: its matmuls and convolutions, 2 x output elements x
     contraction size each (padding taps counted, an input-dilated convolution's taps on its
     holes not), times the trip count of every scan and fori_loop around them (a while loop of
-    unknown trip count once; a cond its dearest branch)."""
+    unknown trip count once; a cond its dearest branch); a Pallas kernel's matmuls times its
+    grid's programs (vmap's axis among them), which XLA's cost analysis does not count."""
     # A jaxpr already traced (bench_train's episode program: tracing it again costs seconds).
     closed = fn if isinstance(fn, jax.extend.core.ClosedJaxpr) else jax.make_jaxpr(fn)(*args)
 
@@ -300,6 +302,8 @@ def flops(fn: Callable, *args) -> float:
                 total += of(params["body_jaxpr"].jaxpr) + of(params["cond_jaxpr"].jaxpr)
             elif prim == "cond":
                 total += max(of(b.jaxpr) for b in params["branches"])
+            elif prim == "pallas_call":  # its kernel's body once a program, for every program
+                total += math.prod(params["grid_mapping"].grid) * of(params["jaxpr"])
             else:
                 for sub in _subjaxprs(params):
                     total += of(sub)

@@ -134,6 +134,22 @@ def test_flops_of_convolutions_grouped_or_not_and_of_a_cond():
     assert floors.flops(pick, True, x, w) == one
 
 
+def test_flops_of_pallas_convs_count_every_program_of_their_kernels():
+    """pallas_conv's kernels: a shifted matmul over n rows of a kh x kw kernel is 2 n C F kh kw
+    FLOPs (C, F its padded channels); its backward, the same for the input's gradient and for
+    the kernel's (every program's steps: those past the rows are computed, then masked); vmap
+    adds a grid axis, so five runs are five times one."""
+    from cmc_jax import pallas_conv
+
+    x, w, pads = jnp.ones((2, 7, 6, 3)), jnp.ones((3, 3, 3, 5)), ((1, 1), (1, 1))
+    n = pallas_conv.gram_rows(2 * 9 * 8)  # the padded grid's rows, rounded to whole blocks
+    fwd = 2 * n * 16 * 16 * 9  # 3 and 5 channels padded to 16
+    assert floors.flops(lambda x, w: pallas_conv.conv(x, w, pads), x, w) == fwd
+    grad = jax.grad(lambda x, w: pallas_conv.conv(x, w, pads).sum(), argnums=(0, 1))
+    assert floors.flops(grad, x, w) == 3 * fwd
+    assert floors.flops(jax.vmap(grad), jnp.stack([x] * 5), jnp.stack([w] * 5)) == 15 * fwd
+
+
 def test_the_floor_is_the_largest_bound_and_names_it():
     limits = {
         "matmul_flops_per_s": {"float32": 1e12, "bfloat16": 4e12},
