@@ -325,8 +325,9 @@ def bench_updates(
                 "mfu_vs_measured_matmul": flops * n / t / peak if peak else None,
                 "peak_is": dtype_name,
                 "compile_s": c,
-                # the floor of the timed call: the scan of n updates
-                **floors.row_floor(compiled, ac, (state, batch), t, LIMITS, dtype),
+                # the floor of the timed call, the scan of n updates, and its 15 kernels that
+                # move the most bytes (the update is bandwidth-bound: what it would have to cut)
+                **floors.row_floor(compiled, ac, (state, batch), t, LIMITS, dtype, dearest=15),
             }
             key = (dtype, on)
             if key != ("float32", False) and ("float32", False) in losses:

@@ -229,44 +229,95 @@ def kernels(text: str) -> dict:
     trip-count times, plus the final condition; a loop of unknown trip count counts once. A
     conditional counts its dearest branch."""
     comps, entry = parse(text)
-    known = True
-    memo: dict[str, tuple[int, float]] = {}
+    walk = _Walk(comps)
+    launches, moved = walk.count(entry)
+    return {"launches": launches, "bytes": moved, "trip_counts_known": walk.known}
 
-    def count(name: str) -> tuple[int, float]:
-        nonlocal known
-        if name in memo:
-            return memo[name]
+
+def dearest_kernels(text: str, top: int = 20) -> list[dict]:
+    """The `top` kernels of `text` (as `kernels` counts them) that move the most bytes in one
+    call, each with its bytes and launches summed over the trips of the loops around it, its
+    opcode, result type and the JAX op it came from (its metadata's op_name): where a
+    bandwidth-bound row's bytes go, so what a faster program would have to cut."""
+    comps, entry = parse(text)
+    rows: dict[str, dict] = {}
+
+    def op_name(ins: Instruction):
+        """The fusion's own metadata, else its fused computation's (the root's first)."""
+        fused = _called(ins, "calls")
+        lines = (
+            [ins.line] + [i.line for i in comps.get(fused[0], [])[::-1]] if fused else [ins.line]
+        )
+        return next((m for m in map(_OP_NAME.search, lines) if m), None)
+
+    def visit(ins: Instruction, trips: float, nbytes: float) -> None:
+        m = op_name(ins)
+        row = rows.setdefault(
+            ins.name,
+            {"kernel": ins.name, "opcode": ins.opcode, "type": ins.type[:80],
+             "op_name": m.group(1)[-120:] if m else "", "bytes": 0.0, "launches": 0.0},
+        )  # fmt: skip
+        row["bytes"] += trips * nbytes
+        row["launches"] += trips
+
+    _Walk(comps, visit).count(entry, visited=True)
+    return sorted(rows.values(), key=lambda r: -r["bytes"])[:top]
+
+
+_OP_NAME = re.compile(r'op_name="([^"]*)"')
+
+
+class _Walk:
+    """`kernels`' walk of a module's computations: count(name) is (launches, bytes) of one run of
+    computation `name`, memoised; with visited=True it also calls visit(instruction, trips,
+    bytes) for each kernel it counts, `trips` the runs of it that one run of `name` makes."""
+
+    def __init__(self, comps: dict, visit: Callable | None = None):
+        self.comps, self.visit, self.known = comps, visit, True
+        self.memo: dict[str, tuple[int, float]] = {}
+
+    def count(self, name: str, visited: bool = False, trips: float = 1.0) -> tuple[int, float]:
+        if name in self.memo and not visited:
+            return self.memo[name]
         launches, moved = 0, 0.0
-        defs = {i.name: i for i in comps[name]}
-        for ins in comps[name]:
+        defs = {i.name: i for i in self.comps[name]}
+        for ins in self.comps[name]:
             op = ins.opcode
             if op in FREE:
                 continue
             if op == "while":
                 m = _TRIP.search(ins.line)
                 if m is None:
-                    known = False
+                    self.known = False
                 trip = int(m.group(1)) if m else 1
                 (body,), (cond,) = _called(ins, "body"), _called(ins, "condition")
-                (lb, bb), (lc, bc) = count(body), count(cond)
+                (lb, bb), (lc, bc) = self.count(body), self.count(cond)
                 launches += trip * (lb + lc) + lc
                 moved += trip * (bb + bc) + bc
+                if visited:
+                    self.count(body, True, trips * trip)
+                    self.count(cond, True, trips * (trip + 1))
             elif op == "conditional":
                 names = _called(ins, "branches") or _called(ins, "true") + _called(ins, "false")
-                dearest = max((count(b) for b in names), key=lambda c: (c[1], c[0]))
-                launches, moved = launches + dearest[0], moved + dearest[1]
+                dearest = max(names, key=lambda b: self.count(b)[::-1])
+                lb, bb = self.count(dearest)
+                launches, moved = launches + lb, moved + bb
+                if visited:
+                    self.count(dearest, True, trips)
             elif op == "call":
                 for c in _called(ins, "to_apply"):
-                    lc, bc = count(c)
+                    lc, bc = self.count(c)
                     launches, moved = launches + lc, moved + bc
+                    if visited:
+                        self.count(c, True, trips)
             else:
+                nbytes = kernel_bytes(ins, defs, self.comps)
                 launches += 1
-                moved += kernel_bytes(ins, defs, comps)
-        memo[name] = (launches, moved)
-        return memo[name]
-
-    launches, moved = count(entry)
-    return {"launches": launches, "bytes": moved, "trip_counts_known": known}
+                moved += nbytes
+                if visited:
+                    self.visit(ins, trips, nbytes)
+        self.memo[name] = (launches, moved)
+        return launches, moved
 
 
 def flops(fn: Callable, *args) -> float:
@@ -417,16 +468,20 @@ def row_floor(
     seconds: float,
     limits: dict | None,
     dtype: str = "float32",
+    dearest: int = 0,
 ) -> dict:
     """What a bench row adds for its floor: FLOPs of fn on args, bytes and kernel launches of
     one call of `compiled` (fn compiled on args), the floor, and the row's time (`seconds` a
-    call) as a multiple of it. Nothing without `limits` (a suite that did not measure them)."""
+    call) as a multiple of it; with `dearest`, that many of the call's kernels that move the
+    most bytes (dearest_kernels). Nothing without `limits` (a suite that did not measure them)."""
     if limits is None:
         return {}
     try:
-        k = kernels(compiled.as_text())
+        text = compiled.as_text()
+        k = kernels(text)
         n = flops(fn, *args)
         f = floor(n, k["bytes"], k["launches"], limits, dtype)
+        top = {"dearest_kernels": dearest_kernels(text, dearest)} if dearest else {}
     except Exception as e:  # a floor we cannot read must not cost the row (or the GPU run)
         return {"floor_error": f"{type(e).__name__}: {e}"}
     return {
@@ -436,6 +491,7 @@ def row_floor(
         "trip_counts_known": k["trip_counts_known"],
         **f,
         "x_floor": seconds / f["floor_s"],
+        **top,
     }
 
 

@@ -98,6 +98,16 @@ def test_kernels_and_bytes_of_a_hand_written_module():
     assert unknown["launches"] == 6 + 1 + 3 and not unknown["trip_counts_known"]
     with pytest.raises(ValueError, match="no ENTRY"):
         floors.kernels("HloModule empty\n")
+    # The same walk, kernel by kernel: each one's bytes and launches times its loop's trips,
+    # summing to the totals; the dearest first (the add fusion: 10 x 384 B).
+    rows = floors.dearest_kernels(HLO, top=100)
+    assert sum(r["bytes"] for r in rows) == want["bytes"]
+    assert sum(r["launches"] for r in rows) == want["launches"]
+    by = {r["kernel"]: r for r in rows}
+    assert by["y"]["bytes"] == 3840 and by["y"]["launches"] == 10 and rows[0]["kernel"] == "y"
+    assert by["lt"]["launches"] == 11 and "e" not in by and by["e.2"]["launches"] == 10
+    top2 = floors.dearest_kernels(HLO, top=2)  # the exponentials tie: the first one drawn
+    assert [(r["kernel"], r["bytes"]) for r in top2] == [("y", 3840), ("e.1", 2560)]
 
 
 def test_counts_of_a_compiled_scan_grow_with_its_trip_count_and_flops_are_exact():
