@@ -965,8 +965,9 @@ def bench_train(
                 "replay_bytes_per_transition": _replay_bytes(state)
                 / seeds
                 / cfg.agent.replay_capacity,
-                # pixels: the host's rendering is not in the floor
-                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, dtype),
+                # pixels: the host's rendering is not in the floor; the 25 kernels that move
+                # the most bytes (their names are the profile's for XLA's fusions)
+                **floors.row_floor(fn_c, traced.jaxpr, (), t, LIMITS, dtype, dearest=25),
             }
             same_run = TRAIN_ROWS.setdefault(key, [])
             one = [r["s_per_episode"] for r in same_run + [row] if r["seeds"] == 1]
@@ -1000,8 +1001,10 @@ def _pallas_tiling() -> dict:
 def _step_profile(episode, state, calls: int, steps: int) -> dict:
     """floors.kernel_profile of `calls` episodes of a bench_train program (each donating its
     state to the next), in ms a step: each device line's kernel time, busy time and span, and
-    its 12 dearest kernels; an error's text instead when the image has no profiler."""
-    prof = _profile_or_error(episode, state, calls=calls, top=12, carry=True)
+    its 40 dearest kernels (12 until 2026-12-24 late: 57% of the 5-seed fast step's kernel time,
+    too few to say where the rest goes); an error's text instead when the image has no
+    profiler."""
+    prof = _profile_or_error(episode, state, calls=calls, top=40, carry=True)
     if "error" in prof:
         return prof
     out = {}

@@ -75,6 +75,8 @@
 #     whole steps of its gradient's programs, the form before), ONE_GRAD_COPY (one copy of a
 #     conv's output gradient, the default, against two) and tiling (GRAM_PROGRAMS, BLOCK) in 5
 #     fast reach pixel seeds, the defaults' arm profiled -> tiling.json
+#   experiments/gpu_session.sh bytes OUT [SECONDS]   where the fast update's and the 5-seed fast
+#     episode's bytes go (floors.dearest_kernels) and the episode's profile -> bytes.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
 #     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
 #     during a command that did this and then Warp's rows; with the install alone, none was
@@ -699,6 +701,31 @@ for pad, progs, block, warps, one, prof in arms:
                     print('tiling top', round(us, 1), 'us', round(k, 2), n[:110], flush=True)
 " "$out/tiling.json" 2>&1 | grep -E '^(tiling|Traceback|[A-Za-z]*Error)' | tail -40
 }
+bytes() {  # $1: seconds; where the bandwidth-bound rows' bytes and time go: the fast bf16
+  # actor-critic update's scan (XLA's convs, then conv_s2d) and 5 fast reach pixel seeds at the
+  # GPU defaults (2 more episodes under jax.profiler), each with the kernels that move the most
+  # bytes (floors.dearest_kernels; XLA's fusions carry the profile's names) -> bytes.json
+  card
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.inline(sys.argv[1])
+def dearest(tag, r, n):
+    for k in r.get('dearest_kernels', [])[:n]:
+        print('bytes', tag, round(k['bytes'] / 1e6, 1), 'MB', round(k['launches']), k['opcode'],
+              k['kernel'][:28], k['type'][:40], k['op_name'][-56:], flush=True)
+for r in bench.bench_updates(('fast',), None, 'bf16', False, ('bfloat16',), s2d=True, model_rows=False):
+    print('bytes update conv_s2d', r['conv_s2d'], round(r['ms_per_update'], 3), 'ms',
+          round(r['floor_gbytes'], 2), 'GB', r['kernels'], 'kernels', flush=True)
+    dearest('update', r, 12)
+row = ('fast', 'reach', dict(bench.AUTO_CONVS), 10, 'pixels')
+for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=2):
+    print('bytes fast5', round(5 * r['s_per_episode'], 4), 's for 50 steps',
+          round(r['floor_gbytes'], 2), 'GB', r['kernels'], 'kernels', flush=True)
+    dearest('fast5', r, 12)
+    for line, p in (r.get('profile') or {}).items():
+        for n, us, k in p.get('top_us_per_step', [])[:24] if isinstance(p, dict) else ():
+            print('bytes profile', round(us, 1), 'us', round(k, 2), n[:90], flush=True)
+" "$out/bytes.json" 2>&1 | grep -E '^(bytes|Traceback|[A-Za-z]*Error)' | tail -70
+}
 warp_part() { mkdir -p runs/warp_parts && cp .warp_parts/"$1"/part_* runs/warp_parts/; }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
   python -c "import warp" 2>/dev/null && return
@@ -783,6 +810,7 @@ formsab) formsab "${3:-500}" ;;
 goals) goals "${3:-420}" ;;
 phaseab) phaseab "${3:-560}" ;;
 tiling) tiling "${3:-450}" ;;
+bytes) bytes "${3:-280}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;
