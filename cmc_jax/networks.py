@@ -217,8 +217,7 @@ class PackedConv(nn.Module):
         c = x.shape[-1] // (p * p)
         kernel, bias = conv_params(self, k, c, self.features)
         w, pads = packed_kernel(kernel, p)
-        y = conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form)
-        return y + jnp.tile(bias, p * p).astype(self.dtype)
+        return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, jnp.tile(bias, p * p))
 
 
 def conv_settings(
@@ -344,12 +343,11 @@ class UpsampleConv(nn.Module):
             if s > 1:
                 x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
             w, pads = kernel, ((k - 1) // 2, k - 1 - (k - 1) // 2)  # SAME
+        if not subpixel or self.packed_out:  # the bias straight on the conv's output
+            b = jnp.tile(bias, s * s) if subpixel else bias
+            return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b)
         y = conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form)
-        if subpixel and self.packed_out:
-            return y + jnp.tile(bias, s * s).astype(self.dtype)
-        if subpixel:
-            y = depth_to_space(y, s)
-        return y + bias.astype(self.dtype)
+        return depth_to_space(y, s) + bias.astype(self.dtype)
 
 
 class ConvDecoder(nn.Module):
@@ -615,30 +613,47 @@ def padded_conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax
     return y[..., :f] if df else y
 
 
-def _pallas_conv(x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1) -> jax.Array:
+def _pallas_conv(
+    x: jax.Array, w: jax.Array, pads, dtype, stride: int = 1, bias: jax.Array | None = None
+) -> jax.Array:
     """`_conv`'s stride-1 conv computed by pallas_conv.conv (imported here: Pallas only for the
-    runs that ask for it)."""
+    runs that ask for it), plus `bias` if given (pallas_conv.FUSED_BIAS: its gradient from the
+    kernels' pass)."""
     from cmc_jax import pallas_conv
 
     if stride != 1:
         raise ValueError("_pallas_conv is stride 1: strided convs go through conv_s2d")
-    return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads)
+    return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads, bias)
 
 
-def conv_in_form(x, kernel, stride: int, pads, dtype, form: str) -> jax.Array:
-    """The NHWC conv of `kernel` [k, k, C, F] with `stride` and `pads` (per axis), in `form`."""
-    if form == "im2col":
-        return conv_patches(x, kernel, stride, pads, dtype)
-    if form == "s2d" and stride > 1:
-        return conv_s2d(x, kernel, stride, pads, dtype)
-    if form in ("pallas", "padded"):
-        inner = _pallas_conv if form == "pallas" else padded_conv
+def conv_in_form(
+    x, kernel, stride: int, pads, dtype, form: str, bias: jax.Array | None = None
+) -> jax.Array:
+    """The NHWC conv of `kernel` [k, k, C, F] with `stride` and `pads` (per axis), in `form`,
+    plus `bias` [F] (cast to dtype) if given: added after the conv, or in 'pallas' handed to
+    its kernels (the same sum; pallas_conv.FUSED_BIAS says where its gradient comes from)."""
+    if form == "pallas":
+
+        def inner(x, w, pads, dtype):
+            return _pallas_conv(x, w, pads, dtype, bias=bias)
+
         if stride > 1:
             return conv_s2d(x, kernel, stride, pads, dtype, inner=inner)
         return inner(x, kernel, pads, dtype)
-    if form not in CONV_FORMS:
+    if form == "im2col":
+        y = conv_patches(x, kernel, stride, pads, dtype)
+    elif form == "s2d" and stride > 1:
+        y = conv_s2d(x, kernel, stride, pads, dtype)
+    elif form == "padded":
+        if stride > 1:
+            y = conv_s2d(x, kernel, stride, pads, dtype, inner=padded_conv)
+        else:
+            y = padded_conv(x, kernel, pads, dtype)
+    elif form not in CONV_FORMS:
         raise ConfigError(f"conv form must be one of {CONV_FORMS}, got {form!r}")
-    return _conv(x, kernel, pads, dtype, stride)
+    else:
+        y = _conv(x, kernel, pads, dtype, stride)
+    return y if bias is None else y + bias.astype(dtype)
 
 
 class FormConv(nn.Module):
@@ -657,4 +672,4 @@ class FormConv(nn.Module):
         k, s = self.kernel_size, self.stride
         kernel, bias = conv_params(self, k, x.shape[-1], self.features)
         pads = jax.lax.padtype_to_pads(x.shape[1:3], (k, k), (s, s), "SAME")  # nn.Conv's
-        return conv_in_form(x, kernel, s, pads, self.dtype, self.form) + bias.astype(self.dtype)
+        return conv_in_form(x, kernel, s, pads, self.dtype, self.form, bias)

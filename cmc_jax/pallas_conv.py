@@ -13,7 +13,8 @@ cache), never builds im2col's k^2 copies, and accumulates in fp32.
 Channel counts are padded with zeros to a power of two of at least 16 (what a tensor-core dot
 takes), inside: the function and its gradients are those of the unpadded conv. On a CPU the
 kernels run in Pallas's interpreter, which is how the tests check them; on a GPU they lower to
-Triton. networks' conv form 'pallas' (CONV_FORMS) runs a network's convs this way."""
+Triton. networks' conv form 'pallas' (CONV_FORMS) runs a network's convs this way, each with its
+bias (whose gradient FUSED_BIAS can take from `shifted_gram`'s pass over the output's gradient)."""
 
 from __future__ import annotations
 
@@ -52,6 +53,15 @@ for the kernel's gradient (the form before). The same sums (bit-identical rows o
 H100, 5 fast reach pixel seeds (s for 50 steps, each pair one process): 1.418 -> 1.337 and
 1.447 -> 1.343 (gpu_session.sh tiling), 20 fast reach pixel runs 1.104 -> 1.027 s an episode
 (BENCHMARKS.md)."""
+
+
+FUSED_BIAS = False
+"""True: conv(..., bias=b)'s bias gradient comes out of the kernel gradient's pass over the
+output's gradient (shifted_gram's column sums, in the first tap's programs), not from XLA's
+reduce of that gradient, which reads its inputs (the ReLU's and the upstream gradient) a second
+time: on an H100 (2026-12-24 late, floors.dearest_kernels) 635 MB an update of 5 fast runs for
+the decoder's 42x42 conv, whose reduce took 0.82 ms of a 27.4 ms step. False (the default, the
+form measured): conv + b, its gradient XLA's. Not yet timed on a card."""
 
 
 def _channels(c: int) -> int:
@@ -100,14 +110,23 @@ def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):
     )(src, taps)
 
 
-def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=None, offset: int = 0):
+def shifted_gram(
+    src,
+    dy,
+    window: tuple[int, int, int],
+    block=None,
+    programs=None,
+    offset: int = 0,
+    sums: bool = False,
+):
     """sum_r src[r + s_t]^T dy[offset + r] for each tap t = (u, v) of a kh x kw kernel,
     s_t = u wp + v (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [offset + n, F], n a
     multiple of block; src [n + max(s_t), C]. The grid is (programs, taps), taps fastest, so the
     programs of one share of rows run together and read its dy through the cache. Each program
     sums `steps` blocks; where the programs' steps overrun the blocks, the last program's extra
     steps re-read the last block and add nothing. block, programs: BLOCK, GRAM_PROGRAMS by
-    default."""
+    default. sums: also sum_r dy[offset + r] ([F] in fp32, a bias's gradient), which the first
+    tap's programs add up from the blocks the other taps' programs read beside them."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
     n, f = dy.shape[0] - offset, dy.shape[1]
     c = src.shape[1]
@@ -119,33 +138,55 @@ def shifted_gram(src, dy, window: tuple[int, int, int], block=None, programs=Non
     p = -(-nb // steps)  # at most `programs`, and fewer than `steps` masked steps in all
     masked = p * steps > nb
 
-    def kernel(src_ref, dy_ref, out_ref):
+    def kernel(src_ref, dy_ref, out_ref, *sum_ref):
         i, t = pl.program_id(0), pl.program_id(1)
         s = (t // kw) * wp + t % kw
 
-        def body(k, acc):
+        def rows(k):  # the k-th step's first row, and whether its block is one of the n rows
             b = i * steps + k
-            r = (jnp.minimum(b, nb - 1) if masked else b) * block
+            return (jnp.minimum(b, nb - 1) if masked else b) * block, b < nb
+
+        def body(k, acc):
+            r, live = rows(k)
             xs = src_ref[pl.ds(r + s, block), :]
             g = dy_ref[pl.ds(r + offset, block), :]
             d = jnp.dot(xs.T, g, preferred_element_type=jnp.float32)
-            return acc + (jnp.where(b < nb, d, 0.0) if masked else d)
+            return acc + (jnp.where(live, d, 0.0) if masked else d)
 
         out_ref[0, 0] = jax.lax.fori_loop(0, steps, body, jnp.zeros((c, f), jnp.float32))
+        if sums:  # the other taps' programs leave this block alone: it is tap 0's
 
-    partial = pl.pallas_call(
+            def column_sums(k, acc):
+                r, live = rows(k)
+                g = jnp.sum(dy_ref[pl.ds(r + offset, block), :].astype(jnp.float32), 0)
+                return acc + (jnp.where(live, g, 0.0) if masked else g)[None]
+
+            @pl.when(t == 0)
+            def _():
+                sum_ref[0][0] = jax.lax.fori_loop(
+                    0, steps, column_sums, jnp.zeros((1, f), jnp.float32)
+                )
+
+    out_shape = [jax.ShapeDtypeStruct((p, kh * kw, c, f), jnp.float32)]
+    out_specs = [pl.BlockSpec((1, 1, c, f), lambda i, t: (i, t, 0, 0))]
+    if sums:
+        out_shape.append(jax.ShapeDtypeStruct((p, 1, f), jnp.float32))
+        out_specs.append(pl.BlockSpec((1, 1, f), lambda i, t: (i, 0, 0)))
+    out = pl.pallas_call(
         kernel,
-        out_shape=jax.ShapeDtypeStruct((p, kh * kw, c, f), jnp.float32),
+        out_shape=out_shape,
         grid=(p, kh * kw),
         in_specs=[
             pl.BlockSpec(src.shape, lambda i, t: (0, 0)),
             pl.BlockSpec(dy.shape, lambda i, t: (0, 0)),
         ],
-        out_specs=pl.BlockSpec((1, 1, c, f), lambda i, t: (i, t, 0, 0)),
+        out_specs=out_specs,
         interpret=_interpret(),
         compiler_params=_params(),
     )(src, dy)
-    return partial.sum(0)
+    if sums:
+        return out[0].sum(0), out[1].sum((0, 1))
+    return out[0].sum(0)
 
 
 def gram_rows(n_grid: int, block: int | None = None, programs: int | None = None) -> int:
@@ -159,11 +200,18 @@ def gram_rows(n_grid: int, block: int | None = None, programs: int | None = None
     return nb * block
 
 
-def conv(x: jax.Array, kernel: jax.Array, pads) -> jax.Array:
+def conv(x: jax.Array, kernel: jax.Array, pads, bias: jax.Array | None = None) -> jax.Array:
     """lax.conv_general_dilated(x, kernel, (1, 1), pads) in NHWC / HWIO, x and kernel of one
-    dtype, computed by the Pallas kernels above. pads: ((lo, hi), (lo, hi)) of rows, columns."""
+    dtype, computed by the Pallas kernels above, plus `bias` [F] (cast to x's dtype) if given,
+    whose gradient comes from the kernels' pass where FUSED_BIAS says so. pads: ((lo, hi), (lo,
+    hi)) of rows, columns."""
     pads = tuple((int(lo), int(hi)) for lo, hi in pads)
-    return _conv(x, kernel, pads, tuple(x.shape), tuple(kernel.shape))
+    shapes = (tuple(x.shape), tuple(kernel.shape))
+    if bias is None:
+        return _conv(x, kernel, pads, *shapes)
+    if FUSED_BIAS:
+        return _conv_bias(x, kernel, bias.astype(x.dtype), pads, *shapes)
+    return _conv(x, kernel, pads, *shapes) + bias.astype(x.dtype)
 
 
 # The shapes are static arguments rather than residuals: a residual must be an array in some
@@ -205,6 +253,12 @@ def _fwd(x, kernel, pads, x_shape, k_shape):
 
 
 def _bwd(pads, x_shape, k_shape, res, dy):
+    return _grads(pads, x_shape, k_shape, res, dy, sums=False)
+
+
+def _grads(pads, x_shape, k_shape, res, dy, sums: bool):
+    """The conv's input and kernel gradients under the cotangent dy, and with `sums` dy's sum
+    over its rows too (the bias's gradient, from the kernel gradient's pass)."""
     src, taps = res
     b, h, w, c = x_shape
     kh, kw, _, f = k_shape
@@ -219,11 +273,32 @@ def _bwd(pads, x_shape, k_shape, res, dy):
     dxp = shifted_matmul(dsrc, taps.transpose(0, 2, 1), back, n)[:n_grid]
     dx = dxp.reshape(b, hp, wp, cp)[:, lh : lh + h, lw : lw + w, :c]
     if ONE_GRAD_COPY:  # the kernel's gradient reads dsrc past its front pad
-        dw = shifted_gram(src, dsrc, (kh, kw, wp), offset=top)
+        dw = shifted_gram(src, dsrc, (kh, kw, wp), offset=top, sums=sums)
     else:
-        dw = shifted_gram(src, jnp.pad(g, ((0, n - n_grid), (0, 0))), (kh, kw, wp))
+        dw = shifted_gram(src, jnp.pad(g, ((0, n - n_grid), (0, 0))), (kh, kw, wp), sums=sums)
+    dw, db = dw if sums else (dw, None)
     dw = dw.reshape(kh, kw, cp, fp)[:, :, :c, :f]
-    return dx.astype(src.dtype), dw.astype(taps.dtype)
+    grads = (dx.astype(src.dtype), dw.astype(taps.dtype))
+    return (*grads, db[:f].astype(dy.dtype)) if sums else grads
 
 
 _conv.defvjp(_fwd, _bwd)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5))
+def _conv_bias(x, kernel, bias, pads, x_shape, k_shape):
+    del x_shape, k_shape
+    return _forward(x, kernel, pads)[0] + bias
+
+
+def _bias_fwd(x, kernel, bias, pads, x_shape, k_shape):
+    del x_shape, k_shape
+    y, res = _forward(x, kernel, pads)
+    return y + bias, res
+
+
+def _bias_bwd(pads, x_shape, k_shape, res, dy):
+    return _grads(pads, x_shape, k_shape, res, dy, sums=True)
+
+
+_conv_bias.defvjp(_bias_fwd, _bias_bwd)

@@ -995,6 +995,7 @@ def _pallas_tiling() -> dict:
         gram_programs=pc.GRAM_PROGRAMS,
         pad_to_programs=pc.PAD_TO_PROGRAMS,
         one_grad_copy=pc.ONE_GRAD_COPY,
+        fused_bias=pc.FUSED_BIAS,
     )
 
 

@@ -71,10 +71,9 @@
 #     (bench --sections stepparts) -> stepparts.json
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
-#   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's rows (whole blocks against
-#     whole steps of its gradient's programs, the form before), ONE_GRAD_COPY (one copy of a
-#     conv's output gradient, the default, against two) and tiling (GRAM_PROGRAMS, BLOCK) in 5
-#     fast reach pixel seeds, the defaults' arm profiled -> tiling.json
+#   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's settings in 5 fast reach
+#     pixel seeds: FUSED_BIAS (the biases' gradients from the kernels' pass) and ONE_GRAD_COPY
+#     against the defaults, the defaults' arm profiled -> tiling.json
 #   experiments/gpu_session.sh bytes OUT [SECONDS]   where the fast update's and the 5-seed fast
 #     episode's bytes go (floors.dearest_kernels) and the episode's profile -> bytes.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
@@ -666,38 +665,36 @@ for x in ({}, bench.IN_STEPS, {}):
       grep -E '^(table |Traceback|[A-Za-z]*Error)'
   done
 }
-tiling() {  # $1: seconds; pallas_conv's rows and tiling where the Pallas form pays: 5 fast reach
+tiling() {  # $1: seconds; pallas_conv's settings where the Pallas form pays: 5 fast reach
   # pixel seeds (the GPU defaults: vmap, every conv in Pallas's form; Warp's frames after the
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
-  # the defaults (rows rounded to whole blocks, 32 programs, one copy of a conv's output gradient
-  # in its backward pass; with 2 more episodes under jax.profiler: the dearest kernels), then two
-  # copies (ONE_GRAD_COPY off, the form before 2026-12-24 late), whole steps of 128 programs (the
-  # form before 2026-12-24 night), GRAM_PROGRAMS and BLOCK one at a time around the defaults, the
-  # two arms of ONE_GRAD_COPY again -> tiling.json (2026-12-24 late, H100: 451 s for the 9 arms,
-  # whose default then was two copies; `_tiling*.json` and `_onecopy_tiling.json` in docs/bench)
+  # the defaults (rows rounded to whole blocks, 32 programs, one copy of a conv's output
+  # gradient; with 2 more episodes under jax.profiler: the dearest kernels), then FUSED_BIAS
+  # (the biases' gradients from the kernel gradient's pass: not yet timed), two copies
+  # (ONE_GRAD_COPY off, the form before 2026-12-24 late), the defaults and FUSED_BIAS again, the
+  # defaults last -> tiling.json (2026-12-24 late, H100: 451 s for 9 arms of the sweep before,
+  # GRAM_PROGRAMS and BLOCK among them; `_tiling*.json` and `_onecopy_tiling.json` in docs/bench)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
 from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(False, 32, 128, 4, True, 2), (False, 32, 128, 4, False, 0), (True, 128, 128, 4, True, 0),
-        (False, 128, 128, 4, True, 0), (False, 16, 128, 4, True, 0), (False, 64, 128, 4, True, 0),
-        (False, 32, 64, 4, True, 0), (False, 32, 128, 4, False, 0), (False, 32, 128, 4, True, 0)]
-for pad, progs, block, warps, one, prof in arms:
-    pc.PAD_TO_PROGRAMS, pc.GRAM_PROGRAMS, pc.BLOCK, pc.NUM_WARPS = pad, progs, block, warps
-    pc.ONE_GRAD_COPY = one
+arms = [(True, False, 2), (True, True, 0), (False, False, 0), (True, False, 0), (True, True, 0),
+        (True, False, 0)]
+for one, fused, prof in arms:
+    pc.ONE_GRAD_COPY, pc.FUSED_BIAS = one, fused
     train.clear_program_cache()
     for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=prof):
         bench.save()
-        print('tiling pad', pad, 'programs', progs, 'block', block, 'warps', warps, 'one copy',
-              one, '|', r['seed_axis'], round(5 * r['s_per_episode'], 4), 's for 50 steps',
-              r.get('kernels'), 'kernels, compile', round(r['compile_s'], 1), flush=True)
+        print('tiling one copy', one, 'fused bias', fused, '|', r['seed_axis'],
+              round(5 * r['s_per_episode'], 4), 's for 50 steps', r.get('kernels'), 'kernels,',
+              round(r.get('floor_gbytes', float('nan')), 1), 'GB, compile', round(r['compile_s'], 1), flush=True)
         for line, p in (r.get('profile') or {}).items():
             if isinstance(p, dict):
                 print('tiling profile', line[-40:], round(p['kernel_ms_per_step'], 3), 'ms kernels',
                       round(p['span_ms_per_step'], 3), 'ms span a step', round(p['events_per_step']), 'events')
-                for n, us, k in p['top_us_per_step'][:12]:
+                for n, us, k in p['top_us_per_step'][:16]:
                     print('tiling top', round(us, 1), 'us', round(k, 2), n[:110], flush=True)
 " "$out/tiling.json" 2>&1 | grep -E '^(tiling|Traceback|[A-Za-z]*Error)' | tail -40
 }

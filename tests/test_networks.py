@@ -139,12 +139,15 @@ def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
 
 
 @pytest.mark.parametrize("hw", [(16, 12), (21, 13)])
-def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw):
+def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw, monkeypatch):
     """The encoder's strided convs as space-to-depth or im2col convs, the decoder's convs as
-    im2col, every conv as pallas_conv's kernels or with its channels padded to 8, and its
-    output conv run on the last conv's
+    im2col, every conv as pallas_conv's kernels (their biases' gradients XLA's or, with
+    pallas_conv.FUSED_BIAS, the kernels') or with its channels padded to 8, and its output conv
+    run on the last conv's
     packed output (pack_output; at 21 x 13 the last upsampling crops, so it stays off there)
     give the xla autoencoder's phi, image and gradients from the same parameters."""
+    from cmc_jax import pallas_conv
+
     enc = ConvEncoder((4, 5, 6), (2, 2, 2), 3, 7)
     dec = ConvDecoder((*hw, 3), (4, 5, 6), (2, 2, 2), (5, 4, 4), 3, upsample="repeat")
     obs = jax.random.randint(KEY, (2, *hw, 3), 0, 256).astype(jnp.uint8)
@@ -165,8 +168,9 @@ def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw):
     if hw[0] % 2:
         forms += [(enc.clone(form="im2col"), dec.clone(form="im2col"))]
     else:  # every conv a Pallas kernel (its interpreter here), the output conv on a packed map
-        forms += [(enc.clone(form="pallas"), dec.clone(form="pallas", pack_output=True))]
-    for e, d in forms:
+        forms += [(enc.clone(form="pallas"), dec.clone(form="pallas", pack_output=True))] * 2
+    for k, (e, d) in enumerate(forms):
+        monkeypatch.setattr(pallas_conv, "FUSED_BIAS", k == 3)  # the second Pallas pair
         shapes = jax.tree.map(jnp.shape, (jax.eval_shape(e.init, KEY, obs), pe))
         assert shapes[0] == shapes[1]
         shapes = jax.tree.map(jnp.shape, (jax.eval_shape(d.init, KEY, phi), pd))

@@ -36,6 +36,19 @@ def test_the_shifted_kernels_are_their_sums_over_every_block_and_step(monkeypatc
         jnp.asarray(src), jnp.asarray(np.concatenate([front, dy])), (kh, kw, wp), 8, 3, offset=7
     )
     np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
+    # with dy's column sums (FUSED_BIAS's bias gradient): the masked step and the front rows
+    # must not count in them either, and the gram stays the same
+    gram, sums = pallas_conv.shifted_gram(
+        jnp.asarray(src),
+        jnp.asarray(np.concatenate([front, dy])),
+        (kh, kw, wp),
+        8,
+        3,
+        offset=7,
+        sums=True,
+    )
+    np.testing.assert_allclose(gram, want, rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(sums, dy.sum(0), rtol=1e-5, atol=1e-4)
     assert pallas_conv.gram_rows(1000, 8, 4) == 1000 and pallas_conv.gram_rows(5, 8, 4) == 8
     monkeypatch.setattr(pallas_conv, "PAD_TO_PROGRAMS", True)  # the rows before: whole steps
     assert pallas_conv.gram_rows(1000, 8, 4) == 1024 and pallas_conv.gram_rows(5, 8, 4) == 8
@@ -51,32 +64,39 @@ def test_the_shifted_kernels_are_their_sums_over_every_block_and_step(monkeypatc
         ((3, 4, 4, 20), (3, 2, 20, 3), ((1, 2), (0, 1))),  # uneven pads, a 3 x 2 kernel
     ],
 )
-@pytest.mark.parametrize("one_grad_copy", [False, True])
+@pytest.mark.parametrize(
+    "one_grad_copy,bias", [(False, None), (True, None), (True, "fused"), (False, "xla")]
+)
 def test_pallas_conv_is_laxs_conv_with_its_gradients(
-    shape, kernel, pads, one_grad_copy, monkeypatch
+    shape, kernel, pads, one_grad_copy, bias, monkeypatch
 ):
     """pallas_conv.conv against lax.conv_general_dilated: the values and the gradients of the
     input and the kernel under a random cotangent (its custom VJP: the reversed shifts for the
-    input, shifted_gram for the kernel, on its own copy of the gradient or on the input's)."""
+    input, shifted_gram for the kernel, on its own copy of the gradient or on the input's), and
+    with a bias its gradient (FUSED_BIAS: shifted_gram's column sums; else XLA's)."""
     monkeypatch.setattr(pallas_conv, "ONE_GRAD_COPY", one_grad_copy)
-    kx, kk, kc = jax.random.split(jax.random.PRNGKey(0), 3)
+    monkeypatch.setattr(pallas_conv, "FUSED_BIAS", bias == "fused")
+    kx, kk, kc, kb = jax.random.split(jax.random.PRNGKey(0), 4)
     x = jax.random.normal(kx, shape)
     w = jax.random.normal(kk, kernel)
+    b = jax.random.normal(kb, kernel[-1:]) if bias else None
 
-    def lax_conv(x, w):
+    def lax_conv(x, w, b):
         dn = ("NHWC", "HWIO", "NHWC")
-        return jax.lax.conv_general_dilated(x, w, (1, 1), pads, dimension_numbers=dn)
+        y = jax.lax.conv_general_dilated(x, w, (1, 1), pads, dimension_numbers=dn)
+        return y if b is None else y + b
 
-    ref = lax_conv(x, w)
+    ref = lax_conv(x, w, b)
     ct = jax.random.normal(kc, ref.shape)
-    got = pallas_conv.conv(x, w, pads)
+    got = pallas_conv.conv(x, w, pads, b)
     assert got.shape == ref.shape
     np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-4)
 
     def grads(f):
-        return jax.grad(lambda x, w: jnp.sum(f(x, w) * ct), argnums=(0, 1))(x, w)
+        argnums = (0, 1, 2) if bias else (0, 1)
+        return jax.grad(lambda x, w, b: jnp.sum(f(x, w, b) * ct), argnums=argnums)(x, w, b)
 
-    pallas = grads(lambda x, w: pallas_conv.conv(x, w, pads))
+    pallas = grads(lambda x, w, b: pallas_conv.conv(x, w, pads, b))
     for a, b in zip(pallas, grads(lax_conv), strict=True):
         assert a.shape == b.shape
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4 * float(jnp.abs(b).max()))
