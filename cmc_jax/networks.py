@@ -373,6 +373,9 @@ class UpsampleConv(nn.Module):
         if not subpixel or self.packed_out:  # the bias straight on the conv's output
             b = jnp.tile(bias, s * s) if subpixel else bias
             return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b)
+        if self.form == "pallas" and _fused_bias():  # the bias per phase, before depth-to-space
+            b = jnp.tile(bias, s * s)
+            return depth_to_space(conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b), s)
         y = conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form)
         return depth_to_space(y, s) + bias.astype(self.dtype)
 
@@ -651,6 +654,13 @@ def _pallas_conv(
     if stride != 1:
         raise ValueError("_pallas_conv is stride 1: strided convs go through conv_s2d")
     return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads, bias)
+
+
+def _fused_bias() -> bool:
+    """pallas_conv.FUSED_BIAS (imported here: Pallas only for the runs that ask for it)."""
+    from cmc_jax import pallas_conv
+
+    return pallas_conv.FUSED_BIAS
 
 
 def conv_in_form(
