@@ -220,25 +220,15 @@ def kernel_bytes(ins: Instruction, defs: dict[str, Instruction], comps: dict) ->
     return ins.bytes + sum(defs[o].bytes for o in ins.operands if o in defs)
 
 
-def kernels(text: str) -> dict:
+def kernels(text: str, dearest: int = 0) -> dict:
     """What one call of the optimised HLO module `text` launches and moves: `launches` (kernel
     launches), `bytes` (what they read and write) and `trip_counts_known` (whether every loop's
     trip count was known). Each instruction of a computation that runs on its own (the entry,
     loop bodies and conditions, branches, calls) is one launch, except FREE ones; a fusion or a
     custom call is one launch whatever it computes. A while loop counts its body and condition
     trip-count times, plus the final condition; a loop of unknown trip count counts once. A
-    conditional counts its dearest branch."""
-    comps, entry = parse(text)
-    walk = _Walk(comps)
-    launches, moved = walk.count(entry)
-    return {"launches": launches, "bytes": moved, "trip_counts_known": walk.known}
-
-
-def dearest_kernels(text: str, top: int = 20) -> list[dict]:
-    """The `top` kernels of `text` (as `kernels` counts them) that move the most bytes in one
-    call, each with its bytes and launches summed over the trips of the loops around it, its
-    opcode, result type and the JAX op it came from (its metadata's op_name): where a
-    bandwidth-bound row's bytes go, so what a faster program would have to cut."""
+    conditional counts its dearest branch. With `dearest`, also `dearest`: that many of the
+    kernels that move the most bytes, from the same walk (dearest_kernels)."""
     comps, entry = parse(text)
     rows: dict[str, dict] = {}
 
@@ -260,8 +250,20 @@ def dearest_kernels(text: str, top: int = 20) -> list[dict]:
         row["bytes"] += trips * nbytes
         row["launches"] += trips
 
-    _Walk(comps, visit).count(entry, visited=True)
-    return sorted(rows.values(), key=lambda r: -r["bytes"])[:top]
+    walk = _Walk(comps, visit)
+    launches, moved = walk.count(entry, visited=bool(dearest))
+    out = {"launches": launches, "bytes": moved, "trip_counts_known": walk.known}
+    if dearest:
+        out["dearest"] = sorted(rows.values(), key=lambda r: -r["bytes"])[:dearest]
+    return out
+
+
+def dearest_kernels(text: str, top: int = 20) -> list[dict]:
+    """The `top` kernels of `text` (as `kernels` counts them) that move the most bytes in one
+    call, each with its bytes and launches summed over the trips of the loops around it, its
+    opcode, result type and the JAX op it came from (its metadata's op_name): where a
+    bandwidth-bound row's bytes go, so what a faster program would have to cut."""
+    return kernels(text, dearest=top)["dearest"]
 
 
 _OP_NAME = re.compile(r'op_name="([^"]*)"')
@@ -291,25 +293,19 @@ class _Walk:
                     self.known = False
                 trip = int(m.group(1)) if m else 1
                 (body,), (cond,) = _called(ins, "body"), _called(ins, "condition")
-                (lb, bb), (lc, bc) = self.count(body), self.count(cond)
+                lb, bb = self.count(body, visited, trips * trip)
+                lc, bc = self.count(cond, visited, trips * (trip + 1))
                 launches += trip * (lb + lc) + lc
                 moved += trip * (bb + bc) + bc
-                if visited:
-                    self.count(body, True, trips * trip)
-                    self.count(cond, True, trips * (trip + 1))
             elif op == "conditional":
                 names = _called(ins, "branches") or _called(ins, "true") + _called(ins, "false")
                 dearest = max(names, key=lambda b: self.count(b)[::-1])
-                lb, bb = self.count(dearest)
+                lb, bb = self.count(dearest, visited, trips)
                 launches, moved = launches + lb, moved + bb
-                if visited:
-                    self.count(dearest, True, trips)
             elif op == "call":
                 for c in _called(ins, "to_apply"):
-                    lc, bc = self.count(c)
+                    lc, bc = self.count(c, visited, trips)
                     launches, moved = launches + lc, moved + bc
-                    if visited:
-                        self.count(c, True, trips)
             else:
                 nbytes = kernel_bytes(ins, defs, self.comps)
                 launches += 1
@@ -477,11 +473,10 @@ def row_floor(
     if limits is None:
         return {}
     try:
-        text = compiled.as_text()
-        k = kernels(text)
+        k = kernels(compiled.as_text(), dearest)
         n = flops(fn, *args)
         f = floor(n, k["bytes"], k["launches"], limits, dtype)
-        top = {"dearest_kernels": dearest_kernels(text, dearest)} if dearest else {}
+        top = {"dearest_kernels": k["dearest"]} if dearest else {}
     except Exception as e:  # a floor we cannot read must not cost the row (or the GPU run)
         return {"floor_error": f"{type(e).__name__}: {e}"}
     return {
