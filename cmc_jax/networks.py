@@ -31,33 +31,6 @@ import numpy as np
 
 from cmc_jax.config import AgentConfig, ConfigError
 
-RELU_FROM_OUTPUT = False
-"""True: the convs' ReLUs (conv_relu) take their gradient's mask from their output (y > 0: the
-same booleans as x > 0), so that nothing but the ReLU reads the pre-activation and XLA may fuse
-the ReLU into cuDNN's conv (conv-bias-activation). On an H100 (2026-12-24 late, BENCHMARKS.md's
-bytes table) the fast update's ReLU after the decoder's 42x42 conv was a pass of its own, 231 MB
-of the update's 2.98 GB, its pre-activation kept for the backward's mask. The same values and
-gradients bit for bit. False (the default, the form measured): jax.nn.relu. Not yet timed on a
-card; read when a network is traced, like pallas_conv's settings."""
-
-
-@jax.custom_jvp
-def relu_from_output(x: jax.Array) -> jax.Array:
-    """max(x, 0), its derivative 1 where the output is positive, else 0 (jax.nn.relu's)."""
-    return jnp.maximum(x, 0)
-
-
-@relu_from_output.defjvp
-def _relu_from_output_jvp(primals, tangents):
-    (x,), (t,) = primals, tangents
-    y = jnp.maximum(x, 0)
-    return y, jax.lax.select(y > 0, t, jnp.zeros_like(t))
-
-
-def conv_relu(x: jax.Array) -> jax.Array:
-    """A conv's ReLU: relu_from_output where RELU_FROM_OUTPUT says so, else jax.nn.relu."""
-    return relu_from_output(x) if RELU_FROM_OUTPUT else nn.relu(x)
-
 
 def preprocess(obs: jax.Array, dtype: jnp.dtype = jnp.float32) -> jax.Array:
     """Image s in [0, 255] (uint8) -> [0, 1] in `dtype`; float observations are only cast."""
@@ -123,13 +96,13 @@ class ConvEncoder(nn.Module):
         for i, (f, s) in enumerate(zip(self.features, self.strides, strict=True)):
             if p > 1:  # named as nn.Conv's own would be: the parameters of the plain network
                 conv = PackedConv(f, self.kernel_size, p, self.dtype, self.form, name=f"Conv_{i}")
-                x = conv_relu(conv(x))
+                x = nn.relu(conv(x))
             elif self.form != "xla":
-                x = conv_relu(
+                x = nn.relu(
                     FormConv(f, self.kernel_size, s, self.dtype, self.form, name=f"Conv_{i}")(x)
                 )
             else:
-                x = conv_relu(nn.Conv(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x))
+                x = nn.relu(nn.Conv(f, k, strides=(s, s), padding="SAME", dtype=self.dtype)(x))
         if p > 1:
             x = depth_to_space(x, p)
         x = x.reshape(x.shape[0], -1)
@@ -373,7 +346,7 @@ class UpsampleConv(nn.Module):
         if not subpixel or self.packed_out:  # the bias straight on the conv's output
             b = jnp.tile(bias, s * s) if subpixel else bias
             return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b)
-        if self.form == "pallas" and _fused_bias():  # the bias per phase, before depth-to-space
+        if self.form == "pallas":  # the bias per phase, into the kernels, before depth-to-space
             b = jnp.tile(bias, s * s)
             return depth_to_space(conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b), s)
         y = conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form)
@@ -467,7 +440,7 @@ class ConvDecoder(nn.Module):
             if s != 1 and packed_by == 1:
                 x = x[:, : heights[n - 1 - j], : widths[n - 1 - j]]
             if j < last:
-                x = conv_relu(x)
+                x = nn.relu(x)
         if packed_by > 1:
             x = depth_to_space(x, packed_by)
         if p > 1:
@@ -654,13 +627,6 @@ def _pallas_conv(
     if stride != 1:
         raise ValueError("_pallas_conv is stride 1: strided convs go through conv_s2d")
     return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads, bias)
-
-
-def _fused_bias() -> bool:
-    """pallas_conv.FUSED_BIAS (imported here: Pallas only for the runs that ask for it)."""
-    from cmc_jax import pallas_conv
-
-    return pallas_conv.FUSED_BIAS
 
 
 def conv_in_form(

@@ -55,13 +55,16 @@ H100, 5 fast reach pixel seeds (s for 50 steps, each pair one process): 1.418 ->
 (BENCHMARKS.md)."""
 
 
-FUSED_BIAS = False
-"""True: conv(..., bias=b)'s bias gradient comes out of the kernel gradient's pass over the
-output's gradient (shifted_gram's column sums, in the first tap's programs), not from XLA's
-reduce of that gradient, which reads its inputs (the ReLU's and the upstream gradient) a second
-time: on an H100 (2026-12-24 late, floors.dearest_kernels) 635 MB an update of 5 fast runs for
-the decoder's 42x42 conv, whose reduce took 0.82 ms of a 27.4 ms step. False (the default, the
-form measured): conv + b, its gradient XLA's. Not yet timed on a card."""
+FUSED_BIAS = True
+"""True (the default since 2026-12-25): conv(..., bias=b)'s bias gradient comes out of the kernel
+gradient's pass over the output's gradient (shifted_gram's column sums, in the first tap's
+programs), not from XLA's reduce of that gradient, which reads its inputs (the ReLU's and the
+upstream gradient) a second time: on an H100 (2026-12-24 late, floors.dearest_kernels) 635 MB an
+update of 5 fast runs for the decoder's 42x42 conv, whose reduce took 0.82 ms of a 27.4 ms step.
+False: conv + b, its gradient XLA's (the form before). The same sums up to their order. On an
+H100, 5 fast reach pixel seeds (s for 50 steps, one process, gpu_session.sh tiling): 1.339 and
+1.342 off against 1.311 and 1.320 on (1.02x), 384.5 -> 340.2 GB an episode by XLA's count
+(BENCHMARKS.md)."""
 
 
 def _channels(c: int) -> int:

@@ -72,12 +72,10 @@
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's settings in 5 fast reach
-#     pixel seeds: FUSED_BIAS (the biases' gradients from the kernels' pass), RELU_FROM_OUTPUT and
-#     ONE_GRAD_COPY against the defaults, the defaults' arm profiled -> tiling.json
+#     pixel seeds: FUSED_BIAS and ONE_GRAD_COPY off against the defaults (both on), the
+#     defaults' arm profiled -> tiling.json
 #   experiments/gpu_session.sh bytes OUT [SECONDS]   where the fast update's and the 5-seed fast
 #     episode's bytes go (floors.dearest_kernels) and the episode's profile -> bytes.json
-#   experiments/gpu_session.sh reluab OUT [SECONDS]   networks.RELU_FROM_OUTPUT off and on in the
-#     fast update (XLA's convs, one run) -> reluab.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
 #     and warp-lang's install, a command of its own: on 2026-12-24 three machines were taken back
 #     during a command that did this and then Warp's rows; with the install alone, none was
@@ -671,26 +669,24 @@ tiling() {  # $1: seconds; pallas_conv's settings where the Pallas form pays: 5 
   # pixel seeds (the GPU defaults: vmap, every conv in Pallas's form; Warp's frames after the
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
   # the defaults (rows rounded to whole blocks, 32 programs, one copy of a conv's output
-  # gradient; with 2 more episodes under jax.profiler: the dearest kernels), then FUSED_BIAS
-  # (the biases' gradients from the kernel gradient's pass), networks.RELU_FROM_OUTPUT (the
-  # ReLU's mask from its output), both (neither timed yet), two copies (ONE_GRAD_COPY off, the
-  # form before 2026-12-24 late), FUSED_BIAS again, the defaults last -> tiling.json (2026-12-24
-  # late, H100: 451 s for 9 arms of the sweep before, GRAM_PROGRAMS and BLOCK among them;
-  # `_tiling*.json` and `_onecopy_tiling.json` in docs/bench)
+  # gradient, the biases' gradients from the kernels' pass; with 2 more episodes under
+  # jax.profiler: the dearest kernels), FUSED_BIAS off, ONE_GRAD_COPY off too (the form before
+  # 2026-12-24 late), the defaults again -> tiling.json (2026-12-25, H100: 390 s for 7 arms,
+  # networks.RELU_FROM_OUTPUT's among them before it was dropped; `_tiling*.json`,
+  # `_onecopy_tiling.json` and `_fused_tiling.json` in docs/bench)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
-from cmc_jax import networks, pallas_conv as pc, train
+from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(True, False, False, 2), (True, True, False, 0), (True, False, True, 0),
-        (True, True, True, 0), (False, False, False, 0), (True, True, False, 0), (True, False, False, 0)]
-for one, fused, relu, prof in arms:
-    pc.ONE_GRAD_COPY, pc.FUSED_BIAS, networks.RELU_FROM_OUTPUT = one, fused, relu
+arms = [(True, True, 2), (True, False, 0), (False, False, 0), (True, True, 0)]
+for one, fused, prof in arms:
+    pc.ONE_GRAD_COPY, pc.FUSED_BIAS = one, fused
     train.clear_program_cache()
     for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=prof):
         bench.save()
-        print('tiling one copy', one, 'fused bias', fused, 'relu from output', relu, '|', r['seed_axis'],
+        print('tiling one copy', one, 'fused bias', fused, '|', r['seed_axis'],
               round(5 * r['s_per_episode'], 4), 's for 50 steps', r.get('kernels'), 'kernels,',
               round(r.get('floor_gbytes', float('nan')), 1), 'GB, compile', round(r['compile_s'], 1), flush=True)
         for line, p in (r.get('profile') or {}).items():
@@ -725,22 +721,6 @@ for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=2):
         for n, us, k in p.get('top_us_per_step', [])[:24] if isinstance(p, dict) else ():
             print('bytes profile', round(us, 1), 'us', round(k, 2), n[:90], flush=True)
 " "$out/bytes.json" 2>&1 | grep -E '^(bytes|Traceback|[A-Za-z]*Error)' | tail -70
-}
-reluab() {  # $1: seconds; networks.RELU_FROM_OUTPUT on the update where XLA's cuDNN convs run
-  # it (one run, not yet timed): the fast bf16 actor-critic update's scan (XLA's convs, then
-  # conv_s2d), off, on, off, on, each with its dearest kernels -> reluab.json
-  card
-  timeout "$1" python -c "import sys; from experiments import bench
-from cmc_jax import networks
-bench.inline(sys.argv[1])
-for relu in (False, True, False, True):
-    networks.RELU_FROM_OUTPUT = relu
-    for r in bench.bench_updates(('fast',), None, 'bf16', False, ('bfloat16',), s2d=True, model_rows=False):
-        print('reluab relu from output', relu, 'conv_s2d', r['conv_s2d'], round(r['ms_per_update'], 3), 'ms',
-              round(r['floor_gbytes'], 2), 'GB', r['kernels'], 'kernels', flush=True)
-        for k in r.get('dearest_kernels', [])[:3]:
-            print('reluab   ', round(k['bytes'] / 4e6, 1), 'MB an update', k['opcode'], k['kernel'][:30], k['op_name'][-50:], flush=True)
-" "$out/reluab.json" 2>&1 | grep -E '^(reluab|Traceback|[A-Za-z]*Error)' | tail -40
 }
 warp_part() { mkdir -p runs/warp_parts && cp .warp_parts/"$1"/part_* runs/warp_parts/; }
 install_warp() {  # join the three `warppart` parts and install warp-lang (once a machine)
@@ -827,7 +807,6 @@ goals) goals "${3:-420}" ;;
 phaseab) phaseab "${3:-560}" ;;
 tiling) tiling "${3:-450}" ;;
 bytes) bytes "${3:-280}" ;;
-reluab) reluab "${3:-240}" ;;
 physics_step20) physics "${3:-300}"; step20 "${4:-280}" ;;
 physics_split19) physics "${3:-260}"; split19 "${4:-300}" ;;
 *) echo "unknown phase $phase" >&2; exit 2 ;;

@@ -142,10 +142,10 @@ def test_space_to_depth_and_im2col_convs_are_xlas_conv(k, s, pads, hw):
 def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw, monkeypatch):
     """The encoder's strided convs as space-to-depth or im2col convs, the decoder's convs as
     im2col, every conv as pallas_conv's kernels (their biases' gradients XLA's or, with
-    pallas_conv.FUSED_BIAS, the kernels') or with its channels padded to 8, and its output conv
-    run on the last conv's
-    packed output (pack_output; at 21 x 13 the last upsampling crops, so it stays off there)
-    give the xla autoencoder's phi, image and gradients from the same parameters."""
+    pallas_conv.FUSED_BIAS, the default, the kernels') or with its channels padded to 8, and its
+    output conv run on the last conv's packed output (pack_output; at 21 x 13 the last
+    upsampling crops, so it stays off there) give the xla autoencoder's phi, image and
+    gradients from the same parameters."""
     from cmc_jax import pallas_conv
 
     enc = ConvEncoder((4, 5, 6), (2, 2, 2), 3, 7)
@@ -170,46 +170,13 @@ def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw, monk
     else:  # every conv a Pallas kernel (its interpreter here), the output conv on a packed map
         forms += [(enc.clone(form="pallas"), dec.clone(form="pallas", pack_output=True))] * 2
     for k, (e, d) in enumerate(forms):
-        monkeypatch.setattr(pallas_conv, "FUSED_BIAS", k == 3)  # the second Pallas pair
+        monkeypatch.setattr(pallas_conv, "FUSED_BIAS", k == 3)  # off for the first Pallas pair
         shapes = jax.tree.map(jnp.shape, (jax.eval_shape(e.init, KEY, obs), pe))
         assert shapes[0] == shapes[1]
         shapes = jax.tree.map(jnp.shape, (jax.eval_shape(d.init, KEY, phi), pd))
         assert shapes[0] == shapes[1]
         for a, b in zip(jax.tree.leaves(out(e, d)), jax.tree.leaves(ref), strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(jnp.abs(b).max()))
-
-
-def test_relu_from_output_is_relu_bit_for_bit_and_so_is_the_autoencoder(monkeypatch):
-    """networks.RELU_FROM_OUTPUT: the ReLU whose gradient's mask is read from its output gives
-    jax.nn.relu's values and gradients exactly (at 0, below it and at NaN too), and the
-    autoencoder's phi, image and gradients are the same bits with it on and off (XLA's convs
-    and conv_s2d, as a GPU's defaults run them)."""
-    x = jnp.array([-2.0, -0.0, 0.0, 1e-30, 3.0, jnp.nan, -jnp.inf, jnp.inf])
-    ct = jnp.arange(1.0, 9.0)
-    for f in (networks.relu_from_output, jax.nn.relu):
-        assert jnp.isnan(f(x)[5])
-    grad = lambda f: jax.grad(lambda x: jnp.nansum(f(x) * ct))(x)  # noqa: E731
-    np.testing.assert_array_equal(grad(networks.relu_from_output), grad(jax.nn.relu))
-    np.testing.assert_array_equal(grad(networks.relu_from_output), [0, 0, 0, 4, 5, 0, 0, 8])
-    enc = ConvEncoder((4, 5, 6), (2, 2, 2), 3, 7, form="s2d")
-    dec = ConvDecoder((16, 12, 3), (4, 5, 6), (2, 2, 2), (5, 4, 4), 3, upsample="repeat")
-    obs = jax.random.randint(KEY, (2, 16, 12, 3), 0, 256).astype(jnp.uint8)
-    pe = jax.tree.map(lambda q: q + 0.05, enc.init(KEY, obs))
-    pd = jax.tree.map(lambda q: q + 0.05, dec.init(KEY, enc.apply(pe, obs)))
-
-    outs = []
-    for on in (False, True):
-        monkeypatch.setattr(networks, "RELU_FROM_OUTPUT", on)
-
-        def run(pe, pd):  # a new function each time: traced again, with the setting
-            loss = lambda pe, pd: jnp.sum(jnp.sin(dec.apply(pd, enc.apply(pe, obs))))  # noqa: E731
-            return enc.apply(pe, obs), jax.value_and_grad(loss, argnums=(0, 1))(pe, pd)
-
-        assert ("relu_from_output" in str(jax.make_jaxpr(run)(pe, pd))) == on
-        outs.append(jax.jit(run)(pe, pd))
-    assert float(jnp.abs(outs[0][0]).max()) > 0
-    for a, b in zip(jax.tree.leaves(outs[0]), jax.tree.leaves(outs[1]), strict=True):
-        np.testing.assert_array_equal(a, b)
 
 
 def test_conv_pack_refuses_maps_it_cannot_pack():
