@@ -45,6 +45,11 @@ to 23x23 maps, 1.12x its convs' FLOPs), kept for the A/B on a card (gpu_session.
 
 NUM_WARPS = 4
 """Triton's warps per program."""
+NUM_STAGES = 2
+"""Triton's software-pipelining stages: how many of a loop's loads it issues ahead of their use
+(shifted_gram's loop over its blocks of rows; shifted_matmul's taps are unrolled, not a loop).
+2 (the default, the form measured since the kernels were built); gpu_session.sh stages sweeps
+it."""
 ONE_GRAD_COPY = True
 """True (the default since 2026-12-24 late): the backward pass puts the output's gradient on the
 padded grid once, in the copy the input's gradient reads (front-padded by the largest shift), and
@@ -78,7 +83,7 @@ def _interpret() -> bool:
 def _params():
     """Triton's compiler parameters: they pick the Triton backend on a GPU (Mosaic GPU, the other,
     would copy each input's block into shared memory, and these read rows at offsets)."""
-    return pltriton.CompilerParams(num_warps=NUM_WARPS, num_stages=2)
+    return pltriton.CompilerParams(num_warps=NUM_WARPS, num_stages=NUM_STAGES)
 
 
 def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):

@@ -992,6 +992,7 @@ def _pallas_tiling() -> dict:
     return dict(
         block=pc.BLOCK,
         num_warps=pc.NUM_WARPS,
+        num_stages=pc.NUM_STAGES,
         gram_programs=pc.GRAM_PROGRAMS,
         pad_to_programs=pc.PAD_TO_PROGRAMS,
         one_grad_copy=pc.ONE_GRAD_COPY,

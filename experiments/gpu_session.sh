@@ -74,6 +74,8 @@
 #   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's settings in 5 fast reach
 #     pixel seeds: FUSED_BIAS and ONE_GRAD_COPY off against the defaults (both on), the
 #     defaults' arm profiled -> tiling.json
+#   experiments/gpu_session.sh stages OUT [SECONDS]   Triton's pipelining stages
+#     (pallas_conv.NUM_STAGES 2, 3, 4, 1, 2) in the same 5 seeds -> stages.json
 #   experiments/gpu_session.sh bytes OUT [SECONDS]   where the fast update's and the 5-seed fast
 #     episode's bytes go (floors.dearest_kernels) and the episode's profile -> bytes.json
 #   experiments/gpu_session.sh warpinstall OUT   the third part (carry [".whl", ".gl", ".warp_parts/c"])
@@ -697,6 +699,24 @@ for one, fused, prof in arms:
                     print('tiling top', round(us, 1), 'us', round(k, 2), n[:110], flush=True)
 " "$out/tiling.json" 2>&1 | grep -E '^(tiling|Traceback|[A-Za-z]*Error)' | tail -40
 }
+stages() {  # $1: seconds; Triton's pipelining stages (pallas_conv.NUM_STAGES) in 5 fast reach
+  # pixel seeds at the GPU defaults (as `tiling`; Warp's frames after the `warppart` commands,
+  # else OpenGL's), each arm one program in one process: 2 (the default), 3, 4, 1, 2 again
+  # -> stages.json
+  card; [ ! -d runs/warp_parts ] || install_warp
+  timeout "$1" python -c "import sys, importlib.util; from experiments import bench
+from cmc_jax import pallas_conv as pc, train
+bench.inline(sys.argv[1])
+frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
+row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
+for pc.NUM_STAGES in (2, 3, 4, 1, 2):
+    train.clear_program_cache()
+    for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto'):
+        bench.save()
+        print('stages', pc.NUM_STAGES, '|', r['seed_axis'], round(5 * r['s_per_episode'], 4), 's for 50 steps',
+              r.get('kernels'), 'kernels, compile', round(r['compile_s'], 1), flush=True)
+" "$out/stages.json" 2>&1 | grep -E '^(stages|Traceback|[A-Za-z]*Error)' | tail -20
+}
 bytes() {  # $1: seconds; where the bandwidth-bound rows' bytes and time go: the fast bf16
   # actor-critic update's scan (XLA's convs, then conv_s2d) and 5 fast reach pixel seeds at the
   # GPU defaults (2 more episodes under jax.profiler), each with the kernels that move the most
@@ -804,6 +824,7 @@ acting) acting "${3:-300}" ;;
 scale) scale "${3:-500}" ;;
 formsab) formsab "${3:-500}" ;;
 goals) goals "${3:-420}" ;;
+stages) stages "${3:-360}" ;;
 phaseab) phaseab "${3:-560}" ;;
 tiling) tiling "${3:-450}" ;;
 bytes) bytes "${3:-280}" ;;
