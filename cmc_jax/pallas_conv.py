@@ -48,8 +48,9 @@ NUM_WARPS = 4
 NUM_STAGES = 2
 """Triton's software-pipelining stages: how many of a loop's loads it issues ahead of their use
 (shifted_gram's loop over its blocks of rows; shifted_matmul's taps are unrolled, not a loop).
-2 (the default, the form measured since the kernels were built); gpu_session.sh stages sweeps
-it."""
+2 (the default, what the kernels always ran with) is the fastest on an H100: 5 fast reach pixel
+seeds (s for 50 steps, one process, gpu_session.sh stages, 2026-12-25) 1.295 and 1.314 at 2,
+1.313 at 3, 1.345 at 4, 1.391 at 1 (BENCHMARKS.md)."""
 ONE_GRAD_COPY = True
 """True (the default since 2026-12-24 late): the backward pass puts the output's gradient on the
 padded grid once, in the copy the input's gradient reads (front-padded by the largest shift), and
