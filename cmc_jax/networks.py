@@ -212,12 +212,29 @@ class PackedConv(nn.Module):
     """How its stride-1 conv is computed (CONV_FORMS): the same function."""
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array, first=None) -> jax.Array:
+        """first: (kernel, pads, bias) of a stride-1 conv to run on x before this one, with a
+        ReLU between (UpsampleConv's `defer`): both as one pallas_conv.conv_pair where the form
+        is 'pallas' and they fit it, else one after the other."""
         k, p = self.kernel_size, self.pack
-        c = x.shape[-1] // (p * p)
+        c = (x.shape[-1] if first is None else first[0].shape[-1]) // (p * p)
         kernel, bias = conv_params(self, k, c, self.features)
         w, pads = packed_kernel(kernel, p)
-        return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, jnp.tile(bias, p * p))
+        b = jnp.tile(bias, p * p)
+        if first is None:
+            return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b)
+        w1, pads1, b1 = first
+        if self.form == "pallas" and pads1 == (pads, pads):
+            from cmc_jax import pallas_conv
+
+            dt = self.dtype
+            shapes = (x.shape, w1.shape, w.shape)
+            if pallas_conv.pair_fits(pads1, *shapes):
+                return pallas_conv.conv_pair(
+                    x.astype(dt), w1.astype(dt), b1, w.astype(dt), b, pads1
+                )
+        x = nn.relu(conv_in_form(x, w1, 1, pads1, self.dtype, self.form, b1))
+        return conv_in_form(x, w, 1, (pads, pads), self.dtype, self.form, b)
 
 
 def conv_settings(
@@ -331,14 +348,23 @@ class UpsampleConv(nn.Module):
     packed_out: bool = False
     """Return the map packed by space_to_depth(., stride) (the conv's output before
     depth-to-space, the bias repeated per phase): for a next conv that runs packed."""
+    defer: bool = False
+    """With packed_out: return (kernel, pads, bias) of the stride-1 conv it would run on x,
+    not its output, for the next PackedConv's `first` (one pallas_conv.conv_pair of both)."""
 
     @nn.compact
-    def __call__(self, x: jax.Array) -> jax.Array:
+    def __call__(self, x: jax.Array):
         k, s = self.kernel_size, self.stride
         kernel, bias = conv_params(self, k, x.shape[-1], self.features)
         subpixel = s > 1 and not self.materialize
+        if self.defer and not (subpixel and self.packed_out):
+            raise ValueError(
+                "UpsampleConv(defer=True) needs stride > 1, packed_out, not materialize"
+            )
         if subpixel:
             w, pads = subpixel_kernel(kernel, s)
+            if self.defer:
+                return w, (pads, pads), jnp.tile(bias, s * s)
         else:
             if s > 1:
                 x = jnp.repeat(jnp.repeat(x, s, axis=1), s, axis=2)
@@ -405,6 +431,7 @@ class ConvDecoder(nn.Module):
             x = space_to_depth(x, p)
         last = len(out_features) - 1
         packed_by = 1  # > 1: x is the map packed by it (pack_output)
+        first = None  # the last conv's input conv, deferred to run with it (_pair_on)
         for j, (f, s) in enumerate(zip(out_features, strides, strict=True)):
             name = f"Conv_{j}"  # as nn.Conv's own would be: the parameters of a plain conv
             if p > 1:  # every stride is 1 here: 'repeat' and 'transpose' are one network
@@ -412,7 +439,8 @@ class ConvDecoder(nn.Module):
             elif packed_by > 1:  # the output conv on the packed map (pack_output)
                 # in the decoder's form, but XLA's conv for im2col (as BENCHMARKS.md's rows ran)
                 form = "xla" if self.form == "im2col" else self.form
-                x = PackedConv(f, self.kernel_size, packed_by, self.dtype, form, name=name)(x)
+                conv = PackedConv(f, self.kernel_size, packed_by, self.dtype, form, name=name)
+                x = conv(x, first)
             elif self.upsample == "repeat":
                 packed_out = (
                     self.pack_output
@@ -422,7 +450,8 @@ class ConvDecoder(nn.Module):
                     and strides[last] == 1
                     and (h, w) == (s * x.shape[1], s * x.shape[2])
                 )
-                x = UpsampleConv(
+                defer = packed_out and self.form == "pallas" and _pair_on()
+                conv = UpsampleConv(
                     f,
                     self.kernel_size,
                     s,
@@ -430,8 +459,14 @@ class ConvDecoder(nn.Module):
                     self.materialize,
                     self.form,
                     packed_out,
+                    defer,
                     name=name,
-                )(x)
+                )
+                if defer:  # the ReLU too: PackedConv runs both convs
+                    first = conv(x)
+                    packed_by = s
+                    continue
+                x = conv(x)
                 packed_by = s if packed_out else 1
             elif s == 1:
                 x = nn.Conv(f, k, padding="SAME", dtype=self.dtype)(x)
@@ -627,6 +662,13 @@ def _pallas_conv(
     if stride != 1:
         raise ValueError("_pallas_conv is stride 1: strided convs go through conv_s2d")
     return pallas_conv.conv(x.astype(dtype), w.astype(dtype), pads, bias)
+
+
+def _pair_on() -> bool:
+    """pallas_conv.PAIR (imported here: Pallas only for the runs that ask for it)."""
+    from cmc_jax import pallas_conv
+
+    return pallas_conv.PAIR
 
 
 def conv_in_form(

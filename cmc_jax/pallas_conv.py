@@ -73,6 +73,17 @@ H100, 5 fast reach pixel seeds (s for 50 steps, one process, gpu_session.sh tili
 (BENCHMARKS.md)."""
 
 
+PAIR = False
+"""True: networks' decoder in Pallas's form runs its last two convs (the packed 42x42 upsampling
+conv, its ReLU and the packed output conv at `fast`'s defaults) as one conv_pair, so that the
+map between them and its gradient stay in the kernels' layout: on an H100 (2026-12-24 late,
+BENCHMARKS.md's bytes table) the output conv's input pad (the ReLU fused in) and the 42x42
+conv's masked gradient pad were 635 + 952 MB an update of 5 fast runs, 0.85 + 1.14 ms of a 25.5
+ms kernel step. The same bits in fp32 (tests/test_networks.py); in bf16 one rounding where the
+convs apart round twice (their biases added to the fp32 sums before the cast). False (the
+default, the form measured): the two convs apart. Not yet timed on a card."""
+
+
 def _channels(c: int) -> int:
     return max(16, 1 << (c - 1).bit_length())
 
@@ -87,36 +98,94 @@ def _params():
     return pltriton.CompilerParams(num_warps=NUM_WARPS, num_stages=NUM_STAGES)
 
 
-def shifted_matmul(src, taps, shifts, n: int, block: int | None = None):
+def shifted_matmul(
+    src,
+    taps,
+    shifts,
+    n: int,
+    block: int | None = None,
+    *,
+    bias=None,
+    relu: bool = False,
+    valid: tuple[int, int, int, int, int] | None = None,
+    gate=None,
+    margins: tuple[int, int] = (0, 0),
+):
     """out[r] = sum_t src[r + shifts[t]] @ taps[t] for r < n, in fp32, cast to src's dtype.
 
     src [n + max(shifts), C] (n a multiple of `block`, default BLOCK), taps [T, C, F], shifts
-    T static ints."""
+    T static ints. The rest is conv_pair's, applied to the fp32 sum before the cast, in order:
+    `bias` [F] (fp32) added; `relu`; `valid` = (hp, wp, ho, wo, n_grid): the rows of a padded
+    grid outside the conv's output set to 0; `gate` = (g, offset): rows where g[offset + r] <= 0
+    set to 0 (a ReLU's gradient, g its output). `margins` = (front, back), each at most block:
+    the output is [front + n + block, F] with row r at front + r, zeros in the front rows and
+    the `back` rows after the last, and the rest of the last block's rows not written."""
     block = block or BLOCK
     t_, c, f = taps.shape
+    front, back = margins
     if n % block or src.shape[0] < n + max(shifts) or len(shifts) != t_:
         raise ValueError(f"shifted_matmul: src {src.shape}, n {n}, block {block}, {t_} taps")
+    if not (0 <= front <= block and 0 <= back <= block):
+        raise ValueError(f"shifted_matmul: margins {margins} must be within 0..{block}")
+    g_off = gate[1] if gate is not None else 0
+    if gate is not None and (gate[0].shape[0] < g_off + n or gate[0].shape[1] != f):
+        raise ValueError(f"shifted_matmul: gate {gate[0].shape} at {g_off} for {n} x {f}")
+    extras = [a for a in (bias, gate[0] if gate is not None else None) if a is not None]
+    padded = margins != (0, 0)
 
-    def kernel(src_ref, w_ref, out_ref):
+    def kernel(src_ref, w_ref, *refs):
+        *extra_refs, out_ref = refs
         i = pl.program_id(0)
         acc = jnp.zeros((block, f), jnp.float32)
         for t, s in enumerate(shifts):
             xs = src_ref[pl.ds(i * block + s, block), :]
             acc += jnp.dot(xs, w_ref[t], preferred_element_type=jnp.float32)
-        out_ref[...] = acc.astype(out_ref.dtype)
+        extra = iter(extra_refs)
+        if bias is not None:
+            acc += next(extra)[...].astype(jnp.float32)[None, :]
+        if relu:
+            acc = jnp.maximum(acc, 0.0)
+        if valid is not None:
+            hp, wp, ho, wo, n_grid = valid
+            r = i * block + jax.lax.broadcasted_iota(jnp.int32, (block, f), 0)
+            keep = (r % wp < wo) & ((r // wp) % hp < ho) & (r < n_grid)
+            acc = jnp.where(keep, acc, 0.0)
+        if gate is not None:
+            acc = jnp.where(next(extra)[pl.ds(g_off + i * block, block), :] > 0, acc, 0.0)
+        if not padded:
+            out_ref[...] = acc.astype(out_ref.dtype)
+            return
+        out_ref[pl.ds(front + i * block, block), :] = acc.astype(out_ref.dtype)
+        rows = jax.lax.broadcasted_iota(jnp.int32, (block, f), 0)
+        zeros = jnp.zeros((block, f), out_ref.dtype)
 
+        @pl.when(i == 0)
+        def _():
+            pltriton.store(out_ref.at[pl.ds(0, block), :], zeros, mask=rows < front)
+
+        @pl.when(i == n // block - 1)
+        def _():
+            pltriton.store(out_ref.at[pl.ds(front + n, block), :], zeros, mask=rows < back)
+
+    rows_out = front + n + block if padded else n
+    specs = [pl.BlockSpec(a.shape, lambda i, d=a.ndim: (0,) * d) for a in extras]
     return pl.pallas_call(
         kernel,
-        out_shape=jax.ShapeDtypeStruct((n, f), src.dtype),
+        out_shape=jax.ShapeDtypeStruct((rows_out, f), src.dtype),
         grid=(n // block,),
         in_specs=[
             pl.BlockSpec(src.shape, lambda i: (0, 0)),
             pl.BlockSpec((t_, c, f), lambda i: (0, 0, 0)),
+            *specs,
         ],
-        out_specs=pl.BlockSpec((block, f), lambda i: (i, 0)),
+        out_specs=(
+            pl.BlockSpec((rows_out, f), lambda i: (0, 0))
+            if padded
+            else pl.BlockSpec((block, f), lambda i: (i, 0))
+        ),
         interpret=_interpret(),
         compiler_params=_params(),
-    )(src, taps)
+    )(src, taps, *extras)
 
 
 def shifted_gram(
@@ -127,6 +196,7 @@ def shifted_gram(
     programs=None,
     offset: int = 0,
     sums: bool = False,
+    rows: int | None = None,
 ):
     """sum_r src[r + s_t]^T dy[offset + r] for each tap t = (u, v) of a kh x kw kernel,
     s_t = u wp + v (window = (kh, kw, wp)): [kh kw, C, F] in fp32. dy [offset + n, F], n a
@@ -135,13 +205,15 @@ def shifted_gram(
     sums `steps` blocks; where the programs' steps overrun the blocks, the last program's extra
     steps re-read the last block and add nothing. block, programs: BLOCK, GRAM_PROGRAMS by
     default. sums: also sum_r dy[offset + r] ([F] in fp32, a bias's gradient), which the first
-    tap's programs add up from the blocks the other taps' programs read beside them."""
+    tap's programs add up from the blocks the other taps' programs read beside them. rows: n,
+    where dy has rows after them (default: all of dy's after the offset)."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
-    n, f = dy.shape[0] - offset, dy.shape[1]
+    n, f = (rows or dy.shape[0] - offset), dy.shape[1]
     c = src.shape[1]
     kh, kw, wp = window
     nb = n // block
-    if n % block or nb < 1 or offset < 0 or src.shape[0] < n + (kh - 1) * wp + kw - 1:
+    bad = n % block or nb < 1 or offset < 0 or dy.shape[0] < offset + n
+    if bad or src.shape[0] < n + (kh - 1) * wp + kw - 1:
         raise ValueError(f"shifted_gram: src {src.shape}, dy {dy.shape}, block {block}")
     steps = -(-nb // programs)
     p = -(-nb // steps)  # at most `programs`, and fewer than `steps` masked steps in all
@@ -311,3 +383,122 @@ def _bias_bwd(pads, x_shape, k_shape, res, dy):
 
 
 _conv_bias.defvjp(_bias_fwd, _bias_bwd)
+
+
+def conv_pair(x, k1, b1, k2, b2, pads):
+    """conv(relu(conv(x, k1, pads) + b1), k2, pads) + b2, two stride-1 convs of one size (each
+    keeps the map's height and width, `pads` the same), with the map between them never
+    leaving the kernels' layout: the first conv's kernel adds b1, applies the ReLU and zeroes
+    the padded grid's cut-off rows, writing its output where the second conv reads it (the
+    grid's rows shifted by the pad, zero margins around); in the backward pass the second
+    conv's input gradient is masked by the ReLU in its kernel and written where the first
+    conv's gradients read it. So neither the ReLU, nor the pad between the convs, nor the
+    masked gradient's pad is a pass of XLA's of its own. The biases' gradients come from the
+    kernel gradients' passes (FUSED_BIAS's sums). The same function as the two convs apart, up
+    to rounding: the biases are added to the fp32 sums before the cast to x's dtype."""
+    pads = tuple((int(lo), int(hi)) for lo, hi in pads)
+    shapes = (tuple(x.shape), tuple(k1.shape), tuple(k2.shape))
+    _pair_geometry(pads, *shapes)
+    dt = x.dtype
+    return _pair(x, k1, b1.astype(dt), k2, b2.astype(dt), pads, *shapes)
+
+
+def pair_fits(pads, x_shape, k1_shape, k2_shape) -> bool:
+    """Whether conv_pair takes these shapes (else it raises ValueError)."""
+    try:
+        _pair_geometry(tuple((int(lo), int(hi)) for lo, hi in pads), x_shape, k1_shape, k2_shape)
+    except ValueError:
+        return False
+    return True
+
+
+def _pair_geometry(pads, x_shape, k1_shape, k2_shape):
+    g1 = _geometry(x_shape, k1_shape, pads)
+    hp, wp, ho, wo, n_grid, n, shifts1, cp, f1p = g1
+    b, h, w, c = x_shape
+    mid = (b, ho, wo, k1_shape[3])
+    g2 = _geometry(mid, k2_shape, pads)
+    (lh, _), (lw, _) = pads
+    front = lh * wp + lw  # the first conv's row r is the second's padded position front + r
+    back = max(g2[6]) - front
+    ok = (ho, wo) == (h, w) and k2_shape[2] == k1_shape[3] and g2[:2] == (hp, wp)
+    if not ok or max(front, back, max(shifts1)) > BLOCK or back < 0:
+        raise ValueError(
+            f"conv_pair: kernels {k1_shape}, {k2_shape} with pads {pads} on {x_shape}: two"
+            f" same-size convs of one padded grid, its largest shift at most {BLOCK} rows"
+        )
+    return g1, g2, front, back
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(5, 6, 7, 8))
+def _pair(x, k1, b1, k2, b2, pads, x_shape, k1_shape, k2_shape):
+    return _pair_fwd(x, k1, b1, k2, b2, pads, x_shape, k1_shape, k2_shape)[0]
+
+
+def _pair_fwd(x, k1, b1, k2, b2, pads, x_shape, k1_shape, k2_shape):
+    g1, g2, front, back = _pair_geometry(pads, x_shape, k1_shape, k2_shape)
+    hp, wp, ho, wo, n_grid, n, shifts1, cp, f1p = g1
+    shifts2, f2p = g2[6], g2[8]
+    b, h, w, c = x_shape
+    f1, f2 = k1_shape[3], k2_shape[3]
+    (lh, hh), (lw, hw) = pads
+    xp = jnp.pad(x, ((0, 0), (lh, hh), (lw, hw), (0, cp - c)))
+    src = jnp.pad(xp.reshape(n_grid, cp), ((0, n - n_grid + max(shifts1)), (0, 0)))
+    taps1 = jnp.pad(k1, ((0, 0), (0, 0), (0, cp - c), (0, f1p - f1))).reshape(-1, cp, f1p)
+    taps2 = jnp.pad(k2, ((0, 0), (0, 0), (0, f1p - f1), (0, f2p - f2))).reshape(-1, f1p, f2p)
+    mid = shifted_matmul(
+        src,
+        taps1,
+        shifts1,
+        n,
+        bias=jnp.pad(b1, (0, f1p - f1)),
+        relu=True,
+        valid=(hp, wp, ho, wo, n_grid),
+        margins=(front, back),
+    )
+    y = shifted_matmul(mid, taps2, shifts2, n, bias=jnp.pad(b2, (0, f2p - f2)))
+    y = y[:n_grid].reshape(b, hp, wp, f2p)[:, :ho, :wo, :f2]
+    return y, (src, taps1, mid, taps2)
+
+
+def _pair_bwd(pads, x_shape, k1_shape, k2_shape, res, dy):
+    src, taps1, mid, taps2 = res
+    g1, g2, front, _ = _pair_geometry(pads, x_shape, k1_shape, k2_shape)
+    hp, wp, ho, wo, n_grid, n, shifts1, cp, f1p = g1
+    shifts2, f2p = g2[6], g2[8]
+    b, h, w, c = x_shape
+    kh1, kw1, _, f1 = k1_shape
+    kh2, kw2, _, f2 = k2_shape
+    (lh, _), (lw, _) = pads
+    top1, top2 = max(shifts1), max(shifts2)
+    # the second conv: dy on its padded grid after a front pad (its input gradient's shifts),
+    # and `front` rows more at the back, which that gradient's rows read up to
+    g = jnp.pad(dy, ((0, 0), (0, hp - ho), (0, wp - wo), (0, f2p - f2))).reshape(n_grid, f2p)
+    dsrc2 = jnp.pad(g, ((top2, n - n_grid + front), (0, 0)))
+    dw2, db2 = shifted_gram(mid, dsrc2, (kh2, kw2, wp), offset=top2, sums=True, rows=n)
+    # d mid at the second conv's padded position front + r, masked by the ReLU (mid > 0 there),
+    # is the first conv's output gradient at its row r: written after the first conv's front pad
+    dsrc1 = shifted_matmul(
+        dsrc2,
+        taps2.transpose(0, 2, 1),
+        tuple(front + top2 - s for s in shifts2),
+        n,
+        gate=(mid, front),
+        margins=(top1, 0),
+    )
+    dxp = shifted_matmul(dsrc1, taps1.transpose(0, 2, 1), tuple(top1 - s for s in shifts1), n)
+    dx = dxp[:n_grid].reshape(b, hp, wp, cp)[:, lh : lh + ho, lw : lw + wo, :c]
+    dw1, db1 = shifted_gram(src, dsrc1, (kh1, kw1, wp), offset=top1, sums=True, rows=n)
+    dw1 = dw1.reshape(kh1, kw1, cp, f1p)[:, :, :c, :f1]
+    dw2 = dw2.reshape(kh2, kw2, f1p, f2p)[:, :, :f1, :f2]
+    dt = dy.dtype
+    return (
+        dx.astype(src.dtype),
+        dw1.astype(taps1.dtype),
+        db1[:f1].astype(dt),
+        dw2.astype(taps2.dtype),
+        db2[:f2].astype(dt),
+    )
+
+
+_pair.defvjp(_pair_fwd, _pair_bwd)

@@ -997,6 +997,7 @@ def _pallas_tiling() -> dict:
         pad_to_programs=pc.PAD_TO_PROGRAMS,
         one_grad_copy=pc.ONE_GRAD_COPY,
         fused_bias=pc.FUSED_BIAS,
+        pair=pc.PAIR,
     )
 
 

@@ -72,8 +72,8 @@
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's settings in 5 fast reach
-#     pixel seeds: FUSED_BIAS and ONE_GRAD_COPY off against the defaults (both on), the
-#     defaults' arm profiled -> tiling.json
+#     pixel seeds: PAIR on and FUSED_BIAS off against the defaults, the defaults' arm and
+#     PAIR's first profiled -> tiling.json
 #   experiments/gpu_session.sh stages OUT [SECONDS]   Triton's pipelining stages
 #     (pallas_conv.NUM_STAGES 2, 3, 4, 1, 2) in the same 5 seeds -> stages.json
 #   experiments/gpu_session.sh bytes OUT [SECONDS]   where the fast update's and the 5-seed fast
@@ -672,23 +672,23 @@ tiling() {  # $1: seconds; pallas_conv's settings where the Pallas form pays: 5 
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
   # the defaults (rows rounded to whole blocks, 32 programs, one copy of a conv's output
   # gradient, the biases' gradients from the kernels' pass; with 2 more episodes under
-  # jax.profiler: the dearest kernels), FUSED_BIAS off, ONE_GRAD_COPY off too (the form before
-  # 2026-12-24 late), the defaults again -> tiling.json (2026-12-25, H100: 390 s for 7 arms,
-  # networks.RELU_FROM_OUTPUT's among them before it was dropped; `_tiling*.json`,
-  # `_onecopy_tiling.json` and `_fused_tiling.json` in docs/bench)
+  # jax.profiler: the dearest kernels), PAIR (the decoder's last two convs as one conv_pair;
+  # profiled too), FUSED_BIAS off, PAIR again, the defaults last -> tiling.json (2026-12-25,
+  # H100: 390 s for 7 arms; `_tiling*.json`, `_onecopy_tiling.json` and `_fused_tiling.json`
+  # in docs/bench)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
 from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(True, True, 2), (True, False, 0), (False, False, 0), (True, True, 0)]
-for one, fused, prof in arms:
-    pc.ONE_GRAD_COPY, pc.FUSED_BIAS = one, fused
+arms = [(True, False, 2), (True, True, 2), (False, False, 0), (True, True, 0), (True, False, 0)]
+for fused, pair, prof in arms:
+    pc.FUSED_BIAS, pc.PAIR = fused, pair
     train.clear_program_cache()
     for r in bench.bench_train([row], (5,), 3, ('auto',), 'auto', profile=prof):
         bench.save()
-        print('tiling one copy', one, 'fused bias', fused, '|', r['seed_axis'],
+        print('tiling fused bias', fused, 'pair', pair, '|', r['seed_axis'],
               round(5 * r['s_per_episode'], 4), 's for 50 steps', r.get('kernels'), 'kernels,',
               round(r.get('floor_gbytes', float('nan')), 1), 'GB, compile', round(r['compile_s'], 1), flush=True)
         for line, p in (r.get('profile') or {}).items():

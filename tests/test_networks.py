@@ -179,6 +179,42 @@ def test_conv_forms_and_the_packed_output_conv_are_the_same_autoencoder(hw, monk
             np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-5 * float(jnp.abs(b).max()))
 
 
+def test_pallas_pair_decoder_is_the_two_convs_bit_for_bit(monkeypatch):
+    """pallas_conv.PAIR: the Pallas decoder's last two convs (the packed upsampling conv, its
+    ReLU, the packed output conv) as one conv_pair give the same phi, image and gradients, bit
+    for bit in fp32 (the same sums in the same order), and the pair is in the traced program
+    only when the setting is on. Where the pair does not fit (here: blocks of 16 rows, fewer
+    than the first conv's largest shift) the two convs run apart, the same bits as with it off.
+    UpsampleConv's `defer` refuses a conv it cannot defer."""
+    from cmc_jax import pallas_conv
+
+    enc = ConvEncoder((4, 5, 6), (2, 2, 2), 3, 7, form="pallas")
+    dec = ConvDecoder(
+        (16, 12, 3), (4, 5, 6), (2, 2, 2), (5, 4, 4), 3, upsample="repeat", form="pallas"
+    )
+    dec = dec.clone(pack_output=True)
+    obs = jax.random.randint(KEY, (2, 16, 12, 3), 0, 256).astype(jnp.uint8)
+    pe = jax.tree.map(lambda q: q + 0.05, enc.init(KEY, obs))
+    pd = jax.tree.map(lambda q: q + 0.05, dec.init(KEY, enc.apply(pe, obs)))
+    outs = []
+    for block, on in ((128, False), (128, True), (16, False), (16, True)):
+        monkeypatch.setattr(pallas_conv, "BLOCK", block)
+        monkeypatch.setattr(pallas_conv, "PAIR", on)
+
+        def run(pe, pd):  # a new function each time: traced again, with the settings
+            loss = lambda pe, pd: jnp.sum(jnp.sin(dec.apply(pd, enc.apply(pe, obs))))  # noqa: E731
+            return dec.apply(pd, enc.apply(pe, obs)), jax.grad(loss, argnums=(0, 1))(pe, pd)
+
+        assert ("_pair" in str(jax.make_jaxpr(run)(pe, pd))) == (on and block == 128)
+        outs.append(jax.jit(run)(pe, pd))
+    assert float(jnp.abs(outs[0][0]).max()) > 0
+    for off, on in (outs[:2], outs[2:]):
+        for a, b in zip(jax.tree.leaves(off), jax.tree.leaves(on), strict=True):
+            np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="defer"):
+        UpsampleConv(4, 3, 2, defer=True).init(KEY, jnp.zeros((1, 4, 4, 2)))
+
+
 def test_conv_pack_refuses_maps_it_cannot_pack():
     paper = config.paper()
     with pytest.raises(ConfigError, match="divide"):

@@ -100,3 +100,55 @@ def test_pallas_conv_is_laxs_conv_with_its_gradients(
     for a, b in zip(pallas, grads(lax_conv), strict=True):
         assert a.shape == b.shape
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4 * float(jnp.abs(b).max()))
+
+
+@pytest.mark.parametrize(
+    "shape,k,f1,f2,pads",
+    [
+        ((2, 7, 6, 3), 3, 5, 4, ((1, 1), (1, 1))),  # SAME 3x3, channels padded to 16
+        ((1, 5, 9, 20), 3, 24, 3, ((1, 1), (1, 1))),  # 20 -> 24 -> 3 (32, 32, 16 inside)
+        ((2, 4, 5, 3), 2, 6, 2, ((0, 1), (1, 0))),  # a 2x2 kernel, uneven pads
+    ],
+)
+def test_conv_pair_is_two_lax_convs_with_a_relu_between(shape, k, f1, f2, pads):
+    """pallas_conv.conv_pair against conv(relu(conv(x) + b1)) + b2 in lax: the values and all
+    five gradients under a random cotangent. The map between the convs lives in the kernels'
+    layout (its cut-off rows zeroed, zero margins written by the kernels), so a mask or margin
+    gone wrong reads garbage into the second conv or the first conv's gradients."""
+    ks = jax.random.split(jax.random.PRNGKey(1), 6)
+    x = jax.random.normal(ks[0], shape)
+    k1 = 0.5 * jax.random.normal(ks[1], (k, k, shape[-1], f1))
+    b1 = jax.random.normal(ks[2], (f1,))  # about half the ReLU's inputs below 0
+    k2 = 0.5 * jax.random.normal(ks[3], (k, k, f1, f2))
+    b2 = jax.random.normal(ks[4], (f2,))
+
+    def lax_pair(x, k1, b1, k2, b2, pads):
+        dn = ("NHWC", "HWIO", "NHWC")
+        conv = lambda x, w: jax.lax.conv_general_dilated(x, w, (1, 1), pads, dimension_numbers=dn)  # noqa: E731
+        return conv(jax.nn.relu(conv(x, k1) + b1), k2) + b2
+
+    ref = lax_pair(x, k1, b1, k2, b2, pads)
+    got = pallas_conv.conv_pair(x, k1, b1, k2, b2, pads)
+    assert got.shape == ref.shape
+    np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-4 * float(jnp.abs(ref).max()))
+    ct = jax.random.normal(ks[5], ref.shape)
+
+    def grads(f):
+        loss = lambda *a: jnp.sum(f(*a, pads) * ct)  # noqa: E731
+        return jax.grad(loss, argnums=(0, 1, 2, 3, 4))(x, k1, b1, k2, b2)
+
+    for a, b in zip(grads(pallas_conv.conv_pair), grads(lax_pair), strict=True):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-4 * float(jnp.abs(b).max()))
+
+
+def test_conv_pair_refuses_what_it_cannot_pair():
+    """Two convs of one padded grid only: a first conv that shrinks the map, or pads the
+    second cannot share, are refused (pair_fits says so first)."""
+    x, k1, k2 = (2, 7, 6, 3), (3, 3, 3, 5), (3, 3, 5, 4)
+    assert pallas_conv.pair_fits(((1, 1), (1, 1)), x, k1, k2)
+    assert not pallas_conv.pair_fits(((0, 0), (0, 0)), x, k1, k2)  # VALID: the map shrinks
+    assert not pallas_conv.pair_fits(((1, 1), (1, 1)), x, k1, (3, 3, 4, 4))  # channels
+    with pytest.raises(ValueError, match="conv_pair"):
+        z = jnp.zeros
+        pallas_conv.conv_pair(z(x), z(k1), z(5), z(k2), z(4), ((0, 0), (0, 0)))
