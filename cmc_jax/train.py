@@ -664,12 +664,25 @@ def make_program(cfg: Config, mixed: bool = False, worlds: int = 1) -> Program:
     """The program of cfg. Only env, agent and cmc settings shape it, so runs that differ in their
     train settings (episodes, seeds, ...) share one Program and its compiled episode. `mixed`:
     runs may differ in actor rule, CMC and reward too (Program.mixed). `worlds`: the most runs
-    one vmap steps together (with env.impl 'warp' only; see make_env)."""
-    return _make_program(cfg.env, cfg.agent, cfg.cmc, mixed, worlds if cfg.env.impl != "jax" else 1)
+    one vmap steps together (with env.impl 'warp' only; see make_env). pallas_conv's module
+    settings (read when its kernels are traced) are part of the cache's key, so a process that
+    changes one gets a new Program rather than the one traced before the change."""
+    w = worlds if cfg.env.impl != "jax" else 1
+    return _make_program(cfg.env, cfg.agent, cfg.cmc, mixed, w, _kernel_settings())
+
+
+def _kernel_settings() -> tuple:
+    """pallas_conv's tracing settings, as (name, value) pairs."""
+    from cmc_jax import pallas_conv as pc  # (networks imports it only for Pallas's form)
+
+    names = ("BLOCK", "NUM_WARPS", "NUM_STAGES", "GRAM_PROGRAMS", "PAD_TO_PROGRAMS")
+    names += ("ONE_GRAD_COPY", "FUSED_BIAS", "PAIR")
+    return tuple((n, getattr(pc, n)) for n in names)
 
 
 @functools.lru_cache(maxsize=8)
-def _make_program(env_cfg, agent_cfg, cmc_cfg, mixed=False, worlds=1) -> Program:
+def _make_program(env_cfg, agent_cfg, cmc_cfg, mixed=False, worlds=1, settings=None) -> Program:
+    del settings  # the cache's key only
     cfg = Config(env=env_cfg, agent=agent_cfg, cmc=cmc_cfg)
     env = make_env(cfg, worlds=worlds)
     obs_key = PIXELS if cfg.env.obs == "pixels" else "state"

@@ -129,6 +129,22 @@ def test_the_acting_step_encodes_with_the_acting_encoders_form():
     assert counts == {"auto": len(C.ci().agent.conv_features), "im2col": 0}
 
 
+def test_a_changed_kernel_setting_gets_a_new_program(monkeypatch):
+    """make_program's cache is keyed by pallas_conv's tracing settings too: a process that
+    flips one (an A/B of PAIR, FUSED_BIAS, ...) gets a program traced with it, not the one
+    cached before; flipping it back finds that one again."""
+    from cmc_jax import pallas_conv
+
+    cfg = C.replace(C.ci(), env={"obs": "state"})
+    before = train.make_program(cfg)
+    assert train.make_program(cfg) is before
+    monkeypatch.setattr(pallas_conv, "PAIR", not pallas_conv.PAIR)
+    changed = train.make_program(cfg)
+    assert changed is not before
+    monkeypatch.undo()
+    assert train.make_program(cfg) is before
+
+
 def test_warm_up_steps_leave_agent_and_model_untouched_then_learning_starts():
     """Under lax.map the warm-up skips the updates with a cond: no parameter, optimiser state or
     target moves and the losses read 0 until the replay holds warmup_steps transitions, and the
