@@ -84,6 +84,24 @@ convs apart round twice (their biases added to the fp32 sums before the cast). F
 default, the form measured): the two convs apart. Not yet timed on a card."""
 
 
+SETTINGS = (
+    "BLOCK",
+    "NUM_WARPS",
+    "NUM_STAGES",
+    "GRAM_PROGRAMS",
+    "PAD_TO_PROGRAMS",
+    "ONE_GRAD_COPY",
+    "FUSED_BIAS",
+    "PAIR",
+)
+"""The module settings above: read when the kernels are traced, so they shape a program."""
+
+
+def settings() -> dict:
+    """The settings' values now, by lower-case name (what a program traced now runs with)."""
+    return {name.lower(): globals()[name] for name in SETTINGS}
+
+
 def _channels(c: int) -> int:
     return max(16, 1 << (c - 1).bit_length())
 

@@ -673,11 +673,9 @@ def make_program(cfg: Config, mixed: bool = False, worlds: int = 1) -> Program:
 
 def _kernel_settings() -> tuple:
     """pallas_conv's tracing settings, as (name, value) pairs."""
-    from cmc_jax import pallas_conv as pc  # (networks imports it only for Pallas's form)
+    from cmc_jax import pallas_conv  # (networks imports it only for Pallas's form)
 
-    names = ("BLOCK", "NUM_WARPS", "NUM_STAGES", "GRAM_PROGRAMS", "PAD_TO_PROGRAMS")
-    names += ("ONE_GRAD_COPY", "FUSED_BIAS", "PAIR")
-    return tuple((n, getattr(pc, n)) for n in names)
+    return tuple(pallas_conv.settings().items())
 
 
 @functools.lru_cache(maxsize=8)

@@ -988,17 +988,7 @@ def bench_train(
 
 def _pallas_tiling() -> dict:
     """pallas_conv's module settings, which a Pallas-form row's kernels were traced with."""
-    pc = pallas_conv
-    return dict(
-        block=pc.BLOCK,
-        num_warps=pc.NUM_WARPS,
-        num_stages=pc.NUM_STAGES,
-        gram_programs=pc.GRAM_PROGRAMS,
-        pad_to_programs=pc.PAD_TO_PROGRAMS,
-        one_grad_copy=pc.ONE_GRAD_COPY,
-        fused_bias=pc.FUSED_BIAS,
-        pair=pc.PAIR,
-    )
+    return pallas_conv.settings()
 
 
 def _step_profile(episode, state, calls: int, steps: int) -> dict:
