@@ -226,7 +226,7 @@ def shifted_gram(
     tap's programs add up from the blocks the other taps' programs read beside them. rows: n,
     where dy has rows after them (default: all of dy's after the offset)."""
     block, programs = block or BLOCK, programs or GRAM_PROGRAMS
-    n, f = (rows or dy.shape[0] - offset), dy.shape[1]
+    n, f = (dy.shape[0] - offset if rows is None else rows), dy.shape[1]
     c = src.shape[1]
     kh, kw, wp = window
     nb = n // block
@@ -241,12 +241,12 @@ def shifted_gram(
         i, t = pl.program_id(0), pl.program_id(1)
         s = (t // kw) * wp + t % kw
 
-        def rows(k):  # the k-th step's first row, and whether its block is one of the n rows
+        def step_rows(k):  # the k-th step's first row, and whether its block is one of the n
             b = i * steps + k
             return (jnp.minimum(b, nb - 1) if masked else b) * block, b < nb
 
         def body(k, acc):
-            r, live = rows(k)
+            r, live = step_rows(k)
             xs = src_ref[pl.ds(r + s, block), :]
             g = dy_ref[pl.ds(r + offset, block), :]
             d = jnp.dot(xs.T, g, preferred_element_type=jnp.float32)
@@ -256,7 +256,7 @@ def shifted_gram(
         if sums:  # the other taps' programs leave this block alone: it is tap 0's
 
             def column_sums(k, acc):
-                r, live = rows(k)
+                r, live = step_rows(k)
                 g = jnp.sum(dy_ref[pl.ds(r + offset, block), :].astype(jnp.float32), 0)
                 return acc + (jnp.where(live, g, 0.0) if masked else g)[None]
 
@@ -334,16 +334,35 @@ def _geometry(x_shape, k_shape, pads):
     return hp, wp, ho, wo, n_grid, gram_rows(n_grid), shifts, _channels(c), _channels(f)
 
 
-def _forward(x, kernel, pads):
-    b, h, w, c = x.shape
-    kh, kw, _, f = kernel.shape
+def _operands(x, kernel, pads):
+    """The kernels' operands of conv(x, kernel, pads): x on its padded grid as rows (with the
+    rows the shifts read past it), and the kernel as [taps, C, F], channels padded."""
+    c = x.shape[-1]
     hp, wp, ho, wo, n_grid, n, shifts, cp, fp = _geometry(x.shape, kernel.shape, pads)
     (lh, hh), (lw, hw) = pads
     xp = jnp.pad(x, ((0, 0), (lh, hh), (lw, hw), (0, cp - c)))
     src = jnp.pad(xp.reshape(n_grid, cp), ((0, n - n_grid + max(shifts)), (0, 0)))
-    taps = jnp.pad(kernel, ((0, 0), (0, 0), (0, cp - c), (0, fp - f))).reshape(-1, cp, fp)
-    y = shifted_matmul(src, taps, shifts, n)[:n_grid].reshape(b, hp, wp, fp)
-    return y[:, :ho, :wo, :f], (src, taps)
+    return src, _taps(kernel, cp, fp)
+
+
+def _taps(kernel, cp: int, fp: int):
+    """kernel [kh, kw, C, F] as [kh kw, cp, fp], its channels padded with zeros."""
+    c, f = kernel.shape[2:]
+    return jnp.pad(kernel, ((0, 0), (0, 0), (0, cp - c), (0, fp - f))).reshape(-1, cp, fp)
+
+
+def _on_grid(dy, hp: int, wp: int, fp: int):
+    """dy [B, Ho, Wo, F] as rows of the padded grid (B hp wp, fp), zero where a conv's rows were
+    cut off."""
+    b, ho, wo, f = dy.shape
+    return jnp.pad(dy, ((0, 0), (0, hp - ho), (0, wp - wo), (0, fp - f))).reshape(-1, fp)
+
+
+def _forward(x, kernel, pads):
+    hp, wp, ho, wo, n_grid, n, shifts, cp, fp = _geometry(x.shape, kernel.shape, pads)
+    src, taps = _operands(x, kernel, pads)
+    y = shifted_matmul(src, taps, shifts, n)[:n_grid].reshape(x.shape[0], hp, wp, fp)
+    return y[:, :ho, :wo, : kernel.shape[-1]], (src, taps)
 
 
 def _fwd(x, kernel, pads, x_shape, k_shape):
@@ -363,8 +382,7 @@ def _grads(pads, x_shape, k_shape, res, dy, sums: bool):
     kh, kw, _, f = k_shape
     hp, wp, ho, wo, n_grid, n, shifts, cp, fp = _geometry(x_shape, k_shape, pads)
     (lh, _), (lw, _) = pads
-    # dy on the padded grid, zero where the forward pass's rows were cut off
-    g = jnp.pad(dy, ((0, 0), (0, hp - ho), (0, wp - wo), (0, fp - f))).reshape(n_grid, fp)
+    g = _on_grid(dy, hp, wp, fp)  # zero where the forward pass's rows were cut off
     # dx_padded[q] = sum_t g[q - s_t] @ taps[t]^T: g shifted by max(s) - s_t from a front pad
     top = max(shifts)
     back = tuple(top - s for s in shifts)
@@ -415,8 +433,7 @@ def conv_pair(x, k1, b1, k2, b2, pads):
     kernel gradients' passes (FUSED_BIAS's sums). The same function as the two convs apart, up
     to rounding: the biases are added to the fp32 sums before the cast to x's dtype."""
     pads = tuple((int(lo), int(hi)) for lo, hi in pads)
-    shapes = (tuple(x.shape), tuple(k1.shape), tuple(k2.shape))
-    _pair_geometry(pads, *shapes)
+    shapes = (tuple(x.shape), tuple(k1.shape), tuple(k2.shape))  # _pair_fwd checks them
     dt = x.dtype
     return _pair(x, k1, b1.astype(dt), k2, b2.astype(dt), pads, *shapes)
 
@@ -457,13 +474,9 @@ def _pair_fwd(x, k1, b1, k2, b2, pads, x_shape, k1_shape, k2_shape):
     g1, g2, front, back = _pair_geometry(pads, x_shape, k1_shape, k2_shape)
     hp, wp, ho, wo, n_grid, n, shifts1, cp, f1p = g1
     shifts2, f2p = g2[6], g2[8]
-    b, h, w, c = x_shape
     f1, f2 = k1_shape[3], k2_shape[3]
-    (lh, hh), (lw, hw) = pads
-    xp = jnp.pad(x, ((0, 0), (lh, hh), (lw, hw), (0, cp - c)))
-    src = jnp.pad(xp.reshape(n_grid, cp), ((0, n - n_grid + max(shifts1)), (0, 0)))
-    taps1 = jnp.pad(k1, ((0, 0), (0, 0), (0, cp - c), (0, f1p - f1))).reshape(-1, cp, f1p)
-    taps2 = jnp.pad(k2, ((0, 0), (0, 0), (0, f1p - f1), (0, f2p - f2))).reshape(-1, f1p, f2p)
+    src, taps1 = _operands(x, k1, pads)
+    taps2 = _taps(k2, f1p, f2p)
     mid = shifted_matmul(
         src,
         taps1,
@@ -475,7 +488,7 @@ def _pair_fwd(x, k1, b1, k2, b2, pads, x_shape, k1_shape, k2_shape):
         margins=(front, back),
     )
     y = shifted_matmul(mid, taps2, shifts2, n, bias=jnp.pad(b2, (0, f2p - f2)))
-    y = y[:n_grid].reshape(b, hp, wp, f2p)[:, :ho, :wo, :f2]
+    y = y[:n_grid].reshape(x_shape[0], hp, wp, f2p)[:, :ho, :wo, :f2]
     return y, (src, taps1, mid, taps2)
 
 
@@ -491,8 +504,7 @@ def _pair_bwd(pads, x_shape, k1_shape, k2_shape, res, dy):
     top1, top2 = max(shifts1), max(shifts2)
     # the second conv: dy on its padded grid after a front pad (its input gradient's shifts),
     # and `front` rows more at the back, which that gradient's rows read up to
-    g = jnp.pad(dy, ((0, 0), (0, hp - ho), (0, wp - wo), (0, f2p - f2))).reshape(n_grid, f2p)
-    dsrc2 = jnp.pad(g, ((top2, n - n_grid + front), (0, 0)))
+    dsrc2 = jnp.pad(_on_grid(dy, hp, wp, f2p), ((top2, n - n_grid + front), (0, 0)))
     dw2, db2 = shifted_gram(mid, dsrc2, (kh2, kw2, wp), offset=top2, sums=True, rows=n)
     # d mid at the second conv's padded position front + r, masked by the ReLU (mid > 0 there),
     # is the first conv's output gradient at its row r: written after the first conv's front pad
