@@ -73,15 +73,18 @@ H100, 5 fast reach pixel seeds (s for 50 steps, one process, gpu_session.sh tili
 (BENCHMARKS.md)."""
 
 
-PAIR = False
-"""True: networks' decoder in Pallas's form runs its last two convs (the packed 42x42 upsampling
-conv, its ReLU and the packed output conv at `fast`'s defaults) as one conv_pair, so that the
-map between them and its gradient stay in the kernels' layout: on an H100 (2026-12-24 late,
-BENCHMARKS.md's bytes table) the output conv's input pad (the ReLU fused in) and the 42x42
-conv's masked gradient pad were 635 + 952 MB an update of 5 fast runs, 0.85 + 1.14 ms of a 25.5
-ms kernel step. The same bits in fp32 (tests/test_networks.py); in bf16 one rounding where the
-convs apart round twice (their biases added to the fp32 sums before the cast). False (the
-default, the form measured): the two convs apart. Not yet timed on a card."""
+PAIR = True
+"""True (the default since 2026-12-25): networks' decoder in Pallas's form runs its last two convs
+(the packed 42x42 upsampling conv, its ReLU and the packed output conv at `fast`'s defaults) as
+one conv_pair, so that the map between them and its gradient stay in the kernels' layout: the
+output conv's input pad (the ReLU fused in) and the 42x42 conv's masked gradient pad were 635 +
+952 MB an update of 5 fast runs on an H100, 0.85 + 1.14 ms of a 25.5 ms kernel step. The same
+bits in fp32 (tests/test_networks.py); in bf16 one rounding where the convs apart round twice
+(their biases added to the fp32 sums before the cast). Where the pair does not fit (pair_fits)
+the two convs run apart. False: always apart (the form before). On an H100, 5 fast reach pixel
+seeds (s for 50 steps, one process, gpu_session.sh tiling): 1.300 and 1.311 off against 1.244
+and 1.256 on (1.04-1.05x), 340.2 -> 289.5 GB an episode by XLA's count; 20 fast reach pixel
+runs 1.025 -> 0.979 s an episode (BENCHMARKS.md)."""
 
 
 SETTINGS = (

@@ -72,8 +72,8 @@
 #   experiments/gpu_session.sh determinism OUT [SECONDS]   the same runs as copies in one program,
 #     default XLA flags and deterministic ops: do the copies' rows part, and at what cost
 #   experiments/gpu_session.sh tiling OUT [SECONDS]   pallas_conv's settings in 5 fast reach
-#     pixel seeds: PAIR on and FUSED_BIAS off against the defaults, the defaults' arm and
-#     PAIR's first profiled -> tiling.json
+#     pixel seeds: PAIR off and FUSED_BIAS off against the defaults, the defaults' arm and
+#     PAIR off's first profiled -> tiling.json
 #   experiments/gpu_session.sh stages OUT [SECONDS]   Triton's pipelining stages
 #     (pallas_conv.NUM_STAGES 2, 3, 4, 1, 2) in the same 5 seeds -> stages.json
 #   experiments/gpu_session.sh bytes OUT [SECONDS]   where the fast update's and the 5-seed fast
@@ -672,17 +672,18 @@ tiling() {  # $1: seconds; pallas_conv's settings where the Pallas form pays: 5 
   # `warppart` commands, else OpenGL's; 10-step episodes), each arm one program in one process:
   # the defaults (rows rounded to whole blocks, 32 programs, one copy of a conv's output
   # gradient, the biases' gradients from the kernels' pass; with 2 more episodes under
-  # jax.profiler: the dearest kernels), PAIR (the decoder's last two convs as one conv_pair;
-  # profiled too), FUSED_BIAS off, PAIR again, the defaults last -> tiling.json (2026-12-25,
-  # H100: 390 s for 7 arms; `_tiling*.json`, `_onecopy_tiling.json` and `_fused_tiling.json`
-  # in docs/bench)
+  # jax.profiler: the dearest kernels; since 2026-12-25 the decoder's last two convs as one
+  # conv_pair), PAIR off (the convs apart, the defaults before; profiled too), FUSED_BIAS off,
+  # PAIR off again, the defaults last -> tiling.json (2026-12-25, H100: 290 s for 5 arms with
+  # the warp install; `_tiling*.json`, `_onecopy_tiling.json`, `_fused_tiling.json` and
+  # `_pair_tiling.json` in docs/bench)
   card; [ ! -d runs/warp_parts ] || install_warp
   timeout "$1" python -c "import sys, importlib.util; from experiments import bench
 from cmc_jax import pallas_conv as pc, train
 bench.inline(sys.argv[1])
 frames = {'env.renderer': 'warp'} if importlib.util.find_spec('warp') else {}
 row = ('fast', 'reach', {**bench.AUTO_CONVS, **frames}, 10, 'pixels')
-arms = [(True, False, 2), (True, True, 2), (False, False, 0), (True, True, 0), (True, False, 0)]
+arms = [(True, True, 2), (True, False, 2), (False, True, 0), (True, False, 0), (True, True, 0)]
 for fused, pair, prof in arms:
     pc.FUSED_BIAS, pc.PAIR = fused, pair
     train.clear_program_cache()
