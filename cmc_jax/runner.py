@@ -502,18 +502,7 @@ def run(
     program_cfg = program_config(
         cfg if mixed else variants[0][1], num_runs // n_dev, device.platform
     )
-    info = {"device": getattr(device, "device_kind", device.platform), "jax": jax.__version__}
-    convs = _convs(cfg, device.platform)  # 'auto' resolved here: what this run computes with
-    if convs:
-        info["convs"] = dict(zip(("compute_dtype", "conv_pack"), convs, strict=True))
-    # what 'auto' resolved to (no resume check: the plan differs from the loops' only at float
-    # rounding, as a CPU's arithmetic differs from a GPU's; the convs' 'auto' changes the network)
-    info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, device.platform)
-    info["phase_inputs"] = train.phase_inputs_setting(program_cfg.agent, device.platform)
-    if convs:  # the same: the space-to-depth forms are the same network to float rounding
-        info["conv_s2d"] = networks.s2d_setting(cfg.agent, device.platform)
-        info["conv_form"] = networks.conv_form_setting(program_cfg.agent, device.platform)
-        info["act_conv_form"] = networks.act_form_setting(program_cfg.agent, device.platform)
+    info = run_info(cfg, program_cfg, device)
     dirs = []
     for name, vcfg in variants:
         vdir = os.path.join(out, name) if name else out
@@ -640,6 +629,32 @@ def run(
             dirs, os.path.join(out, "plots", "learning_curve.png"), labels=names, extra=extra
         )
     return summary
+
+
+def run_info(cfg: Config, program_cfg: Config, device: Any) -> dict:
+    """run_info.json's settings: the device, jax, and what each 'auto' resolved to on it, which
+    is what the run computes with (`program_cfg`: the config of the program its runs share).
+    Where a conv form is 'pallas', `pallas` holds pallas_conv's tracing settings (PAIR,
+    FUSED_BIAS, ...: module settings, not config fields, whose defaults have changed), so
+    that two runs' rows can be told apart at bf16 rounding."""
+    platform = device.platform
+    info = {"device": getattr(device, "device_kind", platform), "jax": jax.__version__}
+    convs = _convs(cfg, platform)  # 'auto' resolved here: what this run computes with
+    if convs:
+        info["convs"] = dict(zip(("compute_dtype", "conv_pack"), convs, strict=True))
+    # what 'auto' resolved to (no resume check: the plan differs from the loops' only at float
+    # rounding, as a CPU's arithmetic differs from a GPU's; the convs' 'auto' changes the network)
+    info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, platform)
+    info["phase_inputs"] = train.phase_inputs_setting(program_cfg.agent, platform)
+    if convs:  # the same: the space-to-depth forms are the same network to float rounding
+        info["conv_s2d"] = networks.s2d_setting(cfg.agent, platform)
+        info["conv_form"] = networks.conv_form_setting(program_cfg.agent, platform)
+        info["act_conv_form"] = networks.act_form_setting(program_cfg.agent, platform)
+        if "pallas" in (info["conv_form"], info["act_conv_form"]):
+            from cmc_jax import pallas_conv  # (Pallas only for the runs that ask for it)
+
+            info["pallas"] = pallas_conv.settings()
+    return info
 
 
 def _check_resume_convs(out: str, cfg: Config) -> None:

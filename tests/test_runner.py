@@ -476,3 +476,31 @@ def test_the_first_line_and_run_info_name_a_pixel_runs_resolved_convs():
     assert "convs" not in runner._first_lines(C.replace(authors, env={"obs": "state"}), 5, gpu)[0]
     fixed = C.replace(authors, agent={"compute_dtype": "float32", "conv_pack": 1})
     assert "(gpu), float32 convs;" in runner._first_lines(fixed, 20, gpu)[0]
+
+
+def test_run_info_names_pallas_settings_only_where_a_conv_form_is_pallas(monkeypatch):
+    """run_info.json names pallas_conv's tracing settings (module settings, not config fields,
+    whose defaults have changed the rows at bf16 rounding) where the learning or acting convs
+    are in Pallas's form, as they are now: a later flip of a setting is not the saved value."""
+    import types
+
+    from cmc_jax import pallas_conv
+
+    gpu = types.SimpleNamespace(platform="gpu", device_kind="NVIDIA H100 80GB HBM3")
+    cpu = jax.devices("cpu")[0]
+    fast = C.replace(C.fast(), env={"obs": "pixels"})
+    info = runner.run_info(fast, fast, gpu)
+    assert info["conv_form"] == "pallas" and info["device"] == "NVIDIA H100 80GB HBM3"
+    assert info["pallas"] == pallas_conv.settings() and "pair" in info["pallas"]
+    monkeypatch.setattr(pallas_conv, "PAIR", not pallas_conv.PAIR)
+    assert runner.run_info(fast, fast, gpu)["pallas"]["pair"] == pallas_conv.PAIR
+    assert info["pallas"]["pair"] != pallas_conv.PAIR
+    # authors: XLA's learning convs, Pallas's acting encoder on a GPU
+    authors = C.replace(C.authors(), env={"obs": "pixels"})
+    info = runner.run_info(authors, authors, gpu)
+    assert (info["conv_form"], info["act_conv_form"]) == ("xla", "pallas") and "pallas" in info
+    assert "pallas" not in runner.run_info(fast, fast, cpu)  # XLA's convs on a CPU
+    state = C.replace(fast, env={"obs": "state"})
+    assert "pallas" not in runner.run_info(state, state, gpu) and "convs" not in runner.run_info(
+        state, state, gpu
+    )
