@@ -99,11 +99,17 @@ class EnvConfig:
     results, depend on it. H100, 20 authors reach pixel runs: physics and frames 4.89 -> 0.64 ms
     a step, the protocol's 10K episodes 2.67 -> 1.92 h (with the planner unrolled); the same 5
     seeds learned alike on both for 440 episodes (BENCHMARKS.md, 2026-12-23)."""
-    impl: Literal["jax", "warp"] = "jax"
-    """MJX's physics backend for grasp: 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through
-    XLA's FFI; on the CPU it runs, slowly, for tests). Needs warp-lang (the ecosystem extra).
-    On an H200 Warp's step is 2.3x faster at 20 worlds (BENCHMARKS.md); on the CPU 150x slower,
-    hence the default."""
+    impl: Literal["jax", "warp", "mujoco"] = "jax"
+    """grasp's physics: MJX's 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through XLA's FFI;
+    on the CPU it runs, slowly, for tests; needs warp-lang, the ecosystem extra), or 'mujoco':
+    MuJoCo's C library on the host, a batch's worlds in one jax.pure_callback a step, each world
+    running only the phases it needs (envs/grasp.py's _HostPhases; float64 on the host, float32
+    in the state; Data keeps qpos, qvel, the warm start, time and ctrl, nothing else). On an
+    H200 Warp's step is 2.3x faster than 'jax' at 20 worlds; on the 2-core CPU 'mujoco' took 32
+    worlds' random step from 22-25 to 8-9 ms (BENCHMARKS.md)."""
+    physics_threads: int = 1
+    """impl='mujoco' only: host threads that step a batch's worlds (mj_step releases the GIL;
+    the same rows for every count)."""
     warp_graph: Literal["default", "staged", "staged_ex", "none"] = "default"
     """impl='warp' only: how Warp's calls capture CUDA graphs (envs/grasp.py's WARP_GRAPHS):
     'default' (MJX's: on a GPU a graph is replayed only for the buffer addresses it was captured
@@ -147,6 +153,16 @@ class EnvConfig:
             self.impl == "jax" or self.task == "grasp",
             f"impl {self.impl!r} is grasp's only (reach has no contacts to speed up); "
             "drop --config.env.impl",
+        )
+        _check(
+            isinstance(self.physics_threads, int)
+            and not isinstance(self.physics_threads, bool)
+            and self.physics_threads >= 1,
+            f"physics_threads must be an int >= 1, got {self.physics_threads!r}",
+        )
+        _check(
+            self.physics_threads == 1 or self.impl == "mujoco",
+            f"physics_threads {self.physics_threads} needs impl 'mujoco'",
         )
         _check(
             self.warp_graph == "default" or self.impl == "warp",

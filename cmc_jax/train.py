@@ -218,10 +218,12 @@ def make_env(cfg: Config, pixels: bool | None = None, worlds: int = 1) -> envs.E
         "render_threads": e.render_threads,
         "renderer": e.renderer,
     }
-    if e.impl != "jax":  # so that a jax env's cache key (and its traces) stay those of before
+    if e.impl == "warp":  # so that a jax env's cache key (and its traces) stay those of before
         values.update(
             impl=e.impl, worlds=worlds, warp_graph=e.warp_graph, warp_phases=e.warp_phases
         )
+    elif e.impl == "mujoco":
+        values.update(impl=e.impl, physics_threads=e.physics_threads)
     takes = envs.declared(e.task)
     return _make_env(e.task, tuple((k, v) for k, v in values.items() if k in takes))
 
@@ -667,7 +669,7 @@ def make_program(cfg: Config, mixed: bool = False, worlds: int = 1) -> Program:
     one vmap steps together (with env.impl 'warp' only; see make_env). pallas_conv's module
     settings (read when its kernels are traced) are part of the cache's key, so a process that
     changes one gets a new Program rather than the one traced before the change."""
-    w = worlds if cfg.env.impl != "jax" else 1
+    w = worlds if cfg.env.impl == "warp" else 1
     return _make_program(cfg.env, cfg.agent, cfg.cmc, mixed, w, _kernel_settings())
 
 

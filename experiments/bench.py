@@ -208,9 +208,10 @@ def bench_env(batches, pixel_batches, steps) -> list[dict]:
 
 
 def bench_physics(impls, batches, steps, settings=({},)) -> list[dict]:
-    """grasp's physics step (state only, uniform random actions) under each MJX backend and
-    solver setting: MuJoCo Warp against the JAX one (issue 21). No floor here: XLA counts a Warp
-    FFI call as one opaque kernel."""
+    """grasp's physics step (state only, uniform random actions) under each backend (GraspEnv's
+    impl) and setting: MuJoCo Warp and MuJoCo's C library on the host against MJX's JAX physics
+    (issue 21). No floor here: XLA counts a Warp FFI call or a host callback as one opaque
+    kernel."""
     out = []
     for impl in impls:
         for over in settings:
@@ -567,7 +568,8 @@ def bench_goals(
     """Issue 21's goal rows (GOALS) in one process, each row with `goal`, `x_goal` (its time over
     the goal) and its floor: the acting step of `runs` authors reach and grasp pixel runs
     (updates off, vmap, the conv defaults, 20K-frame replays; with `warp`, Warp's frames, and
-    grasp on Warp's physics with its phases scanned, then unrolled: env.warp_phases), the fast
+    grasp on Warp's physics with its phases scanned, then unrolled: env.warp_phases; then grasp
+    on MuJoCo's C physics on the host, env.impl 'mujoco', on up to 8 threads), the fast
     actor-critic update at the conv defaults inside its scan (bench_updates: bf16 with conv_s2d
     on a GPU), and an episode of `seeds` fast reach pixel seeds (10-step episodes times 5) at
     the defaults (seed_axis and conv_form 'auto': on a GPU, vmap with every conv in Pallas's
@@ -589,6 +591,9 @@ def bench_goals(
     physics = {"env.impl": "warp"} if warp else {}
     acting_rows = [("reach", {}), ("grasp", physics)]
     acting_rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
+    # and on MuJoCo's C physics on the host, its worlds on up to 8 host threads
+    host = {"env.impl": "mujoco", "env.physics_threads": min(8, os.cpu_count() or 1)}
+    acting_rows += [("grasp", host)]
     for task, extra in [(t, x) for t, x in acting_rows if t in rows]:
         row = ("authors", task, {**acting, **extra}, 50, "pixels")
         for r in bench_train([row], (runs,), episodes, ("vmap",)):
@@ -1582,6 +1587,9 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             # ls_iterations 1, were timed on 2026-12-21 and not taken: grasp.py's table)
             batches = (1, 20, 80) if gpu else (1, 20)
             bench_physics(("jax",), batches, 10)
+            # MuJoCo's C library on the host, its worlds on 1 and on up to 8 host threads
+            threads = min(8, os.cpu_count() or 1)
+            bench_physics(("mujoco",), batches, 10, ({}, {"physics_threads": threads}))
             graphs = ({}, {"warp_phases": "unrolled"})
             if gpu:  # the staged graph modes run on a GPU only
                 graphs += ({"warp_graph": "staged"}, {"warp_graph": "staged_ex"})

@@ -644,7 +644,7 @@ goals() {  # $1: seconds; issue 21's four goal rows in one process (bench.bench_
 bench.inline(sys.argv[1])
 for r in bench.bench_goals(rows=tuple(sys.argv[2].split()) or tuple(bench.GOALS)):
     print('goals', r['goal_row'], '|', round(r['value'], 3), r['goal_unit'], '| goal', r['goal'],
-          '|', round(r['x_goal'], 2), 'x', '|', r.get('seed_axis'), r.get('network_form', ''),
+          '|', round(r['x_goal'], 2), 'x', '|', r.get('seed_axis'), r.get('network_form', ''), r.get('env.impl', ''),
           r.get('bound'), round(r.get('x_floor', float('nan')), 2), 'x its floor', flush=True)
 " "$out/goals.json" "${ROWS:-}" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
 }

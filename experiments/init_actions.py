@@ -92,7 +92,12 @@ def report(root: str, preset: str, task: str, results: str) -> str | None:
     noises = (cfg.agent.noise_std, AUTHORS_NOISE)
     episodes = S.tail_stats(S.one_point(one, S.FRESH_SEED, "cacla", alpha))["episodes"]
     grasp = task == "grasp"
-    physics = "MuJoCo Warp; the rollouts here MJX's JAX physics" if study.env.impl == "warp" else ""
+    names = {"warp": "MuJoCo Warp", "mujoco": "MuJoCo's C library"}
+    physics = (
+        f"{names[study.env.impl]}; the rollouts here MJX's JAX physics"
+        if study.env.impl in names
+        else ""
+    )
     lines = [
         f"### The initial actor, run by run: `{preset}` preset, sparse {task}, state observations",
         "",

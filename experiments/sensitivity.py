@@ -292,7 +292,8 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     units = "env units (the box step is alpha / 400)" if preset == "paper" else "the box [-1, 1]"
     eps = rows[0][1]["episodes"]
     tuned = runner.load_config(os.path.join(tune, "config.json"))
-    physics = ", physics on MuJoCo Warp" if tuned.env.impl == "warp" else ""
+    names = {"warp": "MuJoCo Warp", "mujoco": "MuJoCo's C library"}
+    physics = f", physics on {names[tuned.env.impl]}" if tuned.env.impl in names else ""
     own = C.preset(preset).agent.noise_std
     if tuned.agent.noise_std != own:
         physics += (
@@ -568,9 +569,10 @@ def main(argv=None) -> None:
     p.add_argument("--time-limit", type=float, default=None)
     p.add_argument(
         "--impl",
-        choices=("jax", "warp"),
+        choices=("jax", "warp", "mujoco"),
         default="jax",
-        help="grasp's physics: MJX's JAX (default) or MuJoCo Warp (faster on a GPU)",
+        help="grasp's physics: MJX's JAX (default), MuJoCo Warp (faster on a GPU) or MuJoCo's "
+        "C library on the host (envs/grasp.py's impl 'mujoco')",
     )
     p.add_argument("--no-run", action="store_true", help="only write the report")
     p.add_argument(

@@ -255,11 +255,11 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
     monkeypatch.setattr(bench, "bench_updates", fake_updates)
     monkeypatch.setattr(bench.jax, "devices", lambda: [type("D", (), {"platform": "gpu"})()])
     rows = bench.bench_goals(runs=20, seeds=5, episodes=3)
-    keys = ("reach", "grasp", "grasp", "update", "fast5", "fast5", "fast5")
+    keys = ("reach", "grasp", "grasp", "grasp", "update", "fast5", "fast5", "fast5")
     assert [(r["goal_row"], r["goal"]) for r in rows] == [
         (bench.GOALS[k][0], bench.GOALS[k][2]) for k in keys
     ]
-    reach, grasp, unrolled, upd, fast, in_steps, before = calls
+    reach, grasp, unrolled, host, upd, fast, in_steps, before = calls
     for (programs, seeds, axes, _), task in ((reach, "reach"), (grasp, "grasp")):
         ((preset, t, over, length, obs),) = programs
         assert (preset, t, length, obs, seeds, axes) == (
@@ -276,10 +276,14 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
         assert "env.warp_phases" not in over
     # grasp again with its phases unrolled (the A/B), otherwise the same program
     assert {**grasp[0][0][2], "env.warp_phases": "unrolled"} == unrolled[0][0][2]
+    # and on MuJoCo's C physics on the host (Warp's frames still), otherwise the same program
+    threads = host[0][0][2]["env.physics_threads"]
+    assert 1 <= threads <= 8 and host[1:] == grasp[1:]
+    assert {**grasp[0][0][2], "env.impl": "mujoco", "env.physics_threads": threads} == host[0][0][2]
     # On a GPU the update is bf16 with conv_s2d (the defaults), and that row is the goal's; the
     # model rows (timed in float32 only: a bf16-only call failed on the card) are not asked for.
     assert upd == ("updates", ("fast",), ("bfloat16",), 256, True, False, False)
-    assert rows[3]["value"] == 2.44 and rows[3]["x_goal"] == 2.44 / 1.22
+    assert rows[4]["value"] == 2.44 and rows[4]["x_goal"] == 2.44 / 1.22
     # The acting rows are ms a step; the fast rows a 10-step episode times 5: the defaults on
     # auto's axis, then with the phase's inputs computed in its steps (the defaults before
     # phase_inputs), then XLA's convs under map (the defaults before conv_form), else the same.
@@ -290,7 +294,7 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
     assert {**fast[0][0][2], "conv_form": "xla"} == before[0][0][2]
     assert "phase_inputs" not in fast[0][0][2] and in_steps[1:] == fast[1:]
     assert {**fast[0][0][2], "phase_inputs": "in_steps"} == in_steps[0][0][2]
-    assert rows[4]["value"] == 5 * (0.1 * 5) and rows[6]["value"] == 5 * (0.1 * 7)
+    assert rows[5]["value"] == 5 * (0.1 * 6) and rows[7]["value"] == 5 * (0.1 * 8)
     assert bench.RESULT == {}  # the fakes record nothing; bench_goals adds no section of its own
     # `rows` picks the goal rows to time; a name outside GOALS is refused before any is timed.
     calls.clear()

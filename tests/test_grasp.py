@@ -202,8 +202,9 @@ def test_dense_reward_cases(dense):
 
 
 @SHARED
-def test_sparse_reward_cases(sparse):
-    state, group, _ = _constructed(sparse, B_SPARSE)
+@pytest.mark.parametrize("physics", ["sparse", "host"])  # MJX's JAX physics, MuJoCo's C
+def test_sparse_reward_cases(physics, request):
+    state, group, _ = _constructed(request.getfixturevalue(physics), B_SPARSE)
     r = np.asarray(state.reward)
     np.testing.assert_array_equal(r[group < 2], -1.0)
     np.testing.assert_array_equal(r[group >= 2], 0.0)
@@ -248,6 +249,102 @@ def test_no_retracing(dense):
     avals = lambda s: jax.tree.map(lambda x: (x.shape, x.dtype, jax.typeof(x).weak_type), s)
     assert avals(state) == avals(after)
     assert len(dense.traces) == 1
+
+
+# -- MuJoCo's C library on the host (impl="mujoco": one pure_callback a step) -----------------
+
+
+@pytest.fixture(scope="module")
+def host():
+    return _compiled(grasp.GraspEnv(reward="sparse", pixels=False, impl="mujoco"))
+
+
+def test_mujoco_physics_solves_the_scripted_grasp_and_a_sweep_topples(host):
+    """The scripted-grasp table's criterion (32 of 32 random resets) holds on MuJoCo's C physics,
+    and a sweep through the glass topples it with the hand open or closed."""
+    state = host.reset(_keys(B, seed=1))
+    out, _ = rollout(host, state, lambda s: host.env.scripted_action(s.obs["state"]), steps=8)
+    np.testing.assert_array_equal(out["success"], 1.0)
+    np.testing.assert_array_equal(out["toppled"], 0.0)
+    np.testing.assert_array_equal(out["grasped"], 1.0)
+    state = host.reset(_keys(B_SPARSE, seed=2))
+    for close in (-1.0, 1.0):
+        sweep = jnp.tile(jnp.array([1.0, close]), (B_SPARSE, 1))
+        out, _ = rollout(host, state, lambda s, a=sweep: a, steps=8)
+        np.testing.assert_array_equal(out["toppled"], 1.0)
+        np.testing.assert_array_equal(out["success"], 0.0)
+
+
+def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(host):
+    """vmap hands the host the whole batch in one call; each world's outputs are those of the
+    world's inputs handed over alone (unbatched), bit for bit, and a program whose host steps
+    the worlds on 2 threads gives the same rows as on 1."""
+    n = 4
+    actions = jax.random.uniform(jax.random.PRNGKey(4), (3, n, 2), minval=-1.0, maxval=1.0)
+    actions = actions.at[:, :, 1].set(jnp.array([1.0, -1.0, 1.0, 1.0]))  # closes: check, release
+    threads = grasp.GraspEnv(reward="sparse", pixels=False, impl="mujoco", physics_threads=2)
+    batched = other = host.reset(_keys(n, seed=8))
+    two = jax.jit(jax.vmap(threads.step))
+    for a in actions:
+        batched, other = host.step(batched, a), two(other, a)
+    jax.tree.map(np.testing.assert_array_equal, other, batched)
+    assert float(jnp.abs(batched.data.qvel).max()) > 0
+    # the host's call: a batch against its worlds one at a time
+    d = batched.data
+    rng = np.random.default_rng(0)
+    target = rng.uniform(-1.0, 0.5, n).astype(np.float32)
+    inputs = (d.qpos, d.qvel, d.qacc_warmstart, d.time, target, target - 0.3, np.arange(n) != 1)
+    inputs = [np.asarray(x) for x in inputs]
+    whole = host.env._host._run(*inputs)
+    for i in range(n):
+        for got, want in zip(host.env._host._run(*(x[i] for x in inputs)), whole, strict=True):
+            assert got.shape == want.shape[1:]
+            np.testing.assert_array_equal(got, want[i])
+    assert whole[-1].dtype == bool and whole[0].dtype == np.float32
+    # A world MuJoCo finds unstable (it would reset it to qpos0) holds NaNs, as MJX's would, and
+    # keeps them; the others are untouched by it.
+    blown = [x.copy() for x in inputs]
+    blown[1][2] = 1e30
+    first = host.env._host._run(*blown)
+    again = host.env._host._run(first[0], *first[1:4], *blown[4:])
+    for out in (first, again):
+        assert np.isnan(out[0][2]).all() and np.isnan(out[1][2]).all()
+    for i in (0, 1, 3):
+        np.testing.assert_array_equal(first[0][i], whole[0][i])
+
+
+def test_mujoco_physics_follows_mjx_and_leaves_the_phases_targets(sparse, host):
+    """Against MJX's JAX physics from the same resets: moving away from the glass and closing
+    (the act phase, the check, which fails, then the release), the hand's joints agree to float
+    rounding of another implementation, and ctrl is the last phase's targets exactly (the
+    release's: the step's shoulder target, the hand open); the host's measures (numpy) are the
+    env's (jax.numpy) on the same qpos."""
+    a, b = sparse.reset(_keys(B_SPARSE, seed=9)), host.reset(_keys(B_SPARSE, seed=9))
+    jax.tree.map(np.testing.assert_array_equal, a.obs, b.obs)
+    away = jnp.tile(jnp.array([-1.0, 1.0]), (B_SPARSE, 1))
+    for _ in range(2):
+        a, b = sparse.step(a, away), host.step(b, away)
+    np.testing.assert_allclose(b.data.qpos[:, :5], a.data.qpos[:, :5], atol=2e-3)
+    np.testing.assert_array_equal(b.data.ctrl, a.data.ctrl)
+    finger = math.radians(grasp.FINGER_OPEN_DEG)
+    np.testing.assert_allclose(b.data.ctrl[:, 1:], finger, rtol=1e-6)
+    np.testing.assert_array_equal(b.metrics["success"], 0.0)
+    assert float(jnp.abs(b.data.qpos[:, 0] - a.data.qpos[:, 0]).max()) > 0  # not MJX's bits
+    env = host.env
+    qpos = np.asarray(b.data.qpos)
+    for x, y in zip(env._measure(qpos, np), env._measure(jnp.asarray(qpos)), strict=True):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    one = env._measure(qpos[0], np)
+    np.testing.assert_allclose(one[0], env._measure(qpos, np)[0][0])
+    with pytest.raises(ValueError, match="physics_threads"):
+        grasp.GraspEnv(pixels=False, impl="mujoco", physics_threads=0)
+    # the config reaches the env: impl and threads (make_env's values)
+    from cmc_jax import config as C
+    from cmc_jax import train
+
+    cfg = C.replace(C.ci(), env={"task": "grasp", "impl": "mujoco", "physics_threads": 3})
+    made = train.make_env(cfg, pixels=False)
+    assert made._impl == "mujoco" and made._host._threads == 3 and made.worlds is None
 
 
 # -- MuJoCo Warp (impl="warp": its kernels through XLA's FFI, here on the CPU) -----------------

@@ -64,6 +64,7 @@ def test_each_task_declares_the_keywords_of_its_constructor():
         "warp_graph",
         "timestep",
         "warp_phases",
+        "physics_threads",
     )
 
 

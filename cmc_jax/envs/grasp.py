@@ -37,7 +37,8 @@ and release phases sit in `lax.cond`s inside one `lax.scan` over the phases, so 
 traced and compiled once (with three separately traced phases, the first version compiled in
 85 s; this one in 20 s). Contacts: only 8 explicit pairs (7 hand capsules against the glass's
 capsule, the glass's cylinder against the table plane), all closed-form in MJX; pyramidal cones,
-Newton solver.
+Newton solver. impl="mujoco" steps the same model in MuJoCo's C library on the host instead
+(_HostPhases: one pure_callback a step, each world only the phases it needs).
 
 Measured on the 2-core CPU, shared with other jobs (load average 3-4, so +-30%); a scripted policy
 moves the target to `grasp_angle` then closes. Solver settings, at batch 32 (32 resets, 8 steps of
@@ -96,6 +97,7 @@ discards those states.
 from __future__ import annotations
 
 import math
+import threading
 
 import jax
 import jax.numpy as jnp
@@ -128,7 +130,7 @@ TOPPLE_TILT_DEG = 45.0
 STATE_SIZE = 13
 
 FINGERS = ("r_index1", "r_index2", "r_thumb")
-IMPLS = ("jax", "warp")
+IMPLS = ("jax", "warp", "mujoco")
 # How Warp's FFI calls capture CUDA graphs (warp.JaxCallableGraphMode): "default" is MJX's
 # choice (WARP on a GPU: a graph replayed only for the buffer addresses it was captured with;
 # JAX on the CPU, which runs no graphs); the staged modes copy the arguments into fixed staging
@@ -183,6 +185,7 @@ class GraspEnv(base.Env):
         warp_graph: str = "default",
         timestep: float | None = None,
         warp_phases: str = "scan",
+        physics_threads: int = 1,
     ) -> None:
         """
         Args:
@@ -197,7 +200,9 @@ class GraspEnv(base.Env):
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
           impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,
-            on a CUDA GPU or, slowly, on the CPU; needs warp-lang). Warp keeps the contacts of
+            on a CUDA GPU or, slowly, on the CPU; needs warp-lang); or "mujoco": MuJoCo's C
+            library on the host (float64), a batch's worlds in one jax.pure_callback a step,
+            each world running only the phases it needs (_HostPhases). Warp keeps the contacts of
             all worlds in one buffer that is not batched: vmap worlds with `vmap_reset` and
             `vmap_step`, and select between their data with `select_data`.
           worlds: with impl="warp", how many worlds step together (sizes that buffer).
@@ -205,12 +210,15 @@ class GraspEnv(base.Env):
           timestep: physics step in seconds (None: the MJCF's 10 ms); with substeps, what one
             phase simulates.
           warp_phases: with impl="warp", the phases in a scan or unrolled (WARP_PHASES).
+          physics_threads: with impl="mujoco", host threads stepping a batch's worlds.
         """
         self._init_common(reward, episode_length, max_step_deg)
         if min(substeps, solver_iterations, ls_iterations) < 1:
             raise ValueError("substeps, solver_iterations and ls_iterations must be >= 1")
         if impl not in IMPLS:
             raise ValueError(f"unknown impl {impl!r}; choose one of {IMPLS}")
+        if physics_threads < 1:
+            raise ValueError(f"physics_threads must be >= 1, got {physics_threads}")
         if worlds < 1:
             raise ValueError(f"worlds must be >= 1, got {worlds}")
         if warp_phases not in WARP_PHASES:
@@ -235,6 +243,7 @@ class GraspEnv(base.Env):
         self._impl = impl
         self._worlds = int(worlds)
         self._unrolled = impl == "warp" and warp_phases == "unrolled"
+        self._host = _HostPhases(self, physics_threads) if impl == "mujoco" else None
 
         self._shoulder = int(m.joint("r_shoulder").qposadr[0])
         self._fingers = np.array([m.joint(n).qposadr[0] for n in FINGERS])
@@ -314,7 +323,7 @@ class GraspEnv(base.Env):
         # Positions are all a reset needs (mjx.step recomputes the rest).
         data = mjx.kinematics(self._mjx_model, data)
         zero = jnp.zeros((), jnp.float32)
-        distance, _ = self._measure(data)
+        distance, _ = self._measure(data.qpos)
         metrics = self._metrics(zero > 0, zero > 0, zero > 0, distance)
         return base.State(data, self._observe(data), zero, zero, metrics, {"truncation": zero})
 
@@ -348,11 +357,13 @@ class GraspEnv(base.Env):
                 data = jax.lax.cond(
                     active, lambda d: self._simulate(d, shoulder, hand), lambda d: d, data
                 )
-            distance, toppled = self._measure(data)
+            distance, toppled = self._measure(data.qpos)
             checked = close & (distance < SUCCESS_DISTANCE) & ~toppled
             return (data, jnp.where(k == 1, checked, success)), distance
 
-        if self._unrolled:
+        if self._host is not None:
+            data, success, distances = self._host.step(state.data, target, back, close)
+        elif self._unrolled:
             # A select keeps its phase's input alive, so XLA copies each of Data's fields before
             # the FFI call writes them in place (114 copies a phase in XLA:CPU's HLO at 2
             # worlds); the act phase's select chose nothing. One FFI call a phase to trace.
@@ -366,7 +377,7 @@ class GraspEnv(base.Env):
         steps = state.data.userdata[_STEP] + 1
         data = data.replace(userdata=jnp.stack([steps, last_dir]))
 
-        distance, toppled = self._measure(data)
+        distance, toppled = self._measure(data.qpos)
         toppled = toppled & ~success
         grasped = close & (distances[0] < SUCCESS_DISTANCE)
         metrics = self._metrics(success, toppled, grasped, distance)
@@ -383,12 +394,13 @@ class GraspEnv(base.Env):
         )
 
     # -- geometry --------------------------------------------------------------------------------
-    def hand_center(self, shoulder: jax.Array) -> jax.Array:
-        """c^h (world, m) at a shoulder angle (rad)."""
-        c, s = jnp.cos(shoulder), jnp.sin(shoulder)
+    def hand_center(self, shoulder: jax.Array, xp=jnp) -> jax.Array:
+        """c^h (world, m) [..., 3] at shoulder angles [...] (rad); xp: jax.numpy, or numpy on
+        the host."""
+        c, s = xp.cos(shoulder), xp.sin(shoulder)
         px, py, pz = self._hand_offset
-        offset = jnp.stack([c * px - s * py, s * px + c * py, jnp.full_like(c, pz)])
-        return jnp.asarray(self._shoulder_pos, jnp.float32) + offset
+        offset = xp.stack([c * px - s * py, s * px + c * py, xp.full_like(c, pz)], axis=-1)
+        return xp.asarray(self._shoulder_pos, offset.dtype) + offset
 
     def grasp_angle(self, glass_xy: jax.Array) -> jax.Array:
         """The shoulder angle (rad) that puts c^h over a glass at glass_xy [..., 2] (world, m)."""
@@ -404,9 +416,12 @@ class GraspEnv(base.Env):
         return jnp.stack([jnp.clip(err / self._max_step, -1.0, 1.0), close], axis=-1)
 
     # -- pieces ----------------------------------------------------------------------------------
-    def _ctrl(self, shoulder_target: jax.Array, close: jax.Array) -> jax.Array:
-        finger = jnp.where(close, math.radians(FINGER_CLOSED_DEG), math.radians(FINGER_OPEN_DEG))
-        return jnp.concatenate([shoulder_target[None], jnp.broadcast_to(finger, (len(FINGERS),))])
+    def _ctrl(self, shoulder_target: jax.Array, close: jax.Array, xp=jnp) -> jax.Array:
+        """ctrl [..., 4] for shoulder targets and close commands [...]."""
+        finger = xp.where(close, math.radians(FINGER_CLOSED_DEG), math.radians(FINGER_OPEN_DEG))
+        finger = xp.asarray(finger, shoulder_target.dtype)[..., None]
+        fingers = xp.broadcast_to(finger, (*finger.shape[:-1], len(FINGERS)))
+        return xp.concatenate([shoulder_target[..., None], fingers], axis=-1)
 
     def _simulate(self, data: mjx.Data, shoulder_target: jax.Array, close: jax.Array) -> mjx.Data:
         """One phase: hold the targets for `substeps` physics steps."""
@@ -415,16 +430,17 @@ class GraspEnv(base.Env):
 
     def _cos_tilt(self, qpos: jax.Array) -> jax.Array:
         """z-component of the glass's axis, from the free joint's quaternion (w, x, y, z)."""
-        x, y = qpos[self._glass + 4], qpos[self._glass + 5]
+        x, y = qpos[..., self._glass + 4], qpos[..., self._glass + 5]
         return 1.0 - 2.0 * (x * x + y * y)
 
-    def _measure(self, data: mjx.Data) -> tuple[jax.Array, jax.Array]:
-        """(||c^t - c^h||, toppled) from qpos: exact after a phase, where xpos lags one substep."""
-        glass = data.qpos[self._glass : self._glass + 3]
-        distance = jnp.linalg.norm(glass - self.hand_center(data.qpos[self._shoulder]))
-        tilted = self._cos_tilt(data.qpos) < math.cos(math.radians(TOPPLE_TILT_DEG))
-        off_table = jnp.any(glass[:2] < self._table_lo) | jnp.any(glass[:2] > self._table_hi)
-        return distance, tilted | off_table
+    def _measure(self, qpos: jax.Array, xp=jnp) -> tuple[jax.Array, jax.Array]:
+        """(||c^t - c^h||, toppled) from qpos [..., nq]: exact after a phase, where xpos lags
+        one substep. xp: jax.numpy, or numpy on the host (impl 'mujoco')."""
+        glass = qpos[..., self._glass : self._glass + 3]
+        distance = xp.linalg.norm(glass - self.hand_center(qpos[..., self._shoulder], xp), axis=-1)
+        tilted = self._cos_tilt(qpos) < math.cos(math.radians(TOPPLE_TILT_DEG))
+        lo, hi = glass[..., :2] < self._table_lo, glass[..., :2] > self._table_hi
+        return distance, tilted | xp.any(lo, axis=-1) | xp.any(hi, axis=-1)
 
     def _metrics(self, success, toppled, grasped, distance) -> dict[str, jax.Array]:
         f32 = lambda x: jnp.asarray(x, jnp.float32)
@@ -456,3 +472,129 @@ class GraspEnv(base.Env):
         if self._renderer is not None:
             obs["pixels/view_0"] = self._renderer.render(qpos, data.mocap_pos)
         return obs
+
+
+_UNSTABLE = [int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{x}")) for x in ("QPOS", "QVEL", "QACC")]
+"""The warnings with which MuJoCo resets a world it finds unstable (mj_checkPos, Vel, Acc)."""
+
+
+class _HostPhases:
+    """impl 'mujoco': a grasp step's phases in MuJoCo's C library on the host, every world of a
+    batch in one jax.pure_callback (vmap_method 'broadcast_all', as the OpenGL renderer's).
+
+    MJX's batched worlds all pay three phases a step (under vmap a phase's cond is a select), and
+    on a card each physics step is ~80 launches of tiny kernels whatever the batch (BENCHMARKS.md,
+    "grasp's physics"); here a world runs the check only after a close and the release only
+    after a failed check, `substeps` mj_step calls each in C (mj_step's nstep). The state that
+    crosses is what the step reads and writes: qpos, qvel, qacc_warmstart (the solver's warm
+    start), time and ctrl (the last phase's targets, as the scanned phases leave it); the rest
+    of Data (xpos, contacts, ...) is not kept, and nothing in this env reads it (observations,
+    measures and both renderers read qpos, ctrl and mocap_pos). A world that MuJoCo finds
+    unstable (a bad acceleration, which it answers by resetting the world) gets NaN qpos and
+    qvel, as MJX's physics would hold after the same blow-up. The host computes in float64
+    and hands float32 back, so a trajectory is MuJoCo's to float32 rounding, not MJX's: the same
+    model, another implementation (the scripted grasp's table holds: tests/test_grasp.py)."""
+
+    def __init__(self, env: GraspEnv, threads: int = 1) -> None:
+        self._env = env
+        self._model = env.mj_model
+        self._pool: list = []
+        self._threads = int(threads)
+        self._pool_threads = None
+        self._lock = threading.Lock()  # one pool of MjData: XLA may call from several threads
+
+    def step(self, data: mjx.Data, target, back, close):
+        """(data, success, distances [3]) after the step's phases, as the scanned phases give."""
+        like = lambda x, dtype=None: jax.ShapeDtypeStruct(x.shape, dtype or x.dtype)  # noqa: E731
+        shapes = (
+            like(data.qpos), like(data.qvel), like(data.qacc_warmstart), like(data.time),
+            like(data.ctrl), like(jnp.zeros(3), jnp.float32), like(close),
+        )  # fmt: skip
+        qpos, qvel, warm, time, ctrl, distances, success = jax.pure_callback(
+            self._run,
+            shapes,
+            data.qpos, data.qvel, data.qacc_warmstart, data.time, target, back, close,
+            vmap_method="broadcast_all",
+        )  # fmt: skip
+        data = data.replace(qpos=qpos, qvel=qvel, qacc_warmstart=warm, time=time, ctrl=ctrl)
+        return data, success, distances
+
+    def _run(self, qpos, qvel, warm, time, target, back, close):
+        """The scanned phases' logic (GraspEnv.step), a phase for every world in turn: each
+        active world's substeps in C (several at once on `threads` host threads: mj_step
+        releases the GIL), then the measures of all worlds at once."""
+        env, m = self._env, self._model
+        batch = np.shape(close)
+        n = int(np.prod(batch, dtype=int))
+        flat = lambda x, *tail: np.asarray(x, np.float64).reshape(n, *tail)  # noqa: E731
+        qpos, qvel, warm = flat(qpos, m.nq), flat(qvel, m.nv), flat(warm, m.nv)
+        time, target, back = flat(time), flat(target), flat(back)
+        close = np.asarray(close, bool).reshape(n)
+        yes = np.ones(n, bool)
+        success, distances = ~yes, np.empty((n, 3))
+        with self._lock:
+            datas = self._datas(n)
+            for i, d in enumerate(datas):
+                d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = (
+                    qpos[i],
+                    qvel[i],
+                    warm[i],
+                    time[i],
+                )
+            for k in range(3):
+                shoulder = (target, back, target)[k]
+                hand = (close, yes, ~yes)[k]
+                active = (yes, close, close & ~success)[k]
+                ctrl = env._ctrl(shoulder, hand, np)
+                # (a blown-up world's NaNs stay as they are, as MJX's would, and unwarned)
+                live = [i for i in np.flatnonzero(active) if np.isfinite(datas[i].qpos).all()]
+                self._simulate([(datas[i], ctrl[i]) for i in live])
+                qpos = np.stack([d.qpos for d in datas])
+                distance, toppled = env._measure(qpos, np)
+                distances[:, k] = distance
+                if k == 1:
+                    success = close & (distance < SUCCESS_DISTANCE) & ~toppled
+            out = [
+                np.stack([getattr(d, f) for d in datas]) for f in ("qvel", "qacc_warmstart", "ctrl")
+            ]
+            time = np.array([d.time for d in datas])
+        f32 = lambda x, *shape: x.reshape((*batch, *shape)).astype(np.float32)  # noqa: E731
+        return (
+            f32(qpos, m.nq), f32(out[0], m.nv), f32(out[1], m.nv), f32(time),
+            f32(out[2], m.nu), f32(distances, 3), success.reshape(batch),
+        )  # fmt: skip
+
+    def _datas(self, n: int) -> list:
+        """n MjData (one per world of the batch), kept for the next call."""
+        while len(self._pool) < n:
+            self._pool.append(mujoco.MjData(self._model))
+        return self._pool[:n]
+
+    def _simulate(self, jobs) -> None:
+        """Each (data, ctrl) of `jobs`: `substeps` physics steps under ctrl."""
+        steps = self._env._substeps
+
+        def one(job):
+            d, ctrl = job
+            d.ctrl[:] = ctrl
+            bad = sum(d.warning[w].number for w in _UNSTABLE)
+            mujoco.mj_step(self._model, d, nstep=steps)
+            if sum(d.warning[w].number for w in _UNSTABLE) != bad:
+                # MuJoCo found the simulation unstable and reset this world to the model's
+                # qpos0 (mj_checkPos, Vel, Acc) mid-phase; MJX's would hold NaNs by now. So it
+                # does here too: the same blow-up, for the episode's masking to discard, not a
+                # world teleported back to its start.
+                d.qpos[:] = d.qvel[:] = np.nan
+
+        if self._threads > 1 and len(jobs) > 1:
+            list(self._executor().map(one, jobs))
+        else:
+            for job in jobs:
+                one(job)
+
+    def _executor(self):
+        if self._pool_threads is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool_threads = ThreadPoolExecutor(self._threads, "grasp-mujoco")
+        return self._pool_threads
