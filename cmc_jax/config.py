@@ -139,12 +139,10 @@ class EnvConfig:
             self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}"
         )
         _check(self.max_step_deg > 0, f"max_step_deg must be > 0, got {self.max_step_deg}")
-        _check(
-            isinstance(self.render_threads, int)
-            and not isinstance(self.render_threads, bool)
-            and self.render_threads >= 1,
-            f"render_threads must be an int >= 1, got {self.render_threads!r}",
-        )
+        for name in ("render_threads", "physics_threads"):
+            n = getattr(self, name)
+            ok = isinstance(n, int) and not isinstance(n, bool) and n >= 1
+            _check(ok, f"{name} must be an int >= 1, got {n!r}")
         _check(
             self.renderer == "gl" or self.render_threads == 1,
             f"render_threads {self.render_threads} is the 'gl' renderer's; 'warp' takes 1",
@@ -153,12 +151,6 @@ class EnvConfig:
             self.impl == "jax" or self.task == "grasp",
             f"impl {self.impl!r} is grasp's only (reach has no contacts to speed up); "
             "drop --config.env.impl",
-        )
-        _check(
-            isinstance(self.physics_threads, int)
-            and not isinstance(self.physics_threads, bool)
-            and self.physics_threads >= 1,
-            f"physics_threads must be an int >= 1, got {self.physics_threads!r}",
         )
         _check(
             self.physics_threads == 1 or self.impl == "mujoco",
