@@ -275,7 +275,9 @@ def test_mujoco_physics_solves_the_scripted_grasp_and_a_sweep_topples(host):
         np.testing.assert_array_equal(out["success"], 0.0)
 
 
-def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(host):
+def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(
+    host, tmp_path, monkeypatch
+):
     """vmap hands the host the whole batch in one call; each world's outputs are those of the
     world's inputs handed over alone (unbatched), bit for bit, and a program whose host steps
     the worlds on 2 threads gives the same rows as on 1."""
@@ -303,6 +305,7 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(ho
     assert whole[-1].dtype == bool and whole[0].dtype == np.float32
     # A world MuJoCo finds unstable (it would reset it to qpos0) holds NaNs, as MJX's would, and
     # keeps them; the others are untouched by it.
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the cwd
     blown = [x.copy() for x in inputs]
     blown[1][2] = 1e30
     first = host.env._host._run(*blown)
@@ -311,6 +314,7 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(ho
         assert np.isnan(out[0][2]).all() and np.isnan(out[1][2]).all()
     for i in (0, 1, 3):
         np.testing.assert_array_equal(first[0][i], whole[0][i])
+    assert "unstable" in (tmp_path / "MUJOCO_LOG.TXT").read_text()
 
 
 def test_mujoco_physics_follows_mjx_and_leaves_the_phases_targets(sparse, host):
