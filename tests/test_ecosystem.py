@@ -291,11 +291,12 @@ def test_cli_trains_on_a_playground_task(tmp_path):
 
 
 # -- one world as a gymnasium.Env -----------------------------------------------------------------
-# grasp on MuJoCo Warp too: one world whose Warp buffers the adapter's jitted reset and step share.
+# grasp on MuJoCo Warp too: one world whose Warp buffers the adapter's jitted reset and step share;
+# and on MuJoCo's C physics, whose host callback the adapter's jitted step calls.
 GYM_CASES = (
     [("reach", {"render_mode": "rgb_array"})]
     + [(name, {"pixels": False}) for name in tasks.names()]
-    + [("grasp", {"pixels": False, "impl": "warp"})]
+    + [("grasp", {"pixels": False, "impl": "warp"}), ("grasp", {"pixels": False, "impl": "mujoco"})]
 )
 
 
