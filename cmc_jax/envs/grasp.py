@@ -501,6 +501,12 @@ class _HostPhases:
     def __init__(self, env: GraspEnv, threads: int = 1) -> None:
         self._env = env
         self._model = env.mj_model
+        m = self._model
+        if m.na or m.nmocap or m.nplugin:  # state the callback would not carry across steps
+            raise ValueError(
+                f"impl 'mujoco' carries qpos, qvel and the warm start only; this model has "
+                f"{m.na} activations, {m.nmocap} mocap bodies, {m.nplugin} plugins"
+            )
         self._pool: list = []
         self._threads = int(threads)
         self._pool_threads = None
