@@ -101,6 +101,7 @@ from __future__ import annotations
 
 import math
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -493,10 +494,11 @@ class _HostPhases:
     start), time and ctrl (the last phase's targets, as the scanned phases leave it); the rest
     of Data (xpos, contacts, ...) is not kept, and nothing in this env reads it (observations,
     measures and both renderers read qpos, ctrl and mocap_pos). A world that MuJoCo finds
-    unstable (a bad acceleration, which it answers by resetting the world) gets NaN qpos and
-    qvel, as MJX's physics would hold after the same blow-up. The host computes in float64
-    and hands float32 back, so a trajectory is MuJoCo's to float32 rounding, not MJX's: the same
-    model, another implementation (the scripted grasp's table holds: tests/test_grasp.py)."""
+    unstable (a bad position, velocity or acceleration, which it answers by resetting the
+    world) gets NaN qpos and qvel, as MJX's physics would hold after the same blow-up. The host
+    computes in float64 and hands float32 back, so a trajectory is MuJoCo's to float32 rounding,
+    not MJX's: the same model, another implementation (the scripted grasp's table holds:
+    tests/test_grasp.py)."""
 
     def __init__(self, env: GraspEnv, threads: int = 1) -> None:
         self._env = env
@@ -507,10 +509,10 @@ class _HostPhases:
                 f"impl 'mujoco' carries qpos, qvel and the warm start only; this model has "
                 f"{m.na} activations, {m.nmocap} mocap bodies, {m.nplugin} plugins"
             )
-        self._pool: list = []
+        self._worlds: list = []  # an MjData a world, kept between calls
         self._threads = int(threads)
-        self._pool_threads = None
-        self._lock = threading.Lock()  # one pool of MjData: XLA may call from several threads
+        self._executor = None  # the host threads' pool, made on first use
+        self._lock = threading.Lock()  # one set of MjData: XLA may call from several threads
 
     def step(self, data: mjx.Data, target, back, close):
         """(data, success, distances [3]) after the step's phases, as the scanned phases give."""
@@ -544,12 +546,8 @@ class _HostPhases:
         with self._lock:
             datas = self._datas(n)
             for i, d in enumerate(datas):
-                d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = (
-                    qpos[i],
-                    qvel[i],
-                    warm[i],
-                    time[i],
-                )
+                d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = qpos[i], qvel[i], warm[i]
+                d.time = time[i]
             for k in range(3):
                 shoulder = (target, back, target)[k]
                 hand = (close, yes, ~yes)[k]
@@ -575,9 +573,9 @@ class _HostPhases:
 
     def _datas(self, n: int) -> list:
         """n MjData (one per world of the batch), kept for the next call."""
-        while len(self._pool) < n:
-            self._pool.append(mujoco.MjData(self._model))
-        return self._pool[:n]
+        while len(self._worlds) < n:
+            self._worlds.append(mujoco.MjData(self._model))
+        return self._worlds[:n]
 
     def _simulate(self, jobs) -> None:
         """Each (data, ctrl) of `jobs`: `substeps` physics steps under ctrl."""
@@ -596,14 +594,9 @@ class _HostPhases:
                 d.qpos[:] = d.qvel[:] = np.nan
 
         if self._threads > 1 and len(jobs) > 1:
-            list(self._executor().map(one, jobs))
+            if self._executor is None:
+                self._executor = ThreadPoolExecutor(self._threads, "grasp-mujoco")
+            list(self._executor.map(one, jobs))
         else:
             for job in jobs:
                 one(job)
-
-    def _executor(self):
-        if self._pool_threads is None:
-            from concurrent.futures import ThreadPoolExecutor
-
-            self._pool_threads = ThreadPoolExecutor(self._threads, "grasp-mujoco")
-        return self._pool_threads
