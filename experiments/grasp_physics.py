@@ -3,6 +3,7 @@ for each setting, 32 scripted resets (seed 1, 8 steps: turn onto the glass, then
 worlds of uniform random actions over 50 steps, stepped with vmap_reset / vmap_step.
 
     python -m experiments.grasp_physics '{}' '{"substeps": 8}' '{"impl": "warp"}'
+    python -m experiments.grasp_physics '{"impl": "mujoco"}'   # MuJoCo's C physics on the host
 
 Each argument is a JSON dict of GraspEnv keywords (substeps, timestep, solver_iterations,
 ls_iterations, impl); one JSON line per setting, also appended to --out if given. A setting that
