@@ -105,8 +105,8 @@ class EnvConfig:
     MuJoCo's C library on the host, a batch's worlds in one jax.pure_callback a step, each world
     running only the phases it needs (envs/grasp.py's _HostPhases; float64 on the host, float32
     in the state; Data keeps qpos, qvel, the warm start, time and ctrl, nothing else). On an
-    H200 Warp's step is 2.3x faster than 'jax' at 20 worlds; on the 2-core CPU 'mujoco' took 32
-    worlds' random step from 22-25 to 8-9 ms (BENCHMARKS.md)."""
+    H200 Warp's step is 2.3x faster than 'jax' at 20 worlds; on the 2-core CPU 'mujoco' took 20
+    worlds' random step from 13.0-13.8 to 3.0-5.6 ms (BENCHMARKS.md, "grasp's physics")."""
     physics_threads: int = 1
     """impl='mujoco' only: host threads that step a batch's worlds (mj_step releases the GIL;
     the same rows for every count)."""

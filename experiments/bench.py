@@ -546,6 +546,9 @@ def bench_actforms(
     return out
 
 
+HOST_THREADS = min(8, os.cpu_count() or 1)
+"""Host threads for grasp's impl 'mujoco' in the rows that time it (env.physics_threads)."""
+
 GOALS = {  # issue 21's goals, on one H100: (what, unit, goal)
     "reach": ("the acting step of 20 authors reach pixel runs", "ms a step", 1.5),
     "grasp": ("the acting step of 20 authors grasp pixel runs", "ms a step", 3.0),
@@ -591,8 +594,8 @@ def bench_goals(
     physics = {"env.impl": "warp"} if warp else {}
     acting_rows = [("reach", {}), ("grasp", physics)]
     acting_rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
-    # and on MuJoCo's C physics on the host, its worlds on up to 8 host threads
-    host = {"env.impl": "mujoco", "env.physics_threads": min(8, os.cpu_count() or 1)}
+    # and on MuJoCo's C physics on the host, its worlds on HOST_THREADS host threads
+    host = {"env.impl": "mujoco", "env.physics_threads": HOST_THREADS}
     acting_rows += [("grasp", host)]
     for task, extra in [(t, x) for t, x in acting_rows if t in rows]:
         row = ("authors", task, {**acting, **extra}, 50, "pixels")
@@ -1587,9 +1590,8 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             # ls_iterations 1, were timed on 2026-12-21 and not taken: grasp.py's table)
             batches = (1, 20, 80) if gpu else (1, 20)
             bench_physics(("jax",), batches, 10)
-            # MuJoCo's C library on the host, its worlds on 1 and on up to 8 host threads
-            threads = min(8, os.cpu_count() or 1)
-            bench_physics(("mujoco",), batches, 10, ({}, {"physics_threads": threads}))
+            # MuJoCo's C library on the host, its worlds on 1 and on HOST_THREADS host threads
+            bench_physics(("mujoco",), batches, 10, ({}, {"physics_threads": HOST_THREADS}))
             graphs = ({}, {"warp_phases": "unrolled"})
             if gpu:  # the staged graph modes run on a GPU only
                 graphs += ({"warp_graph": "staged"}, {"warp_graph": "staged_ex"})

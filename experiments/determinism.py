@@ -92,7 +92,7 @@ def main(argv=None) -> None:
     p.add_argument("--task", choices=tasks.names(), default="grasp")
     p.add_argument("--episodes", type=int, default=20)
     p.add_argument("--seeds", type=int, default=5)
-    p.add_argument("--impl", choices=("jax", "warp", "mujoco"), default="jax")
+    p.add_argument("--impl", choices=C.choices(C.EnvConfig, "impl"), default="jax")
     p.add_argument("--out", default=None, help="JSON to write (default: print only)")
     args = p.parse_args(argv)
     cfg = S.base_config(args.preset, args.task, args.episodes, impl=args.impl)

@@ -92,12 +92,8 @@ def report(root: str, preset: str, task: str, results: str) -> str | None:
     noises = (cfg.agent.noise_std, AUTHORS_NOISE)
     episodes = S.tail_stats(S.one_point(one, S.FRESH_SEED, "cacla", alpha))["episodes"]
     grasp = task == "grasp"
-    names = {"warp": "MuJoCo Warp", "mujoco": "MuJoCo's C library"}
-    physics = (
-        f"{names[study.env.impl]}; the rollouts here MJX's JAX physics"
-        if study.env.impl in names
-        else ""
-    )
+    impl = study.env.impl
+    physics = f"{S.PHYSICS[impl]}; the rollouts here MJX's JAX physics" if impl in S.PHYSICS else ""
     lines = [
         f"### The initial actor, run by run: `{preset}` preset, sparse {task}, state observations",
         "",

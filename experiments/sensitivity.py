@@ -36,6 +36,9 @@ from cmc_jax import config as C
 from cmc_jax import plotting, runner, tasks
 from experiments.stats import bootstrap_ci, format_p, permutation_p, tail_length
 
+PHYSICS = {"warp": "MuJoCo Warp", "mujoco": "MuJoCo's C library"}
+"""grasp's physics other than MJX's JAX one (env.impl), as the reports name them."""
+
 VALUES = {
     # Two decades and more either side of each preset's starting value, in the planner's units:
     # the paper's (env units, 20x the box: alpha there is alpha / 400 in the box) and the authors'
@@ -292,8 +295,7 @@ def report(root: str, preset: str, task: str, results: str, suffix: str = "") ->
     units = "env units (the box step is alpha / 400)" if preset == "paper" else "the box [-1, 1]"
     eps = rows[0][1]["episodes"]
     tuned = runner.load_config(os.path.join(tune, "config.json"))
-    names = {"warp": "MuJoCo Warp", "mujoco": "MuJoCo's C library"}
-    physics = f", physics on {names[tuned.env.impl]}" if tuned.env.impl in names else ""
+    physics = f", physics on {PHYSICS[tuned.env.impl]}" if tuned.env.impl in PHYSICS else ""
     own = C.preset(preset).agent.noise_std
     if tuned.agent.noise_std != own:
         physics += (
@@ -569,7 +571,7 @@ def main(argv=None) -> None:
     p.add_argument("--time-limit", type=float, default=None)
     p.add_argument(
         "--impl",
-        choices=("jax", "warp", "mujoco"),
+        choices=C.choices(C.EnvConfig, "impl"),
         default="jax",
         help="grasp's physics: MJX's JAX (default), MuJoCo Warp (faster on a GPU) or MuJoCo's "
         "C library on the host (envs/grasp.py's impl 'mujoco')",

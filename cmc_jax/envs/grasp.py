@@ -204,11 +204,11 @@ class GraspEnv(base.Env):
           substeps: physics steps (10 ms each) per phase of a step (act, check, release).
           solver_iterations, ls_iterations: MJX Newton solver loop counts (see the table above).
           impl: MJX's backend, "jax" (XLA) or "warp" (MuJoCo Warp's kernels through XLA's FFI,
-            on a CUDA GPU or, slowly, on the CPU; needs warp-lang); or "mujoco": MuJoCo's C
-            library on the host (float64), a batch's worlds in one jax.pure_callback a step,
-            each world running only the phases it needs (_HostPhases). Warp keeps the contacts of
+            on a CUDA GPU or, slowly, on the CPU; needs warp-lang). Warp keeps the contacts of
             all worlds in one buffer that is not batched: vmap worlds with `vmap_reset` and
-            `vmap_step`, and select between their data with `select_data`.
+            `vmap_step`, and select between their data with `select_data`. Or "mujoco":
+            MuJoCo's C library on the host (float64), a batch's worlds in one jax.pure_callback
+            a step, each world running only the phases it needs (_HostPhases).
           worlds: with impl="warp", how many worlds step together (sizes that buffer).
           warp_graph: with impl="warp", how its calls capture CUDA graphs (WARP_GRAPHS).
           timestep: physics step in seconds (None: the MJCF's 10 ms); with substeps, what one
@@ -516,11 +516,11 @@ class _HostPhases:
 
     def step(self, data: mjx.Data, target, back, close):
         """(data, success, distances [3]) after the step's phases, as the scanned phases give."""
-        like = lambda x, dtype=None: jax.ShapeDtypeStruct(x.shape, dtype or x.dtype)  # noqa: E731
-        shapes = (
-            like(data.qpos), like(data.qvel), like(data.qacc_warmstart), like(data.time),
-            like(data.ctrl), like(jnp.zeros(3), jnp.float32), like(close),
-        )  # fmt: skip
+        state = (data.qpos, data.qvel, data.qacc_warmstart, data.time, data.ctrl)
+        shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state) + (
+            jax.ShapeDtypeStruct((3,), jnp.float32),  # the phases' distances
+            jax.ShapeDtypeStruct(close.shape, close.dtype),  # success
+        )
         qpos, qvel, warm, time, ctrl, distances, success = jax.pure_callback(
             self._run,
             shapes,
