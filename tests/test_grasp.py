@@ -295,7 +295,7 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(
     d = batched.data
     rng = np.random.default_rng(0)
     target = rng.uniform(-1.0, 0.5, n).astype(np.float32)
-    inputs = (d.qpos, d.qvel, d.qacc_warmstart, d.time, target, target - 0.3, np.arange(n) != 1)
+    inputs = (d.qpos, d.qvel, d.time, target, target - 0.3, np.arange(n) != 1)
     inputs = [np.asarray(x) for x in inputs]
     whole = host.env._host._run(*inputs)
     for i in range(n):
@@ -304,13 +304,15 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(
             np.testing.assert_array_equal(got, want[i])
     assert whole[-1].dtype == bool and whole[0].dtype == np.float32
     # A world MuJoCo finds unstable (it would reset it to qpos0) holds NaNs, as MJX's would, and
-    # keeps them; the others are untouched by it.
+    # keeps them; the others are untouched by it. Its clock reads 0, as at an episode's start,
+    # where a reset to time 0 at the first substep leaves the time a step on, as expected.
     monkeypatch.chdir(tmp_path)  # MuJoCo logs its warning to MUJOCO_LOG.TXT in the cwd
     blown = [x.copy() for x in inputs]
-    blown[1][2] = 1e30
+    blown[1][2], blown[2][2] = 1e30, 0.0
     first = host.env._host._run(*blown)
-    again = host.env._host._run(first[0], *first[1:4], *blown[4:])
-    for out in (first, again):
+    again = host.env._host._run(*first[:3], *blown[3:])
+    short = grasp.GraspEnv(pixels=False, impl="mujoco", substeps=1)._host._run(*blown)
+    for out in (first, again, short):
         assert np.isnan(out[0][2]).all() and np.isnan(out[1][2]).all()
     for i in (0, 1, 3):
         np.testing.assert_array_equal(first[0][i], whole[0][i])

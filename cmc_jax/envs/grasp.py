@@ -101,13 +101,12 @@ from __future__ import annotations
 
 import math
 import threading
-from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+from mujoco import mjx, rollout
 
 from cmc_jax import tasks
 from cmc_jax.envs import base
@@ -478,10 +477,6 @@ class GraspEnv(base.Env):
         return obs
 
 
-_UNSTABLE = [int(getattr(mujoco.mjtWarning, f"mjWARN_BAD{x}")) for x in ("QPOS", "QVEL", "QACC")]
-"""The warnings with which MuJoCo resets a world it finds unstable (mj_checkPos, Vel, Acc)."""
-
-
 class _HostPhases:
     """impl 'mujoco': a grasp step's phases in MuJoCo's C library on the host, every world of a
     batch in one jax.pure_callback (vmap_method 'broadcast_all', as the OpenGL renderer's).
@@ -489,114 +484,108 @@ class _HostPhases:
     MJX's batched worlds all pay three phases a step (under vmap a phase's cond is a select), and
     on a card each physics step is ~80 launches of tiny kernels whatever the batch (BENCHMARKS.md,
     "grasp's physics"); here a world runs the check only after a close and the release only
-    after a failed check, `substeps` mj_step calls each in C (mj_step's nstep). The state that
-    crosses is what the step reads and writes: qpos, qvel, qacc_warmstart (the solver's warm
-    start), time and ctrl (the last phase's targets, as the scanned phases leave it); the rest
-    of Data (xpos, contacts, ...) is not kept, and nothing in this env reads it (observations,
-    measures and both renderers read qpos, ctrl and mocap_pos). A world that MuJoCo finds
-    unstable (a bad position, velocity or acceleration, which it answers by resetting the
-    world) gets NaN qpos and qvel, as MJX's physics would hold after the same blow-up. The host
-    computes in float64 and hands float32 back, so a trajectory is MuJoCo's to float32 rounding,
-    not MJX's: the same model, another implementation (the scripted grasp's table holds:
-    tests/test_grasp.py)."""
+    after a failed check. A phase is one call of MuJoCo's rollout (mujoco.rollout: `substeps`
+    mj_step calls a world under held targets, the worlds spread over `threads` threads of its
+    C++ pool, no Python or GIL between them); the measures of all worlds follow in numpy.
+
+    The state that crosses is what the step reads and writes: qpos, qvel, time and ctrl (the
+    last phase's targets, as the scanned phases leave it); the rest of Data (xpos, contacts, ...)
+    is not kept, and nothing in this env reads it (observations, measures and both renderers
+    read qpos, ctrl and mocap_pos). Rollout returns states without the solver's warm start, so
+    each phase's first physics step starts the Newton solver cold (from zero: MuJoCo then takes
+    the smooth acceleration, the better of the two) and data.qacc_warmstart is left as it came;
+    the other substeps warm-start as mj_step does. A world that MuJoCo finds unstable (a bad
+    position, velocity or acceleration, which it answers by resetting the world to qpos0 and
+    time 0) gets NaN qpos and qvel, as MJX's physics would hold after the same blow-up (seen
+    by its clock: _rollout). The host computes in float64 and hands float32 back, so a
+    trajectory is MuJoCo's to rounding, not MJX's: the same model, another implementation (the
+    scripted grasp's table holds: tests/test_grasp.py)."""
 
     def __init__(self, env: GraspEnv, threads: int = 1) -> None:
         self._env = env
-        self._model = env.mj_model
-        m = self._model
+        self._model = m = env.mj_model
         if m.na or m.nmocap or m.nplugin:  # state the callback would not carry across steps
             raise ValueError(
-                f"impl 'mujoco' carries qpos, qvel and the warm start only; this model has "
+                f"impl 'mujoco' carries qpos, qvel and time only; this model has "
                 f"{m.na} activations, {m.nmocap} mocap bodies, {m.nplugin} plugins"
             )
-        self._worlds: list = []  # an MjData a world, kept between calls
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        if mujoco.mj_stateSize(m, spec) != 1 + m.nq + m.nv:  # rollout's [time, qpos, qvel]
+            raise ValueError(
+                "impl 'mujoco': this model's physics state is more than time, qpos, qvel"
+            )
         self._threads = int(threads)
-        self._executor = None  # the host threads' pool, made on first use
+        self._pool = None  # rollout's thread pool (none: the calling thread), made on first use
+        self._datas = [mujoco.MjData(m) for _ in range(self._threads)]  # one a pool thread
         self._lock = threading.Lock()  # one set of MjData: XLA may call from several threads
 
     def step(self, data: mjx.Data, target, back, close):
         """(data, success, distances [3]) after the step's phases, as the scanned phases give."""
-        state = (data.qpos, data.qvel, data.qacc_warmstart, data.time, data.ctrl)
+        state = (data.qpos, data.qvel, data.time, data.ctrl)
         shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state) + (
             jax.ShapeDtypeStruct((3,), jnp.float32),  # the phases' distances
             jax.ShapeDtypeStruct(close.shape, close.dtype),  # success
         )
-        qpos, qvel, warm, time, ctrl, distances, success = jax.pure_callback(
-            self._run,
-            shapes,
-            data.qpos, data.qvel, data.qacc_warmstart, data.time, target, back, close,
+        qpos, qvel, time, ctrl, distances, success = jax.pure_callback(
+            self._run, shapes, data.qpos, data.qvel, data.time, target, back, close,
             vmap_method="broadcast_all",
         )  # fmt: skip
-        data = data.replace(qpos=qpos, qvel=qvel, qacc_warmstart=warm, time=time, ctrl=ctrl)
+        data = data.replace(qpos=qpos, qvel=qvel, time=time, ctrl=ctrl)
         return data, success, distances
 
-    def _run(self, qpos, qvel, warm, time, target, back, close):
-        """The scanned phases' logic (GraspEnv.step), a phase for every world in turn: each
-        active world's substeps in C (several at once on `threads` host threads: mj_step
-        releases the GIL), then the measures of all worlds at once."""
+    def _run(self, qpos, qvel, time, target, back, close):
+        """The scanned phases' logic (GraspEnv.step): each phase rolls its active worlds out at
+        once, then measures all of them."""
         env, m = self._env, self._model
         batch = np.shape(close)
         n = int(np.prod(batch, dtype=int))
         flat = lambda x, *tail: np.asarray(x, np.float64).reshape(n, *tail)  # noqa: E731
-        qpos, qvel, warm = flat(qpos, m.nq), flat(qvel, m.nv), flat(warm, m.nv)
-        time, target, back = flat(time), flat(target), flat(back)
+        # one row a world: MuJoCo's physics state [time, qpos, qvel] (mjSTATE_FULLPHYSICS)
+        state = np.concatenate([flat(time, 1), flat(qpos, m.nq), flat(qvel, m.nv)], axis=1)
+        target, back = flat(target), flat(back)
         close = np.asarray(close, bool).reshape(n)
         yes = np.ones(n, bool)
         success, distances = ~yes, np.empty((n, 3))
-        with self._lock:
-            datas = self._datas(n)
-            for i, d in enumerate(datas):
-                d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = qpos[i], qvel[i], warm[i]
-                d.time = time[i]
-            for k in range(3):
-                shoulder = (target, back, target)[k]
-                hand = (close, yes, ~yes)[k]
-                active = (yes, close, close & ~success)[k]
-                ctrl = env._ctrl(shoulder, hand, np)
-                # (a blown-up world's NaNs stay as they are, as MJX's would, and unwarned)
-                live = [i for i in np.flatnonzero(active) if np.isfinite(datas[i].qpos).all()]
-                self._simulate([(datas[i], ctrl[i]) for i in live])
-                qpos = np.stack([d.qpos for d in datas])
-                distance, toppled = env._measure(qpos, np)
-                distances[:, k] = distance
-                if k == 1:
-                    success = close & (distance < SUCCESS_DISTANCE) & ~toppled
-            out = [
-                np.stack([getattr(d, f) for d in datas]) for f in ("qvel", "qacc_warmstart", "ctrl")
-            ]
-            time = np.array([d.time for d in datas])
+        for k in range(3):
+            shoulder = (target, back, target)[k]
+            hand = (close, yes, ~yes)[k]
+            active = (yes, close, close & ~success)[k]
+            ctrl = env._ctrl(shoulder, hand, np)
+            # (a blown-up world's NaNs stay as they are, as MJX's would, and unwarned)
+            live = np.flatnonzero(active & np.isfinite(state).all(axis=1))
+            if live.size:
+                state[live] = self._rollout(state[live], ctrl[live])
+            distance, toppled = env._measure(state[:, 1 : 1 + m.nq], np)
+            distances[:, k] = distance
+            if k == 1:
+                success = close & (distance < SUCCESS_DISTANCE) & ~toppled
         f32 = lambda x, *shape: x.reshape((*batch, *shape)).astype(np.float32)  # noqa: E731
         return (
-            f32(qpos, m.nq), f32(out[0], m.nv), f32(out[1], m.nv), f32(time),
-            f32(out[2], m.nu), f32(distances, 3), success.reshape(batch),
+            f32(state[:, 1 : 1 + m.nq], m.nq), f32(state[:, 1 + m.nq :], m.nv), f32(state[:, 0]),
+            f32(ctrl, m.nu), f32(distances, 3), success.reshape(batch),
         )  # fmt: skip
 
-    def _datas(self, n: int) -> list:
-        """n MjData (one per world of the batch), kept for the next call."""
-        while len(self._worlds) < n:
-            self._worlds.append(mujoco.MjData(self._model))
-        return self._worlds[:n]
-
-    def _simulate(self, jobs) -> None:
-        """Each (data, ctrl) of `jobs`: `substeps` physics steps under ctrl."""
-        steps = self._env._substeps
-
-        def one(job):
-            d, ctrl = job
-            d.ctrl[:] = ctrl
-            bad = sum(d.warning[w].number for w in _UNSTABLE)
-            mujoco.mj_step(self._model, d, nstep=steps)
-            if sum(d.warning[w].number for w in _UNSTABLE) != bad:
-                # MuJoCo found the simulation unstable and reset this world to the model's
-                # qpos0 (mj_checkPos, Vel, Acc) mid-phase; MJX's would hold NaNs by now. So it
-                # does here too: the same blow-up, for the episode's masking to discard, not a
-                # world teleported back to its start.
-                d.qpos[:] = d.qvel[:] = np.nan
-
-        if self._threads > 1 and len(jobs) > 1:
-            if self._executor is None:
-                self._executor = ThreadPoolExecutor(self._threads, "grasp-mujoco")
-            list(self._executor.map(one, jobs))
-        else:
-            for job in jobs:
-                one(job)
+    def _rollout(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """Each world's state [time, qpos, qvel] after `substeps` physics steps under its ctrl."""
+        m, steps = self._model, self._env._substeps
+        start = state.copy()
+        start[:, 0] += m.opt.timestep / 2  # nothing in the model reads the time (see below)
+        with self._lock:
+            if self._pool is None:
+                self._pool = rollout.Rollout(nthread=self._threads if self._threads > 1 else 0)
+            out, _ = self._pool.rollout(
+                m, self._datas, start, ctrl[:, None, :], nstep=steps,
+                initial_warmstart=np.zeros((len(state), m.nv)),
+            )  # fmt: skip
+        end = out[:, -1].copy()
+        # MuJoCo found the world unstable (mj_checkPos, Vel, Acc) mid-phase: it reset it to qpos0
+        # and time 0, and rollout stopped it there (its later states repeat that one). MJX's
+        # would hold NaNs by now, so it does here too: the same blow-up, for the episode's
+        # masking to discard, not a world teleported to its start. Its clock shows it: started
+        # half a step late, the world is then at least a quarter step behind, even one reset at
+        # the first substep of its episode (time 0) with one substep a phase.
+        dt = m.opt.timestep
+        clock = start[:, :1] + dt * np.arange(1, steps + 1)
+        end[(out[:, :, 0] < clock - dt / 4).any(axis=1), 1:] = np.nan
+        end[:, 0] = state[:, 0] + (end[:, 0] - start[:, 0])
+        return end
