@@ -567,12 +567,15 @@ def bench_goals(
     batch_size: int = 256,
     before: bool = True,
     rows: tuple[str, ...] = tuple(GOALS),
+    grasp_on: tuple[str, ...] = ("device", "host"),
+    host_threads: tuple[int, ...] = (HOST_THREADS,),
 ) -> list[dict]:
     """Issue 21's goal rows (GOALS) in one process, each row with `goal`, `x_goal` (its time over
     the goal) and its floor: the acting step of `runs` authors reach and grasp pixel runs
     (updates off, vmap, the conv defaults, 20K-frame replays; with `warp`, Warp's frames, and
     grasp on Warp's physics with its phases scanned, then unrolled: env.warp_phases; then grasp
-    on MuJoCo's C physics on the host, env.impl 'mujoco', on up to 8 threads), the fast
+    on MuJoCo's C physics on the host, env.impl 'mujoco', a row for each of `host_threads`;
+    `grasp_on` picks the device's rows, the host's or both), the fast
     actor-critic update at the conv defaults inside its scan (bench_updates: bf16 with conv_s2d
     on a GPU), and an episode of `seeds` fast reach pixel seeds (10-step episodes times 5) at
     the defaults (seed_axis and conv_form 'auto': on a GPU, vmap with every conv in Pallas's
@@ -580,6 +583,8 @@ def bench_goals(
     `rows`: which of GOALS' keys to time (all by default)."""
     if unknown := set(rows) - set(GOALS):
         raise ValueError(f"no goal rows {sorted(unknown)}; GOALS has {list(GOALS)}")
+    if unknown := set(grasp_on) - {"device", "host"}:
+        raise ValueError(f"grasp_on {sorted(unknown)}: grasp's physics is 'device' or 'host'")
     out = []
 
     def goal(key, r, value):
@@ -592,11 +597,14 @@ def bench_goals(
     frames = {"env.renderer": "warp"} if warp else {}
     acting = {**ACTING, **AUTO_CONVS, "replay_capacity": 20_000, **frames}
     physics = {"env.impl": "warp"} if warp else {}
-    acting_rows = [("reach", {}), ("grasp", physics)]
-    acting_rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
-    # and on MuJoCo's C physics on the host, its worlds on HOST_THREADS host threads
-    host = {"env.impl": "mujoco", "env.physics_threads": HOST_THREADS}
-    acting_rows += [("grasp", host)]
+    acting_rows = [("reach", {})]
+    if "device" in grasp_on:
+        acting_rows += [("grasp", physics)]
+        acting_rows += [("grasp", {**physics, "env.warp_phases": "unrolled"})] * warp  # its A/B
+    if "host" in grasp_on:  # MuJoCo's C physics on the host, its worlds on n host threads
+        acting_rows += [
+            ("grasp", {"env.impl": "mujoco", "env.physics_threads": n}) for n in host_threads
+        ]
     for task, extra in [(t, x) for t, x in acting_rows if t in rows]:
         row = ("authors", task, {**acting, **extra}, 50, "pixels")
         for r in bench_train([row], (runs,), episodes, ("vmap",)):

@@ -84,6 +84,9 @@
 #   experiments/gpu_session.sh goals OUT [SECONDS]   issue 21's four goal rows in one process
 #     (bench.bench_goals), each against its goal, after the three `warppart` commands -> goals.json;
 #     ROWS="update fast5" (names in bench.GOALS) times only those
+#   experiments/gpu_session.sh host OUT [SECONDS]   grasp on MuJoCo's C physics on the card's host
+#     (env.impl 'mujoco'): its physics rows at 1 / 20 / 80 worlds on 1, 4, 8 and 16 host threads,
+#     then the 20-run grasp acting goal row on it (Warp's frames) on 8 and 16 -> host.json
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -648,6 +651,19 @@ for r in bench.bench_goals(rows=tuple(sys.argv[2].split()) or tuple(bench.GOALS)
           r.get('bound'), round(r.get('x_floor', float('nan')), 2), 'x its floor', flush=True)
 " "$out/goals.json" "${ROWS:-}" 2>&1 | grep -E '^(goals|Traceback|[A-Za-z]*Error)' | tail -12
 }
+host() {  # $1: seconds; see the usage above
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys; from experiments import bench
+bench.inline(sys.argv[1])
+threads = ({}, *({'physics_threads': n} for n in (4, 8, 16)))
+for r in bench.bench_physics(('mujoco',), (1, 20, 80), 50, threads):
+    print('host physics', r['batch'], 'worlds', r.get('physics_threads', 1), 'threads |',
+          round(r['ms_per_step'], 3), 'ms a step', flush=True)
+for r in bench.bench_goals(rows=('grasp',), grasp_on=('host',), host_threads=(8, 16)):
+    print('goals', r['goal_row'], '|', r.get('env.physics_threads'), 'threads |', round(r['value'], 3),
+          r['goal_unit'], '|', round(r['x_goal'], 2), 'x the goal', flush=True)
+" "$out/host.json" 2>&1 | grep -E '^(host|goals|Traceback|[A-Za-z]*Error)' | tail -20
+}
 phaseab() {  # $1: seconds for all; agent.phase_inputs on the card, each arm one process on one
   # machine: 5 fast reach pixel seeds at the defaults (OpenGL frames), the phase's inputs in its
   # steps, the defaults again -> fast5_phase.json; then the `fast` pixel cells (CELLS) of the
@@ -825,6 +841,7 @@ acting) acting "${3:-300}" ;;
 scale) scale "${3:-500}" ;;
 formsab) formsab "${3:-500}" ;;
 goals) goals "${3:-420}" ;;
+host) host "${3:-400}" ;;
 stages) stages "${3:-360}" ;;
 phaseab) phaseab "${3:-560}" ;;
 tiling) tiling "${3:-450}" ;;

@@ -305,6 +305,13 @@ def test_the_goal_rows_time_what_issue_21_names_and_say_how_far_each_is(monkeypa
     with pytest.raises(ValueError, match="no goal rows"):
         bench.bench_goals(rows=("reach", "grsap"))
     assert len(calls) == 1
+    # grasp on the host's physics alone, a row for each thread count, else the same program
+    calls.clear()
+    bench.bench_goals(rows=("grasp",), grasp_on=("host",), host_threads=(4, 16))
+    assert [c[0][0][2]["env.physics_threads"] for c in calls] == [4, 16]
+    assert {**calls[1][0][0][2], "env.physics_threads": threads} == host[0][0][2]
+    with pytest.raises(ValueError, match="grasp_on"):
+        bench.bench_goals(rows=("grasp",), grasp_on=("card",))
 
 
 def test_bench_updates_refuses_model_rows_without_float32_before_it_builds_anything():
