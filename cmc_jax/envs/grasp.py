@@ -570,12 +570,18 @@ class _HostPhases:
         m, steps = self._model, self._env._substeps
         start = state.copy()
         start[:, 0] += m.opt.timestep / 2  # nothing in the model reads the time (see below)
+        n = len(state)
+        out = np.empty((n, steps, state.shape[1]))
         with self._lock:
             if self._pool is None:
                 self._pool = rollout.Rollout(nthread=self._threads if self._threads > 1 else 0)
-            out, _ = self._pool.rollout(
-                m, self._datas, start, ctrl[:, None, :], nstep=steps,
-                initial_warmstart=np.zeros((len(state), m.nv)),
+            # the shapes are right by construction, so rollout's Python checks are skipped
+            # (~30 us a call, a third of a world's phase)
+            self._pool.rollout(
+                [m] * n, self._datas, start, np.repeat(ctrl[:, None, :], steps, axis=1),
+                nstep=steps, initial_warmstart=np.zeros((n, m.nv)), state=out,
+                sensordata=np.empty((n, steps, m.nsensordata)), skip_checks=True,
+                chunk_size=max(1, n // (10 * self._threads)),  # rollout's own default
             )  # fmt: skip
         end = out[:, -1].copy()
         # MuJoCo found the world unstable (mj_checkPos, Vel, Acc) mid-phase: it reset it to qpos0
