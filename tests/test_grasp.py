@@ -65,12 +65,13 @@ def rollout(c, state, policy, steps):
             "done": np.asarray(state.done),
             "truncation": np.asarray(state.info["truncation"]),
             **{k: np.asarray(v) for k, v in state.metrics.items()},
+            "fingers": np.degrees(np.asarray(state.obs["state"][:, 3:6])),  # index1, index2, thumb
         }
         if first is None:
             first = fields
         else:
             for k, v in fields.items():
-                first[k] = np.where(ended, first[k], v)
+                first[k] = np.where(ended.reshape(-1, *[1] * (v.ndim - 1)), first[k], v)
         ended |= fields["done"] > 0
     return first, state
 
@@ -267,6 +268,9 @@ def test_mujoco_physics_solves_the_scripted_grasp_and_a_sweep_topples(host):
     np.testing.assert_array_equal(out["success"], 1.0)
     np.testing.assert_array_equal(out["toppled"], 0.0)
     np.testing.assert_array_equal(out["grasped"], 1.0)
+    # a success keeps the state after its check (the release it also ran is dropped): the
+    # fingers still closed on the glass (9-16 deg here; open is -30)
+    assert out["fingers"].min() > 5.0
     state = host.reset(_keys(B_SPARSE, seed=2))
     for close in (-1.0, 1.0):
         sweep = jnp.tile(jnp.array([1.0, close]), (B_SPARSE, 1))
@@ -317,6 +321,17 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(
     for i in (0, 1, 3):
         np.testing.assert_array_equal(first[0][i], whole[0][i])
     assert "unstable" in (tmp_path / "MUJOCO_LOG.TXT").read_text()
+    # a world that blows up in its second phase (here a NaN target) keeps its first phase's
+    # state: a check that succeeded stands though the release after it failed
+    state = np.concatenate([inputs[2][:, None], inputs[0], inputs[1]], axis=1).astype(float)
+    ctrl = np.stack([np.asarray(d.ctrl, float)] * 2, axis=1)
+    ctrl[1, 1] = np.nan
+    ends = host.env._host._rollout(state, ctrl)
+    assert np.isfinite(ends[:, 0]).all() and np.isnan(ends[1, 1, 1:]).all()
+    assert np.isfinite(np.delete(ends[:, 1], 1, axis=0)).all()
+    clock = state[:, None, 0] + [0.1, 0.2]  # each phase 10 steps of 10 ms
+    np.testing.assert_allclose(ends[:, 0, 0], clock[:, 0], atol=1e-9)
+    np.testing.assert_allclose(np.delete(ends[:, 1, 0], 1), np.delete(clock[:, 1], 1), atol=1e-9)
 
 
 def test_mujoco_physics_follows_mjx_and_leaves_the_phases_targets(sparse, host):

@@ -484,22 +484,28 @@ class _HostPhases:
     MJX's batched worlds all pay three phases a step (under vmap a phase's cond is a select), and
     on a card each physics step is ~80 launches of tiny kernels whatever the batch (BENCHMARKS.md,
     "grasp's physics"); here a world runs the check only after a close and the release only
-    after a failed check. A phase is one call of MuJoCo's rollout (mujoco.rollout: `substeps`
-    mj_step calls a world under held targets, the worlds spread over `threads` threads of its
-    C++ pool, no Python or GIL between them); the measures of all worlds follow in numpy.
+    after a failed check. The physics runs in MuJoCo's rollout (mujoco.rollout: mj_step calls
+    under held targets, the worlds spread over `threads` threads of its C++ pool, no Python or
+    GIL between them): one call for the act phase of every world, then one for the closed
+    worlds' check and release back to back (2 x `substeps` steps; a world whose check succeeds
+    keeps its state after the check, and the release it also ran is dropped: successes are
+    rare, and a call less is a host round of the pool and numpy less). The measures of all
+    worlds follow each call in numpy.
 
-    The state that crosses is what the step reads and writes: qpos, qvel, time and ctrl (the
-    last phase's targets, as the scanned phases leave it); the rest of Data (xpos, contacts, ...)
-    is not kept, and nothing in this env reads it (observations, measures and both renderers
-    read qpos, ctrl and mocap_pos). Rollout returns states without the solver's warm start, so
-    each phase's first physics step starts the Newton solver cold (from zero: MuJoCo then takes
-    the smooth acceleration, the better of the two) and data.qacc_warmstart is left as it came;
-    the other substeps warm-start as mj_step does. A world that MuJoCo finds unstable (a bad
-    position, velocity or acceleration, which it answers by resetting the world to qpos0 and
-    time 0) gets NaN qpos and qvel, as MJX's physics would hold after the same blow-up (seen
-    by its clock: _rollout). The host computes in float64 and hands float32 back, so a
-    trajectory is MuJoCo's to rounding, not MJX's: the same model, another implementation (the
-    scripted grasp's table holds: tests/test_grasp.py)."""
+    What crosses is what the step reads and writes, packed into one float32 array each way (one
+    copy to the host and one back a step, not one per array): qpos, qvel, time, and ctrl (the
+    last phase's targets, as the scanned phases leave it); the rest of Data (xpos, contacts,
+    ...) is not kept, and nothing in this env reads it (observations, measures and both
+    renderers read qpos, ctrl and mocap_pos). Rollout returns states without the solver's warm
+    start, so each call's first physics step starts the Newton solver cold (from zero: MuJoCo
+    then takes the smooth acceleration, the better of the two) and data.qacc_warmstart is left
+    as it came; the other steps, the release after the check among them, warm-start as mj_step
+    does. A world that MuJoCo finds unstable (a bad position, velocity or acceleration, which
+    it answers by resetting the world to qpos0 and time 0) gets NaN qpos and qvel from then on,
+    as MJX's physics would hold after the same blow-up (seen by its clock: _rollout). The host
+    computes in float64 and hands float32 back, so a trajectory is MuJoCo's to rounding, not
+    MJX's: the same model, another implementation (the scripted grasp's table holds:
+    tests/test_grasp.py)."""
 
     def __init__(self, env: GraspEnv, threads: int = 1) -> None:
         self._env = env
@@ -511,31 +517,40 @@ class _HostPhases:
             )
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
         if mujoco.mj_stateSize(m, spec) != 1 + m.nq + m.nv:  # rollout's [time, qpos, qvel]
-            raise ValueError(
-                "impl 'mujoco': this model's physics state is more than time, qpos, qvel"
-            )
+            raise ValueError("impl 'mujoco' carries time, qpos and qvel; this model has more state")
         self._threads = int(threads)
         self._pool = None  # rollout's thread pool (none: the calling thread), made on first use
         self._datas = [mujoco.MjData(m) for _ in range(self._threads)]  # one a pool thread
         self._lock = threading.Lock()  # one set of MjData: XLA may call from several threads
+        # the packed arrays' fields, in order: to the host, and back
+        self._in = (m.nq, m.nv, 1, 1, 1, 1)  # qpos, qvel, time, target, back, close
+        self._out = (m.nq, m.nv, 1, m.nu, 3, 1)  # qpos, qvel, time, ctrl, distances, success
 
     def step(self, data: mjx.Data, target, back, close):
         """(data, success, distances [3]) after the step's phases, as the scanned phases give."""
-        state = (data.qpos, data.qvel, data.time, data.ctrl)
-        shapes = tuple(jax.ShapeDtypeStruct(x.shape, x.dtype) for x in state) + (
-            jax.ShapeDtypeStruct((3,), jnp.float32),  # the phases' distances
-            jax.ShapeDtypeStruct(close.shape, close.dtype),  # success
-        )
-        qpos, qvel, time, ctrl, distances, success = jax.pure_callback(
-            self._run, shapes, data.qpos, data.qvel, data.time, target, back, close,
+        scalars = (data.time, target, back, close.astype(jnp.float32))
+        sent = jnp.concatenate([data.qpos, data.qvel, jnp.stack(scalars)]).astype(jnp.float32)
+        got = jax.pure_callback(
+            self._call,
+            jax.ShapeDtypeStruct((sum(self._out),), jnp.float32),
+            sent,
             vmap_method="broadcast_all",
-        )  # fmt: skip
-        data = data.replace(qpos=qpos, qvel=qvel, time=time, ctrl=ctrl)
-        return data, success, distances
+        )
+        qpos, qvel, time, ctrl, distances, success = _split(got, self._out)
+        data = data.replace(qpos=qpos, qvel=qvel, time=time[0], ctrl=ctrl)
+        return data, success[0] > 0, distances
+
+    def _call(self, sent: np.ndarray) -> np.ndarray:
+        """The callback: _run on the unpacked fields of `sent` [..., sum(_in)], packed back."""
+        qpos, qvel, time, target, back, close = _split(sent, self._in, np)
+        out = self._run(qpos, qvel, time[..., 0], target[..., 0], back[..., 0], close[..., 0] > 0)
+        batch = np.shape(close)[:-1]
+        flat = [np.reshape(x, (*batch, k)) for x, k in zip(out, self._out, strict=True)]
+        return np.concatenate(flat, axis=-1).astype(np.float32)
 
     def _run(self, qpos, qvel, time, target, back, close):
-        """The scanned phases' logic (GraspEnv.step): each phase rolls its active worlds out at
-        once, then measures all of them."""
+        """The scanned phases' logic (GraspEnv.step) on numpy arrays of any batch shape: (qpos,
+        qvel, time, ctrl, distances [3], success) after the step."""
         env, m = self._env, self._model
         batch = np.shape(close)
         n = int(np.prod(batch, dtype=int))
@@ -545,53 +560,65 @@ class _HostPhases:
         target, back = flat(target), flat(back)
         close = np.asarray(close, bool).reshape(n)
         yes = np.ones(n, bool)
-        success, distances = ~yes, np.empty((n, 3))
-        for k in range(3):
-            shoulder = (target, back, target)[k]
-            hand = (close, yes, ~yes)[k]
-            active = (yes, close, close & ~success)[k]
-            ctrl = env._ctrl(shoulder, hand, np)
-            # (a blown-up world's NaNs stay as they are, as MJX's would, and unwarned)
-            live = np.flatnonzero(active & np.isfinite(state).all(axis=1))
-            if live.size:
-                state[live] = self._rollout(state[live], ctrl[live])
-            distance, toppled = env._measure(state[:, 1 : 1 + m.nq], np)
-            distances[:, k] = distance
-            if k == 1:
-                success = close & (distance < SUCCESS_DISTANCE) & ~toppled
+        act, check, release = (
+            env._ctrl(*x, np) for x in ((target, close), (back, yes), (target, ~yes))
+        )
+        measure = lambda s: env._measure(s[:, 1 : 1 + m.nq], np)  # noqa: E731
+        live = lambda s: np.isfinite(s).all(axis=1)  # noqa: E731
+        # (a blown-up world's NaNs stay as they are, as MJX's would, and unwarned)
+        go = np.flatnonzero(live(state))
+        if go.size:
+            state[go] = self._rollout(state[go], act[go, None])[:, 0]
+        distances = np.empty((n, 3))
+        distances[:, 0] = measure(state)[0]
+        go = np.flatnonzero(close & live(state))
+        checked, released = state.copy(), state.copy()
+        if go.size:
+            ends = self._rollout(state[go], np.stack([check[go], release[go]], axis=1))
+            checked[go], released[go] = ends[:, 0], ends[:, 1]
+        distance, toppled = measure(checked)
+        success = close & (distance < SUCCESS_DISTANCE) & ~toppled
+        state = np.where(success[:, None], checked, released)
+        distances[:, 1], distances[:, 2] = distance, measure(state)[0]
         f32 = lambda x, *shape: x.reshape((*batch, *shape)).astype(np.float32)  # noqa: E731
         return (
             f32(state[:, 1 : 1 + m.nq], m.nq), f32(state[:, 1 + m.nq :], m.nv), f32(state[:, 0]),
-            f32(ctrl, m.nu), f32(distances, 3), success.reshape(batch),
+            f32(release, m.nu), f32(distances, 3), success.reshape(batch),
         )  # fmt: skip
 
     def _rollout(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
-        """Each world's state [time, qpos, qvel] after `substeps` physics steps under its ctrl."""
+        """Each world's state [time, qpos, qvel] after each of its phases, [n, phases, state]:
+        `substeps` physics steps under each phase's ctrl [n, phases, nu], one after another."""
         m, steps = self._model, self._env._substeps
+        n, total = len(state), steps * ctrl.shape[1]
         start = state.copy()
         start[:, 0] += m.opt.timestep / 2  # nothing in the model reads the time (see below)
-        n = len(state)
-        out = np.empty((n, steps, state.shape[1]))
+        out = np.empty((n, total, state.shape[1]))
         with self._lock:
             if self._pool is None:
                 self._pool = rollout.Rollout(nthread=self._threads if self._threads > 1 else 0)
             # the shapes are right by construction, so rollout's Python checks are skipped
             # (~30 us a call, a third of a world's phase)
             self._pool.rollout(
-                [m] * n, self._datas, start, np.repeat(ctrl[:, None, :], steps, axis=1),
-                nstep=steps, initial_warmstart=np.zeros((n, m.nv)), state=out,
-                sensordata=np.empty((n, steps, m.nsensordata)), skip_checks=True,
+                [m] * n, self._datas, start, np.repeat(ctrl, steps, axis=1), nstep=total,
+                initial_warmstart=np.zeros((n, m.nv)), state=out,
+                sensordata=np.empty((n, total, m.nsensordata)), skip_checks=True,
                 chunk_size=max(1, n // (10 * self._threads)),  # rollout's own default
             )  # fmt: skip
-        end = out[:, -1].copy()
-        # MuJoCo found the world unstable (mj_checkPos, Vel, Acc) mid-phase: it reset it to qpos0
-        # and time 0, and rollout stopped it there (its later states repeat that one). MJX's
-        # would hold NaNs by now, so it does here too: the same blow-up, for the episode's
-        # masking to discard, not a world teleported to its start. Its clock shows it: started
-        # half a step late, the world is then at least a quarter step behind, even one reset at
-        # the first substep of its episode (time 0) with one substep a phase.
+        ends = out[:, steps - 1 :: steps].copy()
+        # MuJoCo found the world unstable (mj_checkPos, Vel, Acc): it reset it to qpos0 and time
+        # 0, and rollout stopped it there (its later states repeat that one). MJX's would hold
+        # NaNs by now, so it does here too, from the phase it blew up in: the same blow-up, for
+        # the episode's masking to discard, not a world teleported to its start. Its clock
+        # shows it: started half a step late, the world is then at least a quarter step
+        # behind, even one reset at the first substep of its episode (time 0) with one substep.
         dt = m.opt.timestep
-        clock = start[:, :1] + dt * np.arange(1, steps + 1)
-        end[(out[:, :, 0] < clock - dt / 4).any(axis=1), 1:] = np.nan
-        end[:, 0] = state[:, 0] + (end[:, 0] - start[:, 0])
-        return end
+        behind = out[:, :, 0] < start[:, :1] + dt * np.arange(1, total + 1) - dt / 4
+        ends[np.logical_or.accumulate(behind, axis=1)[:, steps - 1 :: steps], 1:] = np.nan
+        ends[:, :, 0] = state[:, None, 0] + (ends[:, :, 0] - start[:, None, 0])
+        return ends
+
+
+def _split(x, sizes, xp=jnp):
+    """x [..., sum(sizes)] split along its last axis into arrays of those sizes."""
+    return xp.split(x, np.cumsum(sizes)[:-1].tolist(), axis=-1)
