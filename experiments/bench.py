@@ -240,6 +240,65 @@ def bench_physics(impls, batches, steps, settings=({},)) -> list[dict]:
     return out
 
 
+def bench_host_parts(batches, threads=(1,), steps: int = 50) -> list[dict]:
+    """impl 'mujoco''s step taken apart (issue 21): what the host round trip alone costs a step
+    (a scan of `steps` steps whose body sends the env's operands to the host and back through
+    a pure_callback that does nothing: one packed float32 array each way, as the env sends
+    them, against the six arrays each way it sent before, and against no callback at all), and
+    the host's physics alone (the callback's numpy and MuJoCo work, _HostPhases._run called
+    directly, best of 5 x 20 calls) on each of `threads` host threads. Each state comes from 3
+    steps of uniform random actions, so that some worlds close and check."""
+    m = grasp.GraspEnv(pixels=False).mj_model
+    shapes = {
+        "packed": ([(m.nq + m.nv + 4,)], [(m.nq + m.nv + 1 + m.nu + 3 + 1,)]),
+        "arrays": ([(m.nq,), (m.nv,), (), (), (), ()], [(m.nq,), (m.nv,), (), (m.nu,), (3,), ()]),
+        "none": ([(m.nq + m.nv + 4,)], []),
+    }
+    out = []
+    for b in batches:
+        for form, (ins, outs) in shapes.items():
+            specs = [jax.ShapeDtypeStruct((b, *o), jnp.float32) for o in outs]
+            zeros = [np.zeros(x.shape, np.float32) for x in specs]
+
+            def body(carry, _, specs=specs, zeros=zeros):
+                got = jax.pure_callback(lambda *_: zeros, specs, *carry) if specs else []
+                total = sum((jnp.sum(g) for g in got), jnp.zeros(()))
+                return tuple(c + total for c in carry), total
+
+            carry = tuple(jnp.ones((b, *i), jnp.float32) for i in ins)
+            loop = functools.partial(jax.lax.scan, body, length=steps)
+            c, t, _ = timed(loop, carry, repeats=5)
+            row = {"part": "round trip", "form": form, "batch": b, "ms_per_step": 1e3 * t / steps}
+            out.append(record("host_parts", {**row, "compile_s": c}))
+        for n in threads:
+            env = grasp.GraspEnv(pixels=False, impl="mujoco", physics_threads=n)
+            keys = jax.random.split(jax.random.PRNGKey(0), b)
+            state = jax.jit(env.vmap_reset)(keys)
+            step = jax.jit(env.vmap_step)
+            for k in jax.random.split(keys[0], 3):
+                state = step(state, jax.random.uniform(k, (b, 2), minval=-1.0))
+            d = state.data
+            rng = np.random.default_rng(0)
+            target = rng.uniform(-1.0, 0.5, b).astype(np.float32)
+            close = rng.uniform(size=b) < 0.5
+            args = [np.asarray(x) for x in (d.qpos, d.qvel, d.time)] + [target, target - 0.3, close]
+            env._host._run(*args)  # the pool and MjData made
+            best = math.inf
+            for _ in range(5):
+                t0 = time.perf_counter()
+                for _ in range(20):
+                    env._host._run(*args)
+                best = min(best, (time.perf_counter() - t0) / 20)
+            row = {
+                "part": "host physics",
+                "batch": b,
+                "physics_threads": n,
+                "ms_per_step": 1e3 * best,
+            }
+            out.append(record("host_parts", row))
+    return out
+
+
 # -- 2. update throughput ---------------------------------------------------------------------
 def _synthetic_batch(obs_shape, dtype, action_size, b, key):
     k1, k2, k3, k4 = jax.random.split(key, 4)
@@ -1600,6 +1659,7 @@ def _run_sections(a, sections, gpu, peak, peak_name) -> None:
             bench_physics(("jax",), batches, 10)
             # MuJoCo's C library on the host, its worlds on 1 and on HOST_THREADS host threads
             bench_physics(("mujoco",), batches, 10, ({}, {"physics_threads": HOST_THREADS}))
+            bench_host_parts(batches, (1, HOST_THREADS), steps=10)  # its round trip, its host
             graphs = ({}, {"warp_phases": "unrolled"})
             if gpu:  # the staged graph modes run on a GPU only
                 graphs += ({"warp_graph": "staged"}, {"warp_graph": "staged_ex"})

@@ -85,8 +85,11 @@
 #     (bench.bench_goals), each against its goal, after the three `warppart` commands -> goals.json;
 #     ROWS="update fast5" (names in bench.GOALS) times only those
 #   experiments/gpu_session.sh host OUT [SECONDS]   grasp on MuJoCo's C physics on the card's host
-#     (env.impl 'mujoco'): its physics rows at 1 / 20 / 80 worlds on 1, 4, 8 and 16 host threads,
-#     then the 20-run grasp acting goal row on it (Warp's frames) on 8 and 16 -> host.json
+#     (env.impl 'mujoco'): its step taken apart (bench_host_parts: the round trip alone, packed
+#     and as six arrays; the host's physics alone on 1, 4, 8 and 12 threads), its physics rows
+#     at 1 / 20 / 80 worlds on 1, 8 and 12 threads, then the 20-run grasp acting goal row on it
+#     (Warp's frames) on 8 and 12 -> host.json (2026-12-25, H100: on 16 threads the rows
+#     were slower than on 8)
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -655,11 +658,14 @@ host() {  # $1: seconds; see the usage above
   card; install_warp || return 1
   timeout "$1" python -c "import sys; from experiments import bench
 bench.inline(sys.argv[1])
-threads = ({}, *({'physics_threads': n} for n in (4, 8, 16)))
+for r in bench.bench_host_parts((1, 20, 80), (1, 4, 8, 12)):
+    print('host part', r['part'], r.get('form', ''), r['batch'], 'worlds', r.get('physics_threads', ''),
+          'threads |', round(r['ms_per_step'], 3), 'ms a step', flush=True)
+threads = ({}, *({'physics_threads': n} for n in (8, 12)))
 for r in bench.bench_physics(('mujoco',), (1, 20, 80), 50, threads):
     print('host physics', r['batch'], 'worlds', r.get('physics_threads', 1), 'threads |',
           round(r['ms_per_step'], 3), 'ms a step', flush=True)
-for r in bench.bench_goals(rows=('grasp',), grasp_on=('host',), host_threads=(8, 16)):
+for r in bench.bench_goals(rows=('grasp',), grasp_on=('host',), host_threads=(8, 12)):
     print('goals', r['goal_row'], '|', r.get('env.physics_threads'), 'threads |', round(r['value'], 3),
           r['goal_unit'], '|', round(r['x_goal'], 2), 'x the goal', flush=True)
 " "$out/host.json" 2>&1 | grep -E '^(host|goals|Traceback|[A-Za-z]*Error)' | tail -20

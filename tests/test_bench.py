@@ -384,3 +384,31 @@ def test_readings_split_in_two_sections_that_between_them_time_every_row_once():
     with pytest.raises(SystemExit, match="need a GPU"):
         bench.readings_rows(False, True)
     assert {"readings", "readingspixels"} <= set(bench.SECTIONS)
+
+
+def test_host_parts_time_the_round_trip_in_each_form_and_the_hosts_physics(monkeypatch):
+    """impl 'mujoco''s step taken apart: per batch, the round trip packed, as six arrays and
+    with no callback (each program has one host call a step, or none: a callback whose result
+    went unused would be removed by XLA and time nothing), then the host's physics alone on
+    each thread count, every row recorded under host_parts."""
+    monkeypatch.setattr(bench, "RESULT", {})
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    lowered = []
+    timed = bench.timed
+
+    def spy(fn, *args, **kw):
+        lowered.append(jax.jit(fn).lower(*args).compile().as_text())
+        return timed(fn, *args, **kw)
+
+    monkeypatch.setattr(bench, "timed", spy)
+    rows = bench.bench_host_parts((2,), (1, 2), steps=3)
+    assert [(r["part"], r.get("form"), r.get("physics_threads")) for r in rows] == [
+        ("round trip", "packed", None),
+        ("round trip", "arrays", None),
+        ("round trip", "none", None),
+        ("host physics", None, 1),
+        ("host physics", None, 2),
+    ]
+    assert [text.count("xla_ffi_python_cpu_callback") for text in lowered] == [1, 1, 0]
+    assert all(r["batch"] == 2 and r["ms_per_step"] > 0 for r in rows)
+    assert bench.RESULT["host_parts"] == rows
