@@ -295,6 +295,20 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(
         batched, other = host.step(batched, a), two(other, a)
     jax.tree.map(np.testing.assert_array_equal, other, batched)
     assert float(jnp.abs(batched.data.qvel).max()) > 0
+    # the callback packs its fields into one array each way, and splits what jax hands it (a
+    # jax Array) as numpy's: split as a jax Array, each field would be a jax op a step
+    split, seen = grasp._split, []
+    monkeypatch.setattr(grasp, "_split", lambda x, *a: seen.append(type(x)) or split(x, *a))
+    d = batched.data
+    sent = np.concatenate(
+        [d.qpos, d.qvel, np.stack([d.time, d.qpos[:, 0], d.qpos[:, 0] - 0.3, np.ones(n)], -1)], -1
+    ).astype(np.float32)
+    packed = host.env._host._call(jnp.asarray(sent))
+    assert seen == [np.ndarray] and packed.shape == (n, sum(host.env._host._out))
+    unpacked = host.env._host._run(*(np.asarray(x) for x in (d.qpos, d.qvel, d.time)),
+                                   sent[:, -3], sent[:, -2], np.ones(n, bool))  # fmt: skip
+    for got, want in zip(split(packed, host.env._host._out, np), unpacked, strict=True):
+        np.testing.assert_array_equal(got.reshape(want.shape), want)
     # the host's call: a batch against its worlds one at a time
     d = batched.data
     rng = np.random.default_rng(0)

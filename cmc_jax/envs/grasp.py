@@ -542,6 +542,9 @@ class _HostPhases:
 
     def _call(self, sent: np.ndarray) -> np.ndarray:
         """The callback: _run on the unpacked fields of `sent` [..., sum(_in)], packed back."""
+        # jax hands a callback jax Arrays: split as one, each field would be a jax op (~0.1 ms
+        # each, 0.6 ms a step on the 2-core CPU), so the array becomes numpy's first
+        sent = np.asarray(sent)
         qpos, qvel, time, target, back, close = _split(sent, self._in, np)
         out = self._run(qpos, qvel, time[..., 0], target[..., 0], back[..., 0], close[..., 0] > 0)
         batch = np.shape(close)[:-1]
