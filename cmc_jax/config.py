@@ -103,13 +103,15 @@ class EnvConfig:
     """grasp's physics: MJX's 'jax' (XLA) or 'warp' (MuJoCo Warp's CUDA kernels through XLA's FFI;
     on the CPU it runs, slowly, for tests; needs warp-lang, the ecosystem extra), or 'mujoco':
     MuJoCo's C library on the host, a batch's worlds in one jax.pure_callback a step, each world
-    running only the phases it needs (envs/grasp.py's _HostPhases; float64 on the host, float32
-    in the state; Data keeps qpos, qvel, the warm start, time and ctrl, nothing else). On an
-    H200 Warp's step is 2.3x faster than 'jax' at 20 worlds; on the 2-core CPU 'mujoco' took 20
-    worlds' random step from 13.0-13.8 to 3.0-5.6 ms (BENCHMARKS.md, "grasp's physics")."""
+    running only the phases it needs (envs/grasp.py's _HostPhases, in mujoco.rollout; float64
+    on the host, float32 in the state; Data keeps qpos, qvel, time and ctrl, nothing else). On
+    an H200 Warp's step is 2.3x faster than 'jax' at 20 worlds; on the 2-core CPU 'mujoco' takes
+    20 worlds' random step from MJX's 13.0-13.8 to 2.5-4.0 ms on 2 threads, and on an H100 the
+    20-run grasp pixel acting step from Warp's 14.3 to 4.1 ms (before the packed round trip,
+    untimed there; BENCHMARKS.md, 2026-12-25 third)."""
     physics_threads: int = 1
-    """impl='mujoco' only: host threads that step a batch's worlds (mj_step releases the GIL;
-    the same rows for every count)."""
+    """impl='mujoco' only: threads of MuJoCo rollout's C++ pool that step a batch's worlds (the
+    same rows for every count; on the H100's 16 cores 8-12 were fastest, 16 slower)."""
     warp_graph: Literal["default", "staged", "staged_ex", "none"] = "default"
     """impl='warp' only: how Warp's calls capture CUDA graphs (envs/grasp.py's WARP_GRAPHS):
     'default' (MJX's: on a GPU a graph is replayed only for the buffer addresses it was captured

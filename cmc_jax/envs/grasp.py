@@ -70,9 +70,11 @@ then 64 worlds of uniform random actions for 50 steps: `python -m experiments.gr
    33 ms       3     4/2  |       0/32       32      |     0.078   0.562   18
    50 ms       2     4/2  |       0/32       31      |     0.109   0.516   23
   impl="warp" (defaults)  |      32/32        0      |     0.156   0.453    0
-  impl="mujoco" (defaults)|      32/32        0      |     0.141   0.484    1
-(impl="mujoco", 2026-12-25: MuJoCo's C physics on the host; its NaN worlds are the ones MuJoCo
-found unstable, each after its done, as MJX's: 4 of another 64 random worlds, none before.)
+  impl="mujoco" (defaults)|      32/32        0      |     0.141   0.484    3
+(impl="mujoco", 2026-12-25: MuJoCo's C physics on the host, in mujoco.rollout; its NaN worlds
+are the ones MuJoCo found unstable, each after its done, as MJX's: of 512 more random worlds
+over 50 steps, 25 (24 with per-world mj_step calls, 1 before), none before its done, and 233
+toppled on both.)
 Steps of 20 ms or more lose the grasp (the closing fingers knock the glass over) and blow up
 (NaN); 5 substeps of 10 ms do not reach the glass in time for 4 resets. So the cheaper settings
 that keep 32/32 are 8 substeps (a fifth less physics) and ls_iterations 1; on an H200
