@@ -248,11 +248,12 @@ def bench_host_parts(batches, threads=(1,), steps: int = 50) -> list[dict]:
     the host's physics alone (the callback's numpy and MuJoCo work, _HostPhases._run called
     directly, best of 5 x 20 calls) on each of `threads` host threads. Each state comes from 3
     steps of uniform random actions, so that some worlds close and check."""
-    m = grasp.GraspEnv(pixels=False).mj_model
+    host = grasp.GraspEnv(pixels=False, impl="mujoco")._host  # the packed arrays' fields
+    each = lambda sizes: [() if k == 1 else (k,) for k in sizes]  # noqa: E731  (as sent before)
     shapes = {
-        "packed": ([(m.nq + m.nv + 4,)], [(m.nq + m.nv + 1 + m.nu + 3 + 1,)]),
-        "arrays": ([(m.nq,), (m.nv,), (), (), (), ()], [(m.nq,), (m.nv,), (), (m.nu,), (3,), ()]),
-        "none": ([(m.nq + m.nv + 4,)], []),
+        "packed": ([(sum(host._in),)], [(sum(host._out),)]),
+        "arrays": (each(host._in), each(host._out)),
+        "none": ([(sum(host._in),)], []),
     }
     out = []
     for b in batches:

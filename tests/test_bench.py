@@ -393,11 +393,11 @@ def test_host_parts_time_the_round_trip_in_each_form_and_the_hosts_physics(monke
     each thread count, every row recorded under host_parts."""
     monkeypatch.setattr(bench, "RESULT", {})
     monkeypatch.setattr(bench, "OUT_PATH", None)
-    lowered = []
+    compiled = []
     timed = bench.timed
 
     def spy(fn, *args, **kw):
-        lowered.append(jax.jit(fn).lower(*args).compile().as_text())
+        compiled.append(jax.jit(fn).lower(*args).compile().as_text())
         return timed(fn, *args, **kw)
 
     monkeypatch.setattr(bench, "timed", spy)
@@ -409,6 +409,6 @@ def test_host_parts_time_the_round_trip_in_each_form_and_the_hosts_physics(monke
         ("host physics", None, 1),
         ("host physics", None, 2),
     ]
-    assert [text.count("xla_ffi_python_cpu_callback") for text in lowered] == [1, 1, 0]
+    assert [text.count("xla_ffi_python_cpu_callback") for text in compiled] == [1, 1, 0]
     assert all(r["batch"] == 2 and r["ms_per_step"] > 0 for r in rows)
     assert bench.RESULT["host_parts"] == rows
