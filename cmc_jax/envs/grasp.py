@@ -73,8 +73,8 @@ then 64 worlds of uniform random actions for 50 steps: `python -m experiments.gr
   impl="mujoco" (defaults)|      32/32        0      |     0.141   0.484    3
 (impl="mujoco", 2026-12-25: MuJoCo's C physics on the host, in mujoco.rollout; its NaN worlds
 are the ones MuJoCo found unstable, each after its done, as MJX's: of 512 more random worlds
-over 50 steps, 25 (24 with per-world mj_step calls, 1 before), none before its done, and 233
-toppled on both.)
+over 50 steps, 25 (24 with the first version's per-world mj_step calls), none before its done,
+and 233 toppled on both; docs/bench/cpu_grasp_mujoco_checks_2026-12-25.txt.)
 Steps of 20 ms or more lose the grasp (the closing fingers knock the glass over) and blow up
 (NaN); 5 substeps of 10 ms do not reach the glass in time for 4 resets. So the cheaper settings
 that keep 32/32 are 8 substeps (a fifth less physics) and ls_iterations 1; on an H200
