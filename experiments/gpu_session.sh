@@ -89,7 +89,8 @@
 #     and as six arrays; the host's physics alone on 1, 4, 8 and 12 threads), its physics rows
 #     at 1 / 20 / 80 worlds on 1, 8 and 12 threads, then the 20-run grasp acting goal row on it
 #     (Warp's frames) on 8 and 12 -> host.json (2026-12-25, H100: on 16 threads the rows
-#     were slower than on 8)
+#     were slower than on 8); first experiments.hostspeed, the host CPU's facts and
+#     yardsticks before and after jax starts the card -> hostspeed.json
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -656,6 +657,7 @@ for r in bench.bench_goals(rows=tuple(sys.argv[2].split()) or tuple(bench.GOALS)
 }
 host() {  # $1: seconds; see the usage above
   card; install_warp || return 1
+  timeout 90 python -m experiments.hostspeed --jax --out "$out/hostspeed.json" 2>&1 | grep '^hostspeed'
   timeout "$1" python -c "import sys; from experiments import bench
 bench.inline(sys.argv[1])
 for r in bench.bench_host_parts((1, 20, 80), (1, 4, 8, 12)):

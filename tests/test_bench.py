@@ -412,3 +412,19 @@ def test_host_parts_time_the_round_trip_in_each_form_and_the_hosts_physics(monke
     assert [text.count("xla_ffi_python_cpu_callback") for text in compiled] == [1, 1, 0]
     assert all(r["batch"] == 2 and r["ms_per_step"] > 0 for r in rows)
     assert bench.RESULT["host_parts"] == rows
+
+
+def test_hostspeed_reads_a_cgroup_quota_and_times_mujoco_on_the_host():
+    from cmc_jax.envs import grasp
+    from experiments import hostspeed
+
+    assert hostspeed.cpu_quota("max 100000") is None
+    assert hostspeed.cpu_quota("400000 100000\n") == 4.0
+    assert hostspeed.cpu_quota(None, "-1", "100000") is None  # v1: no limit
+    assert hostspeed.cpu_quota(None, "150000", "100000") == 1.5
+    m, env = hostspeed.grasp_model(), grasp.GraspEnv(pixels=False, impl="mujoco").mj_model
+    assert (m.opt.iterations, m.opt.ls_iterations) == (env.opt.iterations, env.opt.ls_iterations)
+    got = hostspeed.yardsticks(m, steps=20, threads=(1, 2))
+    assert 0 < got["mj_step_us"] < 1e4 and got["python_loop_1e5_us"] > 0
+    rates = got["rollout_world_steps_per_ms"]
+    assert "1" in rates and set(rates) <= {"1", "2"} and all(r > 0 for r in rates.values())
