@@ -307,7 +307,7 @@ def test_mujoco_physics_steps_a_batch_as_each_world_alone_on_any_thread_count(
     assert seen == [np.ndarray] and packed.shape == (n, sum(host.env._host._out))
     unpacked = host.env._host._run(*(np.asarray(x) for x in (d.qpos, d.qvel, d.time)),
                                    sent[:, -3], sent[:, -2], np.ones(n, bool))  # fmt: skip
-    for got, want in zip(split(packed, host.env._host._out, np), unpacked, strict=True):
+    for got, want in zip(split(packed, host.env._host._out), unpacked, strict=True):
         np.testing.assert_array_equal(got.reshape(want.shape), want)
     # the host's call: a batch against its worlds one at a time
     d = batched.data

@@ -547,7 +547,7 @@ class _HostPhases:
         # jax hands a callback jax Arrays: split as one, each field would be a jax op (~0.1 ms
         # each, 0.6 ms a step on the 2-core CPU), so the array becomes numpy's first
         sent = np.asarray(sent)
-        qpos, qvel, time, target, back, close = _split(sent, self._in, np)
+        qpos, qvel, time, target, back, close = _split(sent, self._in)
         out = self._run(qpos, qvel, time[..., 0], target[..., 0], back[..., 0], close[..., 0] > 0)
         batch = np.shape(close)[:-1]
         flat = [np.reshape(x, (*batch, k)) for x, k in zip(out, self._out, strict=True)]
@@ -555,40 +555,40 @@ class _HostPhases:
 
     def _run(self, qpos, qvel, time, target, back, close):
         """The scanned phases' logic (GraspEnv.step) on numpy arrays of any batch shape: (qpos,
-        qvel, time, ctrl, distances [3], success) after the step."""
+        qvel, time, ctrl, distances [3], success) after the step. Its numpy is done once for
+        all three phases (their ctrl, then their measures): on the card hosts, whose CPUs take
+        ~3x the CI machine's time, each numpy call of a step is ~3x as dear."""
         env, m = self._env, self._model
         batch = np.shape(close)
         n = int(np.prod(batch, dtype=int))
-        flat = lambda x, *tail: np.asarray(x, np.float64).reshape(n, *tail)  # noqa: E731
         # one row a world: MuJoCo's physics state [time, qpos, qvel] (mjSTATE_FULLPHYSICS)
-        state = np.concatenate([flat(time, 1), flat(qpos, m.nq), flat(qvel, m.nv)], axis=1)
-        target, back = flat(target), flat(back)
-        close = np.asarray(close, bool).reshape(n)
-        yes = np.ones(n, bool)
-        act, check, release = (
-            env._ctrl(*x, np) for x in ((target, close), (back, yes), (target, ~yes))
-        )
-        measure = lambda s: env._measure(s[:, 1 : 1 + m.nq], np)  # noqa: E731
+        state = np.empty((n, 1 + m.nq + m.nv))
+        state[:, 0] = np.reshape(time, n)
+        state[:, 1 : 1 + m.nq] = np.reshape(qpos, (n, m.nq))
+        state[:, 1 + m.nq :] = np.reshape(qvel, (n, m.nv))
+        target = np.reshape(target, n).astype(np.float64)
+        close = np.reshape(close, n).astype(bool)
+        # each phase's ctrl [n, 3 (act, check, release), nu]
+        targets = np.stack([target, np.reshape(back, n).astype(np.float64), target], axis=1)
+        closes = np.stack([close, np.ones(n, bool), np.zeros(n, bool)], axis=1)
+        ctrl = env._ctrl(targets, closes, np)
         live = lambda s: np.isfinite(s).all(axis=1)  # noqa: E731
         # (a blown-up world's NaNs stay as they are, as MJX's would, and unwarned)
         go = np.flatnonzero(live(state))
         if go.size:
-            state[go] = self._rollout(state[go], act[go, None])[:, 0]
-        distances = np.empty((n, 3))
-        distances[:, 0] = measure(state)[0]
+            state[go] = self._rollout(state[go], ctrl[go, :1])[:, 0]
         go = np.flatnonzero(close & live(state))
-        checked, released = state.copy(), state.copy()
+        ends = np.stack([state, state, state])  # after the act phase, the check, the release
         if go.size:
-            ends = self._rollout(state[go], np.stack([check[go], release[go]], axis=1))
-            checked[go], released[go] = ends[:, 0], ends[:, 1]
-        distance, toppled = measure(checked)
-        success = close & (distance < SUCCESS_DISTANCE) & ~toppled
-        state = np.where(success[:, None], checked, released)
-        distances[:, 1], distances[:, 2] = distance, measure(state)[0]
+            ends[1:, go] = self._rollout(state[go], ctrl[go, 1:]).transpose(1, 0, 2)
+        distance, toppled = env._measure(ends[:, :, 1 : 1 + m.nq], np)  # [3, n] each
+        success = close & (distance[1] < SUCCESS_DISTANCE) & ~toppled[1]
+        state = np.where(success[:, None], ends[1], ends[2])
+        distances = np.stack([distance[0], distance[1], np.where(success, *distance[1:])], axis=1)
         f32 = lambda x, *shape: x.reshape((*batch, *shape)).astype(np.float32)  # noqa: E731
         return (
             f32(state[:, 1 : 1 + m.nq], m.nq), f32(state[:, 1 + m.nq :], m.nv), f32(state[:, 0]),
-            f32(release, m.nu), f32(distances, 3), success.reshape(batch),
+            f32(ctrl[:, 2], m.nu), f32(distances, 3), success.reshape(batch),
         )  # fmt: skip
 
     def _rollout(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
@@ -624,6 +624,8 @@ class _HostPhases:
         return ends
 
 
-def _split(x, sizes, xp=jnp):
-    """x [..., sum(sizes)] split along its last axis into arrays of those sizes."""
-    return xp.split(x, np.cumsum(sizes)[:-1].tolist(), axis=-1)
+def _split(x, sizes):
+    """x [..., sum(sizes)] split along its last axis into arrays of those sizes (slices: a jax
+    or numpy array's own, cheaper on the host than np.split's)."""
+    ends = np.cumsum(sizes).tolist()
+    return [x[..., end - k : end] for end, k in zip(ends, sizes, strict=True)]
