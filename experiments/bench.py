@@ -1396,14 +1396,24 @@ TABLE_CELLS = (  # (preset, task, obs, timed T, timed episodes, agent/env overri
 
 def table_cells(patterns: str = "*", warp: bool = False) -> list[tuple]:
     """TABLE_CELLS whose PRESET:TASK:OBS:IMPL matches one of the comma-separated fnmatch
-    `patterns` (a pattern of three fields matches every impl); grasp cells twice with `warp`,
-    once per physics backend."""
-    pats = [q if q.count(":") == 3 else q + ":*" for q in patterns.split(",")]
+    `patterns`: a pattern of three fields matches the table's own impls (jax, and warp for
+    grasp with `warp`: grasp cells twice, once per device backend); grasp's impl 'mujoco' (its
+    physics on the host, HOST_THREADS threads) only where a pattern's IMPL field names it
+    (e.g. `*:grasp:pixels:mujoco`)."""
+    pats = [(q, q.count(":") == 3) for q in patterns.split(",")]
     cells = []
     for preset, task, obs, T, n, over in TABLE_CELLS:
-        for impl in ("jax", "warp") if warp and task == "grasp" else ("jax",):
-            if any(fnmatch.fnmatch(f"{preset}:{task}:{obs}:{impl}", q) for q in pats):
-                extra = {"env.impl": "warp"} if impl == "warp" else {}
+        impls = ("jax", "warp") if warp and task == "grasp" else ("jax",)
+        for impl in (*impls, "mujoco") if task == "grasp" else impls:
+            name = f"{preset}:{task}:{obs}:{impl}"
+            if any(fnmatch.fnmatch(name, q if full else q + ":*") for q, full in pats):
+                if impl == "mujoco" and not any(full and "mujoco" in q for q, full in pats):
+                    continue
+                extra = {
+                    "jax": {},
+                    "warp": {"env.impl": "warp"},
+                    "mujoco": {"env.impl": "mujoco", "env.physics_threads": HOST_THREADS},
+                }[impl]
                 cells.append((preset, task, obs, T, n, {**over, **extra}))
     return cells
 

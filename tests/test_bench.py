@@ -102,6 +102,15 @@ def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
         )
     ]
     assert bench.table_cells("*:*:*:warp") == []  # no warp-lang: no Warp cells
+    # grasp's physics on the host only where a pattern names it: "*" stays the table's 12
+    host = bench.table_cells("*:grasp:pixels:mujoco,authors:reach:state")
+    assert keys(host) == [("authors", "reach", "state", "jax")] + [
+        (p, "grasp", "pixels", "mujoco") for p in ("authors", "fast", "paper")
+    ]
+    assert all(c[-1]["env.physics_threads"] == bench.HOST_THREADS for c in host[1:])
+    assert keys(bench.table_cells("fast:grasp:*:*")) == [
+        ("fast", "grasp", o, "jax") for o in ("state", "pixels")
+    ]
     # Every preset x task x obs of the README's table is a cell, the replays of 20 pixel
     # runs capped where the preset's would not fit a card.
     assert len(bench.TABLE_CELLS) == 12 and len(bench.table_cells("*")) == 12
