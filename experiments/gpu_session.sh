@@ -91,6 +91,10 @@
 #     (Warp's frames) on 8 and 12 -> host.json (2026-12-25, H100: on 16 threads the rows
 #     were slower than on 8); first experiments.hostspeed, the host CPU's facts and
 #     yardsticks before and after jax starts the card -> hostspeed.json
+#   experiments/gpu_session.sh hostctx OUT [SECONDS]   the jitted step of 20 worlds on impl
+#     'mujoco' against its callback's own time, inside the program and called directly
+#     (bench_host_context, 1 / 8 / 12 threads), then the grasp goal row with its callback timed
+#     inside it, at Python's default GIL switch interval and at 0.1 ms -> hostctx.json
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -672,6 +676,32 @@ for r in bench.bench_goals(rows=('grasp',), grasp_on=('host',), host_threads=(8,
           r['goal_unit'], '|', round(r['x_goal'], 2), 'x the goal', flush=True)
 " "$out/host.json" 2>&1 | grep -E '^(host|goals|Traceback|[A-Za-z]*Error)' | tail -20
 }
+hostctx() {  # $1: seconds; see the usage above
+  card; install_warp || return 1
+  timeout "$1" python -c "import sys, time
+import numpy as np
+from cmc_jax.envs import grasp
+from experiments import bench
+bench.inline(sys.argv[1])
+for r in bench.bench_host_context((20,), (1, 8, 12)):
+    print('hostctx', r['physics_threads'], 'threads | step', round(r['step_ms'], 3), '| callback in the program',
+          round(r['callback_in_program_ms'], 3), '| directly', round(r['callback_direct_ms'], 3),
+          '| after a gap', round(r['callback_after_gap_ms'], 3), 'ms', flush=True)
+inside, call = [], grasp._HostPhases._call
+def timed(self, x):
+    t0 = time.perf_counter(); got = call(self, x); inside.append(time.perf_counter() - t0); return got
+grasp._HostPhases._call = timed
+for interval in (None, 1e-4):
+    if interval:
+        sys.setswitchinterval(interval)
+    for r in bench.bench_goals(rows=('grasp',), grasp_on=('host',)):
+        last = 1e3 * float(np.mean(inside[-100:]))
+        r['callback_in_program_ms'], r['switchinterval'] = last, sys.getswitchinterval()
+        bench.save()
+        print('goals grasp host |', r.get('env.physics_threads'), 'threads | switchinterval', sys.getswitchinterval(),
+              '|', round(r['value'], 3), 'ms a step | the callback', round(last, 3), 'ms of it', flush=True)
+" "$out/hostctx.json" 2>&1 | grep -E '^(hostctx|goals|Traceback|[A-Za-z]*Error)' | tail -20
+}
 phaseab() {  # $1: seconds for all; agent.phase_inputs on the card, each arm one process on one
   # machine: 5 fast reach pixel seeds at the defaults (OpenGL frames), the phase's inputs in its
   # steps, the defaults again -> fast5_phase.json; then the `fast` pixel cells (CELLS) of the
@@ -850,6 +880,7 @@ scale) scale "${3:-500}" ;;
 formsab) formsab "${3:-500}" ;;
 goals) goals "${3:-420}" ;;
 host) host "${3:-400}" ;;
+hostctx) hostctx "${3:-300}" ;;
 stages) stages "${3:-360}" ;;
 phaseab) phaseab "${3:-560}" ;;
 tiling) tiling "${3:-450}" ;;

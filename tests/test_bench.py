@@ -6,6 +6,7 @@ import re
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from cmc_jax import config as C
@@ -421,6 +422,29 @@ def test_host_parts_time_the_round_trip_in_each_form_and_the_hosts_physics(monke
     assert [text.count("xla_ffi_python_cpu_callback") for text in compiled] == [1, 1, 0]
     assert all(r["batch"] == 2 and r["ms_per_step"] > 0 for r in rows)
     assert bench.RESULT["host_parts"] == rows
+
+
+def test_host_context_times_the_callback_in_its_program_and_called_directly(monkeypatch):
+    """Each step of the jitted rollout calls the host once (a warm-up run and 3 timed), and the
+    last run's inputs are handed to it again directly, back to back and after a gap."""
+    from cmc_jax.envs import grasp
+
+    monkeypatch.setattr(bench, "RESULT", {})
+    monkeypatch.setattr(bench, "OUT_PATH", None)
+    seen = []
+    call = grasp._HostPhases._call
+    monkeypatch.setattr(
+        grasp._HostPhases, "_call", lambda self, x: seen.append(np.array(x)) or call(self, x)
+    )
+    rows = bench.bench_host_context((2,), (1,), steps=3, gap_ms=0.5)
+    assert len(seen) == 4 * 3 + 2 * 3
+    for replayed in (seen[12:15], seen[15:]):  # the last run's inputs, as they were
+        for got, want in zip(replayed, seen[9:12], strict=True):
+            np.testing.assert_array_equal(got, want)
+    (row,) = rows
+    assert (row["batch"], row["physics_threads"], row["gap_ms"]) == (2, 1, 0.5)
+    assert all(row[k] > 0 for k in row if k.endswith("_ms"))
+    assert bench.RESULT["host_context"] == rows
 
 
 def test_hostspeed_reads_a_cgroup_quota_and_times_mujoco_on_the_host():
