@@ -300,7 +300,9 @@ def bench_host_parts(batches, threads=(1,), steps: int = 50) -> list[dict]:
     return out
 
 
-def bench_host_context(batches, threads=(1,), steps: int = 50, gap_ms: float = 1.0) -> list[dict]:
+def bench_host_context(
+    batches, threads=(1,), steps: int = 50, gap_ms: float = 1.0, pools=("in the program",)
+) -> list[dict]:
     """impl 'mujoco''s jitted step against its callback's own time (issue 21): on an H100 the
     whole jitted step of 20 worlds took 2.18 ms on 8 host threads where the round trip alone
     (bench_host_parts) took 0.16 and the host's physics alone 0.97. Each row: a random rollout's
@@ -308,53 +310,61 @@ def bench_host_context(batches, threads=(1,), steps: int = 50, gap_ms: float = 1
     host's work as the program meets it), and the same inputs handed to the callback directly,
     back to back and after `gap_ms` of sleep each (a host that idled while the device worked,
     as inside the program), so that the step splits into the callback's work, its context's
-    cost and the rest."""
+    cost and the rest. `pools`: where rollout's thread pool is made, "in the program" (on the
+    first call, from XLA's callback thread, whose CPU affinity, priority and policy its threads
+    inherit: each row says what the callback's thread had) or "first" (by a direct call from
+    this thread before the program runs)."""
     out = []
-    for b in batches:
-        for n in threads:
-            env = grasp.GraspEnv(
-                pixels=False, impl="mujoco", physics_threads=n, episode_length=10**6
-            )
-            host, inside, sent = env._host, [], []
-            call = host._call
+    for b, n, pool in itertools.product(batches, threads, pools):
+        env = grasp.GraspEnv(pixels=False, impl="mujoco", physics_threads=n, episode_length=10**6)
+        host, inside, sent, where = env._host, [], [], {}
+        call = host._call
 
-            def timed_call(x, call=call, inside=inside, sent=sent):
-                x = np.asarray(x)
-                t0 = time.perf_counter()
-                got = call(x)
-                inside.append(time.perf_counter() - t0)
-                sent.append(x.copy())
-                return got
+        def timed_call(x, call=call, inside=inside, sent=sent, where=where):
+            x = np.asarray(x)
+            t0 = time.perf_counter()
+            got = call(x)
+            inside.append(time.perf_counter() - t0)
+            sent.append(x.copy())
+            if not where and hasattr(os, "sched_getaffinity"):  # this thread's (Linux)
+                where["cpus"] = len(os.sched_getaffinity(0))
+                where["nice"] = os.getpriority(os.PRIO_PROCESS, 0)
+                where["policy"] = os.sched_getscheduler(0)
+            return got
 
-            host._call = timed_call
-            keys = jax.random.split(jax.random.PRNGKey(0), b)
-            compiled = jax.jit(random_rollout(env, steps)).lower(keys).compile()
+        keys = jax.random.split(jax.random.PRNGKey(0), b)
+        if pool == "first":
+            host.pool()
+        host._call = timed_call
+        compiled = jax.jit(random_rollout(env, steps)).lower(keys).compile()
+        jax.block_until_ready(compiled(keys))
+        walls = []
+        for _ in range(3):
+            inside.clear(), sent.clear()
+            t0 = time.perf_counter()
             jax.block_until_ready(compiled(keys))
-            walls = []
-            for _ in range(3):
-                inside.clear(), sent.clear()
+            walls.append(time.perf_counter() - t0)
+        ms = lambda xs: 1e3 * float(np.mean(xs))  # noqa: E731
+        direct = {"back to back": [], "after a gap": []}
+        for form, gap in (("back to back", 0.0), ("after a gap", gap_ms / 1e3)):
+            for x in sent:
+                if gap:
+                    time.sleep(gap)
                 t0 = time.perf_counter()
-                jax.block_until_ready(compiled(keys))
-                walls.append(time.perf_counter() - t0)
-            ms = lambda xs: 1e3 * float(np.mean(xs))  # noqa: E731
-            direct = {"back to back": [], "after a gap": []}
-            for form, gap in (("back to back", 0.0), ("after a gap", gap_ms / 1e3)):
-                for x in sent:
-                    if gap:
-                        time.sleep(gap)
-                    t0 = time.perf_counter()
-                    call(x)
-                    direct[form].append(time.perf_counter() - t0)
-            row = {
-                "batch": b,
-                "physics_threads": n,
-                "step_ms": 1e3 * float(np.median(walls)) / steps,
-                "callback_in_program_ms": ms(inside),
-                "callback_direct_ms": ms(direct["back to back"]),
-                "callback_after_gap_ms": ms(direct["after a gap"]),
-                "gap_ms": gap_ms,
-            }
-            out.append(record("host_context", row))
+                call(x)
+                direct[form].append(time.perf_counter() - t0)
+        row = {
+            "batch": b,
+            "physics_threads": n,
+            "step_ms": 1e3 * float(np.median(walls)) / steps,
+            "callback_in_program_ms": ms(inside),
+            "callback_direct_ms": ms(direct["back to back"]),
+            "callback_after_gap_ms": ms(direct["after a gap"]),
+            "gap_ms": gap_ms,
+            "pool_made": pool,
+            **{f"callback_thread_{k}": v for k, v in where.items()},
+        }
+        out.append(record("host_context", row))
     return out
 
 

@@ -94,7 +94,9 @@
 #   experiments/gpu_session.sh hostctx OUT [SECONDS]   the jitted step of 20 worlds on impl
 #     'mujoco' against its callback's own time, inside the program and called directly
 #     (bench_host_context, 1 / 8 / 12 threads), then the grasp goal row with its callback timed
-#     inside it, at Python's default GIL switch interval and at 0.1 ms -> hostctx.json
+#     inside it: at the defaults, at a GIL switch interval of 0.1 ms, with rollout's pool made
+#     by the env (this thread) rather than on the first call (XLA's thread), the defaults again
+#     -> hostctx.json
 #   experiments/gpu_session.sh warppart OUT X   MuJoCo Warp needs warp-lang, whose 150 MB wheel is
 #     more than one command may carry (64 MiB): split it here into .warp_parts/{a,b,c}
 #     (git-ignored; `split -b 60M`: 60, 60 and 24 MiB), then send one part a command with carry
@@ -683,22 +685,27 @@ import numpy as np
 from cmc_jax.envs import grasp
 from experiments import bench
 bench.inline(sys.argv[1])
-for r in bench.bench_host_context((20,), (1, 8, 12)):
-    print('hostctx', r['physics_threads'], 'threads | step', round(r['step_ms'], 3), '| callback in the program',
+for r in bench.bench_host_context((20,), (1, 8, 12), pools=('in the program', 'first')):
+    print('hostctx', r['physics_threads'], 'threads | pool made', r['pool_made'], '| the callback thread:',
+          r.get('callback_thread_cpus'), 'cpus, nice', r.get('callback_thread_nice'), '| step', round(r['step_ms'], 3), '| callback in the program',
           round(r['callback_in_program_ms'], 3), '| directly', round(r['callback_direct_ms'], 3),
           '| after a gap', round(r['callback_after_gap_ms'], 3), 'ms', flush=True)
 inside, call = [], grasp._HostPhases._call
 def timed(self, x):
     t0 = time.perf_counter(); got = call(self, x); inside.append(time.perf_counter() - t0); return got
 grasp._HostPhases._call = timed
-for interval in (None, 1e-4):
-    if interval:
-        sys.setswitchinterval(interval)
+init = grasp._HostPhases.__init__
+def eager(self, *a, **k):
+    init(self, *a, **k); self.pool()
+for arm in ('default', 'switchinterval 1e-4', 'pool first', 'default'):
+    sys.setswitchinterval(1e-4 if 'switch' in arm else 0.005)
+    grasp._HostPhases.__init__ = eager if arm == 'pool first' else init
+    bench.train.clear_program_cache()
     for r in bench.bench_goals(rows=('grasp',), grasp_on=('host',)):
         last = 1e3 * float(np.mean(inside[-100:]))
-        r['callback_in_program_ms'], r['switchinterval'] = last, sys.getswitchinterval()
+        r['callback_in_program_ms'], r['host_arm'] = last, arm
         bench.save()
-        print('goals grasp host |', r.get('env.physics_threads'), 'threads | switchinterval', sys.getswitchinterval(),
+        print('goals grasp host |', r.get('env.physics_threads'), 'threads |', arm,
               '|', round(r['value'], 3), 'ms a step | the callback', round(last, 3), 'ms of it', flush=True)
 " "$out/hostctx.json" 2>&1 | grep -E '^(hostctx|goals|Traceback|[A-Za-z]*Error)' | tail -20
 }

@@ -591,6 +591,14 @@ class _HostPhases:
             f32(ctrl[:, 2], m.nu), f32(distances, 3), success.reshape(batch),
         )  # fmt: skip
 
+    def pool(self) -> rollout.Rollout:
+        """rollout's thread pool (nthread 0: the calling thread alone), made on first use. A
+        pool made inside a program is made from XLA's callback thread, whose threads inherit
+        that thread's CPU affinity and scheduling (bench_host_context times both)."""
+        if self._pool is None:
+            self._pool = rollout.Rollout(nthread=self._threads if self._threads > 1 else 0)
+        return self._pool
+
     def _rollout(self, state: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
         """Each world's state [time, qpos, qvel] after each of its phases, [n, phases, state]:
         `substeps` physics steps under each phase's ctrl [n, phases, nu], one after another."""
@@ -600,11 +608,9 @@ class _HostPhases:
         start[:, 0] += m.opt.timestep / 2  # nothing in the model reads the time (see below)
         out = np.empty((n, total, state.shape[1]))
         with self._lock:
-            if self._pool is None:
-                self._pool = rollout.Rollout(nthread=self._threads if self._threads > 1 else 0)
             # the shapes are right by construction, so rollout's Python checks are skipped
             # (~30 us a call, a third of a world's phase)
-            self._pool.rollout(
+            self.pool().rollout(
                 [m] * n, self._datas, start, np.repeat(ctrl, steps, axis=1), nstep=total,
                 initial_warmstart=np.zeros((n, m.nv)), state=out,
                 sensordata=np.empty((n, total, m.nsensordata)), skip_checks=True,
