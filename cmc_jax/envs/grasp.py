@@ -556,8 +556,8 @@ class _HostPhases:
     def _run(self, qpos, qvel, time, target, back, close):
         """The scanned phases' logic (GraspEnv.step) on numpy arrays of any batch shape: (qpos,
         qvel, time, ctrl, distances [3], success) after the step. Its numpy is done once for
-        all three phases (their ctrl, then their measures): on the card hosts, whose CPUs take
-        ~3x the CI machine's time, each numpy call of a step is ~3x as dear."""
+        all three phases (their ctrl, then their measures): each numpy call costs a step its
+        few microseconds on the host, which on the card hosts is 1.1-2x the CI machine's."""
         env, m = self._env, self._model
         batch = np.shape(close)
         n = int(np.prod(batch, dtype=int))
