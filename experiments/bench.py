@@ -301,7 +301,12 @@ def bench_host_parts(batches, threads=(1,), steps: int = 50) -> list[dict]:
 
 
 def bench_host_context(
-    batches, threads=(1,), steps: int = 50, gap_ms: float = 1.0, pools=("in the program",)
+    batches,
+    threads=(1,),
+    steps: int = 50,
+    gap_ms: float = 1.0,
+    pools=("in the program",),
+    profile: int = 0,
 ) -> list[dict]:
     """impl 'mujoco''s jitted step against its callback's own time (issue 21): on an H100 the
     whole jitted step of 20 worlds took 2.18 ms on 8 host threads where the round trip alone
@@ -313,7 +318,9 @@ def bench_host_context(
     cost and the rest. `pools`: where rollout's thread pool is made, "in the program" (on the
     first call, from XLA's callback thread, whose CPU affinity, priority and policy its threads
     inherit: each row says what the callback's thread had) or "first" (by a direct call from
-    this thread before the program runs)."""
+    this thread before the program runs). `profile`: that many more rollouts under jax.profiler
+    (_profile_or_error), each trace line's busy and span time a step beside its dearest events:
+    on a card, how long the device works in a step and how long it waits."""
     out = []
     for b, n, pool in itertools.product(batches, threads, pools):
         env = grasp.GraspEnv(pixels=False, impl="mujoco", physics_threads=n, episode_length=10**6)
@@ -364,6 +371,18 @@ def bench_host_context(
             "pool_made": pool,
             **{f"callback_thread_{k}": v for k, v in where.items()},
         }
+        if profile:
+            prof = _profile_or_error(compiled, keys, calls=profile, top=8)
+            row["profile_per_step"] = {
+                line: {
+                    "busy_ms": 1e-3 * p["busy_us"] / steps,
+                    "span_ms": 1e-3 * p["span_us"] / steps,
+                    "events": p["events"] / steps,
+                    "top_ms": [[name, 1e-3 * t / steps, c / steps] for name, t, c in p["top"]],
+                }
+                for line, p in prof.items()
+                if isinstance(p, dict)
+            } or prof
         out.append(record("host_context", row))
     return out
 

@@ -93,7 +93,9 @@
 #     yardsticks before and after jax starts the card -> hostspeed.json
 #   experiments/gpu_session.sh hostctx OUT [SECONDS]   the jitted step of 20 worlds on impl
 #     'mujoco' against its callback's own time, inside the program and called directly
-#     (bench_host_context, 1 / 8 / 12 threads), then the grasp goal row with its callback timed
+#     (bench_host_context, 1 / 8 / 12 threads; then 8 threads under jax.profiler: each device
+#     line's busy and span time a step, where the ~1 ms outside the callback goes), then the
+#     grasp goal row with its callback timed
 #     inside it: at the defaults, at a GIL switch interval of 0.1 ms, with rollout's pool made
 #     by the env (this thread) rather than on the first call (XLA's thread), the defaults again
 #     -> hostctx.json
@@ -690,6 +692,11 @@ for r in bench.bench_host_context((20,), (1, 8, 12), pools=('in the program', 'f
           r.get('callback_thread_cpus'), 'cpus, nice', r.get('callback_thread_nice'), '| step', round(r['step_ms'], 3), '| callback in the program',
           round(r['callback_in_program_ms'], 3), '| directly', round(r['callback_direct_ms'], 3),
           '| after a gap', round(r['callback_after_gap_ms'], 3), 'ms', flush=True)
+for r in bench.bench_host_context((20,), (8,), profile=3):
+    for line, p in (r.get('profile_per_step') or {}).items():
+        if isinstance(p, dict):
+            print('hostctx profile', line, '| busy', round(p['busy_ms'], 3), 'ms of a', round(p['span_ms'], 3),
+                  'ms span a step |', round(p['events'], 1), 'events |', [(n[:40], round(t, 3)) for n, t, _ in p['top_ms'][:5]], flush=True)
 inside, call = [], grasp._HostPhases._call
 def timed(self, x):
     t0 = time.perf_counter(); got = call(self, x); inside.append(time.perf_counter() - t0); return got

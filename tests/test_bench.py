@@ -441,15 +441,18 @@ def test_host_context_times_the_callback_in_its_program_and_called_directly(monk
     monkeypatch.setattr(
         grasp._HostPhases, "pool", lambda self: made.append(len(seen)) or pool(self)
     )
-    rows = bench.bench_host_context((2,), (2,), steps=3, gap_ms=0.5, pools=("first",))
-    assert made[0] == 0 and len(seen) == 4 * 3 + 2 * 3  # the pool made before any call
-    for replayed in (seen[12:15], seen[15:]):  # the last run's inputs, as they were
+    rows = bench.bench_host_context((2,), (2,), steps=3, gap_ms=0.5, pools=("first",), profile=1)
+    # the pool made before any call; then a warm-up and one traced rollout for the profile
+    assert made[0] == 0 and len(seen) == 4 * 3 + 2 * 3 + 2 * 3
+    for replayed in (seen[12:15], seen[15:18]):  # the last run's inputs, as they were
         for got, want in zip(replayed, seen[9:12], strict=True):
             np.testing.assert_array_equal(got, want)
     (row,) = rows
     assert (row["batch"], row["physics_threads"], row["gap_ms"]) == (2, 2, 0.5)
     assert row["pool_made"] == "first" and row["callback_thread_cpus"] >= 1
     assert all(row[k] > 0 for k in row if k.endswith("_ms"))
+    lines = row["profile_per_step"]  # on a CPU, the host's lines of the trace
+    assert lines and all(0 < p["busy_ms"] <= p["span_ms"] for p in lines.values())
     assert bench.RESULT["host_context"] == rows
 
 
