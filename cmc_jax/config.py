@@ -107,11 +107,14 @@ class EnvConfig:
     on the host, float32 in the state; Data keeps qpos, qvel, time and ctrl, nothing else). On
     an H200 Warp's step is 2.3x faster than 'jax' at 20 worlds; on the 2-core CPU 'mujoco' takes
     20 worlds' random step from MJX's 13.0-13.8 to 2.5-4.0 ms on 2 threads, and on an H100 the
-    20-run grasp pixel acting step from Warp's 14.3 to 4.1 ms (before the packed round trip,
-    untimed there; BENCHMARKS.md, 2026-12-25 third)."""
-    physics_threads: int = 1
+    20-run grasp pixel acting step from Warp's 14.3 to 3.4-3.6 ms (8 threads; how fast depends on
+    the machine's host: 4.7-5.7 ms on an H200's; BENCHMARKS.md, 2026-12-25 fourth)."""
+    physics_threads: int | Literal["auto"] = "auto"
     """impl='mujoco' only: threads of MuJoCo rollout's C++ pool that step a batch's worlds (the
-    same rows for every count; on the H100's 16 cores 8-12 were fastest, 16 slower)."""
+    same rows for every count). 'auto' (envs/grasp.py's physics_threads_setting): min(8, the
+    CPUs) on a GPU, where the host steps while the card waits (an H100 host's 20 worlds 5.46 ->
+    2.18 ms a step on 8 threads; 12 and 16 slower in the acting step), and 1 on a CPU, whose
+    cores XLA's own threads share (2 threads gained nothing inside a program on the 2-core CPU)."""
     warp_graph: Literal["default", "staged", "staged_ex", "none"] = "default"
     """impl='warp' only: how Warp's calls capture CUDA graphs (envs/grasp.py's WARP_GRAPHS):
     'default' (MJX's: on a GPU a graph is replayed only for the buffer addresses it was captured
@@ -144,7 +147,8 @@ class EnvConfig:
         for name in ("render_threads", "physics_threads"):
             n = getattr(self, name)
             ok = isinstance(n, int) and not isinstance(n, bool) and n >= 1
-            _check(ok, f"{name} must be an int >= 1, got {n!r}")
+            ok = ok or (name == "physics_threads" and n == "auto")
+            _check(ok, f"{name} must be an int >= 1{' or auto' * (name[0] == 'p')}, got {n!r}")
         _check(
             self.renderer == "gl" or self.render_threads == 1,
             f"render_threads {self.render_threads} is the 'gl' renderer's; 'warp' takes 1",
@@ -155,7 +159,7 @@ class EnvConfig:
             "drop --config.env.impl",
         )
         _check(
-            self.physics_threads == 1 or self.impl == "mujoco",
+            self.physics_threads in (1, "auto") or self.impl == "mujoco",
             f"physics_threads {self.physics_threads} needs impl 'mujoco'",
         )
         _check(

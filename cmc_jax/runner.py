@@ -37,6 +37,7 @@ from cmc_jax.config import (
     image_shape,
 )
 from cmc_jax.config import replace as replace_config
+from cmc_jax.envs import grasp
 
 
 class RunError(RuntimeError):
@@ -109,6 +110,8 @@ RESUMABLE_FIELDS = frozenset(
         # it, and a resume from any checkpoint gives the same rows.
         "train.checkpoint_every",
         "train.keep_checkpoints",
+        # Host threads stepping grasp's worlds (impl 'mujoco'): the same rows for every count.
+        "env.physics_threads",
     }
 )
 
@@ -645,6 +648,8 @@ def run_info(cfg: Config, program_cfg: Config, device: Any) -> dict:
     # what 'auto' resolved to (no resume check: the plan differs from the loops' only at float
     # rounding, as a CPU's arithmetic differs from a GPU's; the convs' 'auto' changes the network)
     info["plan_unroll"] = planner.resolve_unroll(cfg.cmc.plan_unroll, platform)
+    if cfg.env.impl == "mujoco":  # (the same rows for every count)
+        info["physics_threads"] = grasp.physics_threads_setting(cfg.env.physics_threads, platform)
     info["phase_inputs"] = train.phase_inputs_setting(program_cfg.agent, platform)
     if convs:  # the same: the space-to-depth forms are the same network to float rounding
         info["conv_s2d"] = networks.s2d_setting(cfg.agent, platform)

@@ -45,6 +45,7 @@ from flax import struct
 from cmc_jax import agents, envs, replay
 from cmc_jax.cmc import curiosity, model, planner
 from cmc_jax.config import ACTORS, ALGOS, REWARDS, AgentConfig, Config, plan_action_scale
+from cmc_jax.envs import grasp
 
 PIXELS = "pixels/view_0"
 
@@ -223,7 +224,7 @@ def make_env(cfg: Config, pixels: bool | None = None, worlds: int = 1) -> envs.E
             impl=e.impl, worlds=worlds, warp_graph=e.warp_graph, warp_phases=e.warp_phases
         )
     elif e.impl == "mujoco":
-        values.update(impl=e.impl, physics_threads=e.physics_threads)
+        values.update(impl=e.impl, physics_threads=grasp.physics_threads_setting(e.physics_threads))
     takes = envs.declared(e.task)
     return _make_env(e.task, tuple((k, v) for k, v in values.items() if k in takes))
 

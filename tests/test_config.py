@@ -54,6 +54,7 @@ def test_fast_and_ci_keep_the_method():
         ("env", "physics_threads", 2, "needs impl 'mujoco'"),
         ("env", "physics_threads", 0, "physics_threads must be an int >= 1"),
         ("env", "physics_threads", True, "physics_threads must be an int >= 1"),
+        ("env", "physics_threads", "many", "physics_threads must be an int >= 1 or auto"),
         ("env", "render_threads", 0, "render_threads"),
         ("env", "render_threads", 2.0, "render_threads"),
         ("agent", "actor", "sac", "unknown actor"),

@@ -380,6 +380,14 @@ def test_mujoco_physics_follows_mjx_and_leaves_the_phases_targets(sparse, host):
     cfg = C.replace(C.ci(), env={"task": "grasp", "impl": "mujoco", "physics_threads": 3})
     made = train.make_env(cfg, pixels=False)
     assert made._impl == "mujoco" and made._host._threads == 3 and made.worlds is None
+    # 'auto' (the default): 1 on a CPU, as here; min(8, the CPUs) on an accelerator
+    auto = C.replace(cfg, env={"physics_threads": "auto"})
+    assert C.EnvConfig().physics_threads == "auto"
+    assert train.make_env(auto, pixels=False)._host._threads == 1
+    cpus = os.cpu_count() or 1
+    assert grasp.physics_threads_setting("auto", "gpu") == min(8, cpus)
+    assert grasp.physics_threads_setting("auto", "cpu") == 1
+    assert grasp.physics_threads_setting(3, "gpu") == 3
 
 
 # -- MuJoCo Warp (impl="warp": its kernels through XLA's FFI, here on the CPU) -----------------

@@ -220,6 +220,17 @@ def test_a_run_saved_before_plan_unroll_auto_resumes_where_auto_means_its_value(
         runner.check_resume(given, C.replace(given, cmc={"plan_unroll": False}), "config.json")
 
 
+def test_a_host_physics_run_resumes_on_any_thread_count():
+    # impl 'mujoco''s rows are the same for every physics_threads (tests/test_grasp.py): a run
+    # saved with 1 (the default before 'auto') resumes under 'auto' or 8
+    given = C.replace(C.ci(), env={"task": "grasp", "impl": "mujoco"})
+    assert given.env.physics_threads == "auto"
+    for saved in (1, 8):
+        runner.check_resume(C.replace(given, env={"physics_threads": saved}), given, "c")
+    with pytest.raises(runner.RunError, match=r"env\.impl is 'jax'"):  # a change that is one
+        runner.check_resume(C.replace(given, env={"impl": "jax"}), given, "c")
+
+
 def test_a_run_saved_before_the_convs_auto_resumes_where_auto_means_its_values():
     # The same for the convs: 9 committed runs saved float32 and conv_pack 1, which 'auto'
     # resolves to on this CPU; the other values are another program here, refused.

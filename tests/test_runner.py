@@ -504,3 +504,8 @@ def test_run_info_names_pallas_settings_only_where_a_conv_form_is_pallas(monkeyp
     assert "pallas" not in runner.run_info(state, state, gpu) and "convs" not in runner.run_info(
         state, state, gpu
     )
+    # grasp's host threads, where its physics is the host's: what 'auto' resolved to
+    host = C.replace(C.ci(), env={"task": "grasp", "impl": "mujoco"})
+    assert runner.run_info(host, host, cpu)["physics_threads"] == 1
+    assert runner.run_info(host, host, gpu)["physics_threads"] == min(8, os.cpu_count() or 1)
+    assert "physics_threads" not in runner.run_info(state, state, gpu)

@@ -102,6 +102,7 @@ discards those states.
 from __future__ import annotations
 
 import math
+import os
 import threading
 
 import jax
@@ -477,6 +478,19 @@ class GraspEnv(base.Env):
         if self._renderer is not None:
             obs["pixels/view_0"] = self._renderer.render(qpos, data.mocap_pos)
         return obs
+
+
+def physics_threads_setting(threads: int | str, backend: str | None = None) -> int:
+    """EnvConfig.physics_threads on `backend` (default: JAX's), 'auto' resolved: min(8, the
+    CPUs) on an accelerator, where the host steps the worlds while the card waits (an H100
+    machine's 20 worlds 5.46 -> 2.18 ms a step on 8 threads; the acting step slower on 12 and
+    16), and 1 on a CPU, whose cores XLA's own threads share (on the 2-core CPU a second thread
+    gained nothing inside a program). Rows are the same for every count."""
+    if threads != "auto":
+        return int(threads)
+    if (backend or jax.default_backend()) == "cpu":
+        return 1
+    return min(8, os.cpu_count() or 1)
 
 
 class _HostPhases:
