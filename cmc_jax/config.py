@@ -144,11 +144,11 @@ class EnvConfig:
             self.episode_length >= 1, f"episode_length T must be >= 1, got {self.episode_length}"
         )
         _check(self.max_step_deg > 0, f"max_step_deg must be > 0, got {self.max_step_deg}")
-        for name in ("render_threads", "physics_threads"):
+        for name, auto in (("render_threads", False), ("physics_threads", True)):
             n = getattr(self, name)
             ok = isinstance(n, int) and not isinstance(n, bool) and n >= 1
-            ok = ok or (name == "physics_threads" and n == "auto")
-            _check(ok, f"{name} must be an int >= 1{' or auto' * (name[0] == 'p')}, got {n!r}")
+            ok = ok or (auto and n == "auto")
+            _check(ok, f"{name} must be an int >= 1{' or auto' if auto else ''}, got {n!r}")
         _check(
             self.renderer == "gl" or self.render_threads == 1,
             f"render_threads {self.render_threads} is the 'gl' renderer's; 'warp' takes 1",

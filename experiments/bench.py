@@ -70,7 +70,7 @@ from cmc_jax.agents import common as agents_common
 from cmc_jax.cmc import model as latent_model
 from cmc_jax.cmc import planner
 from cmc_jax.envs import grasp
-from experiments import floors
+from experiments import floors, hostspeed
 
 RESULT: dict = {}
 OUT_PATH: str | None = None
@@ -284,12 +284,8 @@ def bench_host_parts(batches, threads=(1,), steps: int = 50) -> list[dict]:
             close = rng.uniform(size=b) < 0.5
             args = [np.asarray(x) for x in (d.qpos, d.qvel, d.time)] + [target, target - 0.3, close]
             env._host._run(*args)  # the pool and MjData made
-            best = math.inf
-            for _ in range(5):
-                t0 = time.perf_counter()
-                for _ in range(20):
-                    env._host._run(*args)
-                best = min(best, (time.perf_counter() - t0) / 20)
+            run = functools.partial(env._host._run, *args)
+            best = hostspeed.best_of(lambda run=run: [run() for _ in range(20)]) / 20
             row = {
                 "part": "host physics",
                 "batch": b,
@@ -347,7 +343,8 @@ def bench_host_context(
         jax.block_until_ready(compiled(keys))
         walls = []
         for _ in range(3):
-            inside.clear(), sent.clear()
+            inside.clear()
+            sent.clear()
             t0 = time.perf_counter()
             jax.block_until_ready(compiled(keys))
             walls.append(time.perf_counter() - t0)
@@ -693,8 +690,9 @@ def bench_actforms(
     return out
 
 
-HOST_THREADS = min(8, os.cpu_count() or 1)
-"""Host threads for grasp's impl 'mujoco' in the rows that time it (env.physics_threads)."""
+HOST_THREADS = grasp.physics_threads_setting("auto", "gpu")
+"""Host threads for grasp's impl 'mujoco' in the rows that time it: env.physics_threads' 'auto'
+on a GPU (min(8, the CPUs)), on a CPU too, so that the CPU's rows time the threads as well."""
 
 GOALS = {  # issue 21's goals, on one H100: (what, unit, goal)
     "reach": ("the acting step of 20 authors reach pixel runs", "ms a step", 1.5),
@@ -1487,21 +1485,25 @@ def table_cells(patterns: str = "*", warp: bool = False) -> list[tuple]:
     grasp with `warp`: grasp cells twice, once per device backend); grasp's impl 'mujoco' (its
     physics on the host, HOST_THREADS threads) only where a pattern's IMPL field names it
     (e.g. `*:grasp:pixels:mujoco`)."""
-    pats = [(q, q.count(":") == 3) for q in patterns.split(",")]
+    overrides = {
+        "jax": {},
+        "warp": {"env.impl": "warp"},
+        "mujoco": {"env.impl": "mujoco", "env.physics_threads": HOST_THREADS},
+    }
+
+    def matches(pattern: str, name: str, impl: str) -> bool:
+        fields = pattern.split(":")
+        if impl == "mujoco" and not (len(fields) == 4 and "mujoco" in fields[3]):
+            return False  # the host's cells only where this pattern names them
+        return fnmatch.fnmatch(name, pattern if len(fields) == 4 else pattern + ":*")
+
     cells = []
     for preset, task, obs, T, n, over in TABLE_CELLS:
         impls = ("jax", "warp") if warp and task == "grasp" else ("jax",)
         for impl in (*impls, "mujoco") if task == "grasp" else impls:
             name = f"{preset}:{task}:{obs}:{impl}"
-            if any(fnmatch.fnmatch(name, q if full else q + ":*") for q, full in pats):
-                if impl == "mujoco" and not any(full and "mujoco" in q for q, full in pats):
-                    continue
-                extra = {
-                    "jax": {},
-                    "warp": {"env.impl": "warp"},
-                    "mujoco": {"env.impl": "mujoco", "env.physics_threads": HOST_THREADS},
-                }[impl]
-                cells.append((preset, task, obs, T, n, {**over, **extra}))
+            if any(matches(q, name, impl) for q in patterns.split(",")):
+                cells.append((preset, task, obs, T, n, {**over, **overrides[impl]}))
     return cells
 
 

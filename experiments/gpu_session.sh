@@ -93,7 +93,7 @@
 #     yardsticks before and after jax starts the card -> hostspeed.json
 #   experiments/gpu_session.sh hostctx OUT [SECONDS]   the jitted step of 20 worlds on impl
 #     'mujoco' against its callback's own time, inside the program and called directly
-#     (bench_host_context, 1 / 8 / 12 threads; then 8 threads under jax.profiler: each device
+#     (bench_host_context, 1 / 8 / 12 threads, each also under jax.profiler: each device
 #     line's busy and span time a step, where the ~1 ms outside the callback goes), then the
 #     grasp goal row with its callback timed
 #     inside it: at the defaults, at a GIL switch interval of 0.1 ms, with rollout's pool made
@@ -687,12 +687,11 @@ import numpy as np
 from cmc_jax.envs import grasp
 from experiments import bench
 bench.inline(sys.argv[1])
-for r in bench.bench_host_context((20,), (1, 8, 12), pools=('in the program', 'first')):
+for r in bench.bench_host_context((20,), (1, 8, 12), pools=('in the program', 'first'), profile=3):
     print('hostctx', r['physics_threads'], 'threads | pool made', r['pool_made'], '| the callback thread:',
           r.get('callback_thread_cpus'), 'cpus, nice', r.get('callback_thread_nice'), '| step', round(r['step_ms'], 3), '| callback in the program',
           round(r['callback_in_program_ms'], 3), '| directly', round(r['callback_direct_ms'], 3),
           '| after a gap', round(r['callback_after_gap_ms'], 3), 'ms', flush=True)
-for r in bench.bench_host_context((20,), (8,), profile=3):
     for line, p in (r.get('profile_per_step') or {}).items():
         if isinstance(p, dict):
             print('hostctx profile', line, '| busy', round(p['busy_ms'], 3), 'ms of a', round(p['span_ms'], 3),

@@ -83,7 +83,7 @@ def cpu_facts() -> dict:
     }
 
 
-def _best(fn, reps: int = 5) -> float:
+def best_of(fn, reps: int = 5) -> float:
     """Best of `reps` calls of fn, seconds."""
     best = float("inf")
     for _ in range(reps):
@@ -128,9 +128,9 @@ def yardsticks(m: mujoco.MjModel, steps: int = 500, threads=(1, 2, 4, 8, 16)) ->
             mujoco.mj_step(m, d)
 
     out = {
-        "python_loop_1e5_us": 1e6 * _best(loop),
-        "numpy_small_ops_us": 1e6 * _best(small) / 100,
-        "mj_step_us": 1e6 * _best(step) / steps,
+        "python_loop_1e5_us": 1e6 * best_of(loop),
+        "numpy_small_ops_us": 1e6 * best_of(small) / 100,
+        "mj_step_us": 1e6 * best_of(step) / steps,
     }
     worlds, nstep = 32, 100
     d0 = mujoco.MjData(m)
@@ -152,7 +152,7 @@ def yardsticks(m: mujoco.MjModel, steps: int = 500, threads=(1, 2, 4, 8, 16)) ->
                 pool.rollout([m] * worlds, datas, state, ctrl, nstep=nstep)
 
             run()
-            rate[str(n)] = worlds * nstep / (1e3 * _best(run, 3))
+            rate[str(n)] = worlds * nstep / (1e3 * best_of(run, 3))
     out["rollout_world_steps_per_ms"] = rate
     return out
 

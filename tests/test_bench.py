@@ -109,6 +109,10 @@ def test_table_cells_pick_by_pattern_and_add_warp_grasp_cells_only():
         (p, "grasp", "pixels", "mujoco") for p in ("authors", "fast", "paper")
     ]
     assert all(c[-1]["env.physics_threads"] == bench.HOST_THREADS for c in host[1:])
+    # a pattern that names the host's cells picks only its own: another, of three fields,
+    # still matches the table's own impls alone
+    both = keys(bench.table_cells("fast:grasp:state,authors:reach:state:mujoco"))
+    assert both == [("fast", "grasp", "state", "jax")]
     assert keys(bench.table_cells("fast:grasp:*:*")) == [
         ("fast", "grasp", o, "jax") for o in ("state", "pixels")
     ]
